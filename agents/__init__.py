@@ -1,0 +1,1 @@
+"""T42 caging agents: energy-gradient graph, planner, baselines, RL, evaluation."""

@@ -1,0 +1,1 @@
+"""Experiments, figures and the ``t42`` command line (``experiments.cli``)."""

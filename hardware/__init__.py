@@ -1,0 +1,1 @@
+"""Hardware backend for the real Model T42: Dynamixel servos and an ArUco camera."""

@@ -1,0 +1,201 @@
+"""The Yale OpenHand Model T42: parameters and planar finger kinematics.
+
+Planar model seen from above (DESIGN §3, §4.1). Hand frame: origin midway between the two
+proximal (base) joints, +x toward the right finger's base, +y out of the palm along the fingers.
+Each finger has a proximal link (length ``L1``) and a distal link (``L2``), both modelled as
+capsules of half-thickness ``h``. Joint angles per finger are ``q1`` (proximal, measured from +y)
+and ``q2`` (distal, relative to the proximal link); positive angles close the finger toward the
+hand's centre line. The left finger (``side=-1``) sits at ``(-b, 0)`` and closes toward +x, the
+right finger (``side=+1``) mirrors it.
+
+Every default below carries its unit and its source; values marked *estimate* are not measured
+on a real hand and are the first candidates for identification against recorded data.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+LEFT: int = -1
+RIGHT: int = +1
+
+ActuatorModel = Literal["torque_limited", "servo_spring"]
+
+
+@dataclass(frozen=True)
+class HandParams:
+    """Geometry, transmission and compliance of a two-finger, two-link tendon-driven hand (SI).
+
+    Use :meth:`t42` for the Model T42 defaults.
+    """
+
+    proximal_length: float = 0.0625
+    """L1, m. Gazebo T42 model (avishais/gazebo_adaptive_hand_simulator URDF: 0.062551 m)."""
+    distal_length: float = 0.048
+    """L2 joint to tip, m. Distal mesh of the same model (≈47.96 mm ahead of the joint)."""
+    link_half_thickness: float = 0.010
+    """h, m. Proximal link is 20.25 mm thick, distal ≈23 mm in the meshes; *estimate* 10 mm."""
+    base_half_separation: float = 0.040
+    """b, m. *Estimate*: the URDF's 26 mm is marked unsure there and leaves only 32 mm between the
+    open capsules, too little for the paper's 27 mm object; 40 mm leaves 60 mm."""
+    proximal_pulley_radius: float = 0.00635
+    """r1, m. *Estimate* from the GRAB Model O kinematics code."""
+    distal_pulley_radius: float = 0.008
+    """r2, m. *Estimate* from the GRAB Model O kinematics code."""
+    proximal_spring: float = 0.178
+    """k1, N·m/rad. *Estimate*: GRAB Model O code value (units not stated there)."""
+    distal_spring: float = 0.49
+    """k2, N·m/rad. *Estimate*: GRAB Model O code value; the 1 : 2.75 ratio matches the
+    proximal-first closing of the T42."""
+    spool_radius: float = 0.0105
+    """r_s, m. T42 tendon spool CAD."""
+    actuator_torque: float = 1.64
+    """τ, N·m: torque the back-driven servo holds. *Estimate*: openhand_node caps the servo at 0.4
+    of its maximum torque; 0.4 × 4.1 N·m (XM430-W350 stall torque at 12 V)."""
+    actuator_travel: float = 0.75 * 2.0 * math.pi
+    """Spool rotation from a = 0 to a = 1, rad. openhand_node Model_T42 command mapping uses a
+    span of 0.75 of one encoder revolution."""
+    actuator_model: ActuatorModel = "torque_limited"
+    """``"torque_limited"``: E = τ·max(Δθ, 0), the paper's Eq. 1–3. ``"servo_spring"``: the
+    paper's text ("linear springs around their commanded setpoints"), E = ½·K·Δθ² saturating to
+    the linear form once K·Δθ reaches τ."""
+    servo_stiffness: float = 19.0
+    """K, N·m/rad, used by ``"servo_spring"`` only. *Estimate*: XM430-W350 default position P gain
+    (800/128 PWM per tick) reaches full PWM after ≈0.22 rad, at 4.1 N·m stall torque."""
+    joint_springs: bool = True
+    """Include ½k1Δq1² + ½k2q2². ``False`` gives the pure Eq. 3 form, where the finger's
+    configuration on the contact frontier is not unique."""
+    proximal_open_angle: float = 0.0
+    """q1 of the open finger, rad (fingers parallel). *Estimate*."""
+    proximal_max_angle: float = math.radians(90.0)
+    """Upper joint limit of q1, rad. *Estimate*."""
+    distal_max_angle: float = math.radians(90.0)
+    """Upper joint limit of q2 (q2 ≥ 0 always), rad. *Estimate*."""
+
+    @classmethod
+    def t42(cls) -> HandParams:
+        """The Model T42 defaults (see each field for its source)."""
+        return cls()
+
+    def replace(self, **changes: object) -> HandParams:
+        """A copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
+
+    def __post_init__(self) -> None:
+        positive = (
+            "proximal_length",
+            "distal_length",
+            "link_half_thickness",
+            "base_half_separation",
+            "proximal_pulley_radius",
+            "distal_pulley_radius",
+            "spool_radius",
+            "actuator_torque",
+            "actuator_travel",
+            "servo_stiffness",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"HandParams.{name} must be a positive finite number, got {value}")
+        for name in ("proximal_spring", "distal_spring"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"HandParams.{name} must be ≥ 0 (N·m/rad), got {value}")
+        if self.actuator_model not in ("torque_limited", "servo_spring"):
+            raise ValueError(
+                "HandParams.actuator_model must be 'torque_limited' or 'servo_spring', "
+                f"got {self.actuator_model!r}"
+            )
+        if not self.proximal_open_angle < self.proximal_max_angle <= math.pi / 2 + 1e-9:
+            raise ValueError("need proximal_open_angle < proximal_max_angle ≤ π/2")
+        if not 0 < self.distal_max_angle <= math.pi / 2 + 1e-9:
+            raise ValueError("need 0 < distal_max_angle ≤ π/2")
+
+    # ------------------------------------------------------------------ derived quantities
+    @property
+    def finger_length(self) -> float:
+        """L1 + L2, m."""
+        return self.proximal_length + self.distal_length
+
+    def max_object_radius(self) -> float:
+        """Largest object radius (m) that fits between the two open fingers."""
+        return self.base_half_separation - self.link_half_thickness
+
+    def actuator_angle(self, actuation: ArrayLike) -> NDArray[np.float64]:
+        """Commanded spool angle θ_A (rad) for normalized actuation a ∈ [0, 1] (0 = open)."""
+        return np.asarray(actuation, dtype=float) * self.actuator_travel
+
+    def tendon_angle(self, q1: ArrayLike, q2: ArrayLike) -> NDArray[np.float64]:
+        """Spool angle θ(q) (rad) that takes up the tendon for joint angles q (inextensible)."""
+        dq1 = np.asarray(q1, dtype=float) - self.proximal_open_angle
+        return (self.proximal_pulley_radius * dq1 + self.distal_pulley_radius * np.asarray(q2)) / (
+            self.spool_radius
+        )
+
+    def spring_energy(self, q1: ArrayLike, q2: ArrayLike) -> NDArray[np.float64]:
+        """Joint spring energy ½k1(q1 − q1_open)² + ½k2 q2², J (zero without joint springs)."""
+        if not self.joint_springs:
+            return np.zeros(np.broadcast(np.asarray(q1), np.asarray(q2)).shape)
+        dq1 = np.asarray(q1, dtype=float) - self.proximal_open_angle
+        return 0.5 * self.proximal_spring * dq1**2 + 0.5 * self.distal_spring * np.asarray(q2) ** 2
+
+    def actuator_energy(self, backdrive: ArrayLike) -> NDArray[np.float64]:
+        """Energy stored by a back-driven actuator, J, for back-drive Δθ = θ_A − θ(q) (rad)."""
+        d = np.maximum(np.asarray(backdrive, dtype=float), 0.0)
+        tau = self.actuator_torque
+        if self.actuator_model == "torque_limited":
+            return tau * d
+        k = self.servo_stiffness
+        d_sat = tau / k
+        return np.where(d <= d_sat, 0.5 * k * d**2, tau * d - 0.5 * tau * d_sat)
+
+    def free_finger_configuration(self, actuation: ArrayLike) -> NDArray[np.float64]:
+        """Closed-form equilibrium (q1, q2) of a finger touching nothing, rad, shape (..., 2).
+
+        Tendon vs springs: with tendon force λ (N) each joint settles where k_i·Δq_i = λ·r_i, so
+        Δq_i = λ·r_i/k_i. The inextensible tendon caps the closure at θ(q) = θ_A, which gives
+        λ_t = θ_A·r_s / Σ r_i²/k_i; the actuator caps λ at what it holds: τ/r_s when
+        torque-limited, K·Δθ/r_s (Δθ = θ_A − θ(q)) for the servo spring. The result ignores the
+        joint limits: it is the true equilibrium only while it lies inside them.
+        """
+        if not self.joint_springs:
+            raise ValueError("the free-finger configuration is not unique without joint springs")
+        theta_a = self.actuator_angle(actuation)
+        r = np.array([self.proximal_pulley_radius, self.distal_pulley_radius])
+        compliance = r / np.array([self.proximal_spring, self.distal_spring])  # m/(N·m)·rad
+        s = float(np.sum(r * compliance))  # Σ r_i²/k_i, m²/(N·m)
+        rs = self.spool_radius
+        lam_tendon = theta_a * rs / s
+        if self.actuator_model == "torque_limited":
+            lam = np.minimum(lam_tendon, self.actuator_torque / rs)
+        else:
+            # λ·r_s = K·(θ_A − λ·s/r_s) → λ = K·θ_A / (r_s + K·s/r_s), saturating at τ/r_s.
+            k = self.servo_stiffness
+            lam = np.minimum(k * theta_a / (rs + k * s / rs), self.actuator_torque / rs)
+        dq = lam[..., None] * compliance
+        return np.stack([dq[..., 0] + self.proximal_open_angle, dq[..., 1]], axis=-1)
+
+
+def finger_points(
+    hand: HandParams, side: int, q1: ArrayLike, q2: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Base, joint and tip positions (m), each of shape (..., 2), of finger ``side`` (−1 or +1)."""
+    if side not in (LEFT, RIGHT):
+        raise ValueError(f"side must be -1 (left) or +1 (right), got {side}")
+    q1 = np.asarray(q1, dtype=float)
+    q2 = np.asarray(q2, dtype=float)
+    shape = np.broadcast(q1, q2).shape
+    base = np.broadcast_to(np.array([side * hand.base_half_separation, 0.0]), (*shape, 2))
+    # A closing angle turns the left finger toward +x and the right one toward −x.
+    prox = np.stack([-side * np.sin(q1), np.cos(q1)], axis=-1)
+    dist = np.stack([-side * np.sin(q1 + q2), np.cos(q1 + q2)], axis=-1)
+    joint = base + hand.proximal_length * np.broadcast_to(prox, (*shape, 2))
+    tip = joint + hand.distal_length * np.broadcast_to(dist, (*shape, 2))
+    return np.array(base), joint, tip

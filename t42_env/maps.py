@@ -1,0 +1,422 @@
+"""The energy-map library: one energy map per actuation pair over a grid of object positions.
+
+``EnergyMapLibrary`` holds, for an object of radius R, the maps M_l(x, y) (J, NaN where the
+object is not caged under actuation l), the gradient fields γ_l = −∇M_l (N) and the
+equilibrium finger configurations. It is built by :func:`t42_env.energy.compute_maps` and cached
+on disk, keyed by a hash of every parameter that changes the result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import time
+import warnings
+import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from t42_env.actions import DEFAULT_ACTUATION_VALUES, actuation_pairs, validate_actuation_values
+from t42_env.hand import HandParams
+
+MODEL_VERSION = "t42-energy-1"
+"""Bumped whenever the energy model changes its numbers, so old cache files are not reused."""
+
+DEFAULT_GRID_SPACING = 0.001
+"""Map grid spacing, m (1 mm: the issue's resolution target)."""
+
+_ARRAYS = ("xs", "ys", "actuations", "energy", "gradient", "caged", "q_left", "q_right")
+
+
+def default_cache_dir() -> Path:
+    """``$T42_CACHE_DIR`` if set, else the user's cache directory for ``t42``."""
+    env = os.environ.get("T42_CACHE_DIR")
+    if env:
+        return Path(env).expanduser()
+    from platformdirs import user_cache_dir
+
+    return Path(user_cache_dir("t42"))
+
+
+def workspace_axes(
+    hand: HandParams, object_radius: float, grid_spacing: float = DEFAULT_GRID_SPACING
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Grid axes (m) covering every position where the object can be caged.
+
+    x spans [−b, b] (a caged centre lies between the finger bases since fingers only close
+    inward), symmetric about 0 so that the mirror of a grid point is a grid point; y spans
+    [R, L1 + L2] (the palm below, the fingertips' reach above).
+    """
+    validate_radius(hand, object_radius)
+    if not (np.isfinite(grid_spacing) and 1e-4 <= grid_spacing <= 0.01):
+        raise ValueError(f"grid_spacing must be in [0.1 mm, 10 mm], got {grid_spacing} m")
+    half = int(np.floor(hand.base_half_separation / grid_spacing + 1e-9))
+    xs = np.arange(-half, half + 1) * grid_spacing
+    ny = int(np.floor((hand.finger_length - object_radius) / grid_spacing + 1e-9)) + 1
+    ys = object_radius + np.arange(ny) * grid_spacing
+    return xs, ys
+
+
+def validate_radius(hand: HandParams, object_radius: float) -> None:
+    """Raise ``ValueError`` unless 0 < R < b − h (the object fits between the open fingers)."""
+    r_max = hand.max_object_radius()
+    if not (np.isfinite(object_radius) and 0.0 < object_radius < r_max):
+        raise ValueError(
+            f"object_radius must be in (0, {r_max:.4f}) m — it has to fit between the open "
+            f"fingers (b − h) — got {object_radius!r} m"
+        )
+
+
+def energy_gradient(
+    energy: NDArray[np.float64], xs: NDArray[np.float64], ys: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """γ = −∇M on the grid, shape (..., 2, nx, ny), N.
+
+    Central differences where both neighbours are defined (caged), one-sided where only one is,
+    0 along an axis where neither is; NaN where M is NaN.
+    """
+    grad = np.empty((*energy.shape[:-2], 2, *energy.shape[-2:]))
+    for axis, coords in ((-2, xs), (-1, ys)):
+        h = coords[1] - coords[0]
+        m = np.moveaxis(energy, axis, -1)
+        fwd = np.full_like(m, np.nan)
+        bwd = np.full_like(m, np.nan)
+        fwd[..., :-1] = (m[..., 1:] - m[..., :-1]) / h
+        bwd[..., 1:] = fwd[..., :-1]
+        central = 0.5 * (fwd + bwd)
+        d = np.where(np.isfinite(central), central, np.where(np.isfinite(fwd), fwd, bwd))
+        d = np.where(np.isfinite(d), d, 0.0)
+        d = np.where(np.isfinite(m), d, np.nan)
+        grad[..., 0 if axis == -2 else 1, :, :] = -np.moveaxis(d, -1, axis)
+    return grad
+
+
+@dataclass(eq=False)
+class EnergyMapLibrary:
+    """Energy maps of one hand and one object, for every actuation pair.
+
+    Attributes (SI): ``xs`` (nx,), ``ys`` (ny,) grid axes, m; ``actuations`` (L, 2);
+    ``energy`` (L, nx, ny), J, NaN where not caged; ``gradient`` (L, 2, nx, ny), γ = −∇M, N;
+    ``caged`` (L, nx, ny) bool; ``q_left``, ``q_right`` (L, nx, ny, 2) equilibrium joint angles,
+    rad (NaN where the object cannot be placed); ``hand``; ``object_radius``, m.
+    """
+
+    hand: HandParams
+    object_radius: float
+    xs: NDArray[np.float64]
+    ys: NDArray[np.float64]
+    actuations: NDArray[np.float64]
+    energy: NDArray[np.float64]
+    gradient: NDArray[np.float64]
+    caged: NDArray[np.bool_]
+    q_left: NDArray[np.float64]
+    q_right: NDArray[np.float64]
+    build_seconds: float = 0.0
+
+    def __post_init__(self) -> None:
+        n_maps, nx, ny = self.energy.shape
+        expect = {
+            "xs": (nx,),
+            "ys": (ny,),
+            "actuations": (n_maps, 2),
+            "gradient": (n_maps, 2, nx, ny),
+            "caged": (n_maps, nx, ny),
+            "q_left": (n_maps, nx, ny, 2),
+            "q_right": (n_maps, nx, ny, 2),
+        }
+        for name, shape in expect.items():
+            if getattr(self, name).shape != shape:
+                raise ValueError(f"{name} has shape {getattr(self, name).shape}, expected {shape}")
+        self._x0, self._y0 = float(self.xs[0]), float(self.ys[0])
+        self._dx = float(self.xs[1] - self.xs[0])
+        self._dy = float(self.ys[1] - self.ys[0])
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def build(
+        cls,
+        hand: HandParams,
+        object_radius: float,
+        *,
+        grid_spacing: float = DEFAULT_GRID_SPACING,
+        actuation_values: ArrayLike = DEFAULT_ACTUATION_VALUES,
+        progress: bool = False,
+    ) -> EnergyMapLibrary:
+        """Compute all maps for ``hand`` and an object of radius ``object_radius`` (m)."""
+        from t42_env.energy import compute_maps
+
+        xs, ys = workspace_axes(hand, object_radius, grid_spacing)
+        values = validate_actuation_values(actuation_values)
+        t0 = time.perf_counter()
+        result = compute_maps(hand, object_radius, xs, ys, values, progress=progress)
+        grad = energy_gradient(result.energy, xs, ys)
+        return cls(
+            hand=hand,
+            object_radius=float(object_radius),
+            xs=xs,
+            ys=ys,
+            actuations=actuation_pairs(values),
+            energy=result.energy,
+            gradient=grad,
+            caged=result.caged,
+            q_left=result.q_left,
+            q_right=result.q_right,
+            build_seconds=time.perf_counter() - t0,
+        )
+
+    @classmethod
+    def cached(
+        cls,
+        hand: HandParams,
+        object_radius: float,
+        *,
+        grid_spacing: float = DEFAULT_GRID_SPACING,
+        actuation_values: ArrayLike = DEFAULT_ACTUATION_VALUES,
+        cache_dir: str | os.PathLike[str] | None = None,
+        progress: bool = False,
+    ) -> tuple[EnergyMapLibrary, bool]:
+        """Load the library from the cache, or build and store it. Returns (library, cache_hit).
+
+        A cache file that is truncated, corrupt or was written for other parameters is
+        reported with a warning and rebuilt, never used.
+        """
+        values = validate_actuation_values(actuation_values)
+        validate_radius(hand, object_radius)
+        key = cache_key(hand, object_radius, grid_spacing, values)
+        path = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+        file = path / f"maps-{key[:16]}.npz"
+        if file.exists():
+            try:
+                lib = cls.load(file, expected_key=key)
+                return lib, True
+            except (ValueError, OSError, KeyError, zipfile.BadZipFile, EOFError) as exc:
+                warnings.warn(f"rebuilding energy maps: cache file {file} unusable ({exc})",
+                              stacklevel=2)
+        lib = cls.build(
+            hand, object_radius, grid_spacing=grid_spacing, actuation_values=values,
+            progress=progress,
+        )
+        lib.save(file)
+        return lib, False
+
+    # ------------------------------------------------------------------ persistence
+    @property
+    def actuation_values(self) -> NDArray[np.float64]:
+        """The per-finger value set the actuation pairs were formed from."""
+        return np.unique(self.actuations[:, 0])
+
+    @property
+    def grid_spacing(self) -> float:
+        """Map grid spacing, m."""
+        return self._dx
+
+    @property
+    def key(self) -> str:
+        """Hash of every parameter that determines the maps."""
+        return cache_key(self.hand, self.object_radius, self._dx, self.actuation_values)
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the library to ``path`` (``.npz``), atomically (temporary file, then rename)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = {
+            "key": self.key,
+            "model_version": MODEL_VERSION,
+            "hand": dataclasses.asdict(self.hand),
+            "object_radius": self.object_radius,
+            "build_seconds": self.build_seconds,
+            "checksum": self._checksum(),
+        }
+        tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+        with open(tmp, "wb") as fh:
+            np.savez(fh, meta=np.array(json.dumps(meta)), **{k: getattr(self, k) for k in _ARRAYS})
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(
+        cls, path: str | os.PathLike[str], *, expected_key: str | None = None
+    ) -> EnergyMapLibrary:
+        """Read a library written by :meth:`save`; raises ``ValueError`` if it is corrupt or (with
+        ``expected_key``) was built for other parameters."""
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"no energy-map library at {path}")
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in ("meta", *_ARRAYS) if k not in data.files]
+            if missing:
+                raise ValueError(f"{path} lacks arrays {missing}")
+            meta = json.loads(str(data["meta"]))
+            arrays = {k: data[k] for k in _ARRAYS}
+        if meta.get("model_version") != MODEL_VERSION:
+            raise ValueError(f"{path} was built by model {meta.get('model_version')!r}")
+        if expected_key is not None and meta.get("key") != expected_key:
+            raise ValueError(f"{path} was built for other parameters")
+        lib = cls(
+            hand=HandParams(**meta["hand"]),
+            object_radius=float(meta["object_radius"]),
+            build_seconds=float(meta.get("build_seconds", 0.0)),
+            **arrays,
+        )
+        if lib._checksum() != meta.get("checksum") or lib.key != meta.get("key"):
+            raise ValueError(f"{path} fails its checksum")
+        return lib
+
+    def _checksum(self) -> str:
+        h = hashlib.sha256()
+        for k in _ARRAYS:
+            h.update(np.ascontiguousarray(getattr(self, k)).tobytes())
+        return h.hexdigest()
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def n_maps(self) -> int:
+        """Number of maps (actuation pairs)."""
+        return int(self.energy.shape[0])
+
+    @property
+    def bounds(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """((x_min, x_max), (y_min, y_max)) of the grid, m."""
+        return (float(self.xs[0]), float(self.xs[-1])), (float(self.ys[0]), float(self.ys[-1]))
+
+    @property
+    def caged_any(self) -> NDArray[np.bool_]:
+        """(nx, ny): caged under at least one actuation."""
+        return self.caged.any(axis=0)
+
+    def contains(self, xy: ArrayLike) -> NDArray[np.bool_]:
+        """Whether positions (..., 2), m, lie inside the grid."""
+        p = np.asarray(xy, dtype=float)
+        (x0, x1), (y0, y1) = self.bounds
+        return (p[..., 0] >= x0) & (p[..., 0] <= x1) & (p[..., 1] >= y0) & (p[..., 1] <= y1)
+
+    def _check_inputs(self, l: ArrayLike, xy: ArrayLike) -> tuple[NDArray, NDArray]:
+        p = np.asarray(xy, dtype=float)
+        if p.shape[-1:] != (2,):
+            raise ValueError(f"positions must have a trailing dimension of 2, got {p.shape}")
+        inside = self.contains(p)
+        if not np.all(inside):
+            (x0, x1), (y0, y1) = self.bounds
+            bad = p[~inside].reshape(-1, 2)[0]
+            raise ValueError(
+                f"position {bad.tolist()} m is outside the map grid x ∈ [{x0:.4f}, {x1:.4f}], "
+                f"y ∈ [{y0:.4f}, {y1:.4f}] m"
+            )
+        li = np.asarray(l)
+        if not np.issubdtype(li.dtype, np.integer) or np.any((li < 0) | (li >= self.n_maps)):
+            raise ValueError(f"map index must be an integer in [0, {self.n_maps}), got {l!r}")
+        return np.broadcast_to(li, p.shape[:-1]), p
+
+    def _nearest(self, p: NDArray) -> tuple[NDArray, NDArray]:
+        i = np.clip(np.rint((p[..., 0] - self._x0) / self._dx), 0, self.xs.size - 1).astype(int)
+        j = np.clip(np.rint((p[..., 1] - self._y0) / self._dy), 0, self.ys.size - 1).astype(int)
+        return i, j
+
+    def is_caged(self, l: ArrayLike, xy: ArrayLike) -> NDArray[np.bool_]:
+        """Whether the object at ``xy`` (..., 2), m, is caged under map ``l`` (nearest node)."""
+        li, p = self._check_inputs(l, xy)
+        i, j = self._nearest(p)
+        return self.caged[li, i, j]
+
+    def energy_at(self, l: ArrayLike, xy: ArrayLike) -> NDArray[np.float64]:
+        """Bilinearly interpolated energy (J) at ``xy``; NaN where not caged."""
+        return self._bilinear(self.energy, l, xy)
+
+    def gamma(self, l: ArrayLike, xy: ArrayLike) -> NDArray[np.float64]:
+        """Interpolated γ_l = −∇M_l (N) at continuous positions ``xy`` (..., 2) → (..., 2).
+
+        Bilinear over the four surrounding nodes, skipping nodes that are not caged (weights
+        renormalised); NaN where none of the four is caged. ``l`` broadcasts against ``xy``.
+        """
+        gx = self._bilinear(self.gradient[:, 0], l, xy)
+        gy = self._bilinear(self.gradient[:, 1], l, xy)
+        return np.stack([gx, gy], axis=-1)
+
+    def _bilinear(self, field: NDArray, l: ArrayLike, xy: ArrayLike) -> NDArray[np.float64]:
+        li, p = self._check_inputs(l, xy)
+        fx = (p[..., 0] - self._x0) / self._dx
+        fy = (p[..., 1] - self._y0) / self._dy
+        i0 = np.clip(np.floor(fx).astype(int), 0, self.xs.size - 2)
+        j0 = np.clip(np.floor(fy).astype(int), 0, self.ys.size - 2)
+        tx, ty = fx - i0, fy - j0
+        total = np.zeros(p.shape[:-1])
+        wsum = np.zeros(p.shape[:-1])
+        for di, wx in ((0, 1.0 - tx), (1, tx)):
+            for dj, wy in ((0, 1.0 - ty), (1, ty)):
+                v = field[li, i0 + di, j0 + dj]
+                w = np.where(np.isfinite(v), wx * wy, 0.0)
+                total += w * np.where(np.isfinite(v), v, 0.0)
+                wsum += w
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = total / wsum
+        # Positions exactly on a defined node with zero-weight neighbours still get their value.
+        return np.where(wsum > 1e-12, out, np.nan)
+
+    def map_index(self, actuation: ArrayLike) -> int:
+        """Index of the map whose actuation pair equals ``actuation`` (2,)."""
+        a = np.asarray(actuation, dtype=float)
+        hits = np.flatnonzero(np.all(np.isclose(self.actuations, a), axis=1))
+        if hits.size == 0:
+            raise ValueError(f"actuation {a.tolist()} is not in the library")
+        return int(hits[0])
+
+    # ------------------------------------------------------------------ synthetic libraries
+    @classmethod
+    def from_field(
+        cls,
+        field: Callable[[NDArray, NDArray, NDArray], tuple[NDArray, NDArray]],
+        *,
+        xs: ArrayLike,
+        ys: ArrayLike,
+        actuations: ArrayLike,
+        hand: HandParams | None = None,
+        object_radius: float = 0.018,
+    ) -> EnergyMapLibrary:
+        """A library from an analytic energy, for tests and examples.
+
+        ``field(l, X, Y)`` returns (energy, caged) arrays of shape (L, nx, ny) for map indices
+        ``l`` (L, 1, 1) and grid coordinates ``X``, ``Y`` (1, nx, ny); γ comes from the same
+        finite differences as a physical library. Finger configurations are NaN.
+        """
+        xs = np.asarray(xs, dtype=float)
+        ys = np.asarray(ys, dtype=float)
+        act = np.asarray(actuations, dtype=float)
+        idx = np.arange(act.shape[0])[:, None, None]
+        X, Y = np.meshgrid(xs, ys, indexing="ij")
+        energy, caged = field(idx, X[None], Y[None])
+        energy = np.broadcast_to(np.asarray(energy, dtype=float), (act.shape[0], xs.size, ys.size))
+        caged = np.broadcast_to(np.asarray(caged, dtype=bool), energy.shape).copy()
+        energy = np.where(caged, energy, np.nan)
+        nan_q = np.full((*energy.shape, 2), np.nan)
+        return cls(
+            hand=hand if hand is not None else HandParams.t42(),
+            object_radius=float(object_radius),
+            xs=xs,
+            ys=ys,
+            actuations=act,
+            energy=energy,
+            gradient=energy_gradient(energy, xs, ys),
+            caged=caged,
+            q_left=nan_q,
+            q_right=nan_q.copy(),
+        )
+
+
+def cache_key(
+    hand: HandParams, object_radius: float, grid_spacing: float, actuation_values: ArrayLike
+) -> str:
+    """SHA-256 over the model version, every hand parameter, R, the grid and the value set."""
+    payload = {
+        "model_version": MODEL_VERSION,
+        "hand": dataclasses.asdict(hand),
+        "object_radius": round(float(object_radius), 12),
+        "grid_spacing": round(float(grid_spacing), 12),
+        "actuation_values": [round(float(v), 12) for v in np.asarray(actuation_values)],
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
