@@ -41,9 +41,11 @@ class HandParams:
     """L2 joint to tip, m. Distal mesh of the same model (≈47.96 mm ahead of the joint)."""
     link_half_thickness: float = 0.010
     """h, m. Proximal link is 20.25 mm thick, distal ≈23 mm in the meshes; *estimate* 10 mm."""
-    base_half_separation: float = 0.040
+    base_half_separation: float = 0.050
     """b, m. *Estimate*: the URDF's 26 mm is marked unsure there and leaves only 32 mm between the
-    open capsules, too little for the paper's 27 mm object; 40 mm leaves 60 mm."""
+    open capsules, too little for the paper's 27 mm object. Since the fingers only close inward,
+    a caged centre satisfies |x| < b − h − R; 50 mm leaves the 18 mm object ±22 mm of travel and
+    the 27 mm one ±13 mm (the paper moves objects "from the left to right side")."""
     proximal_pulley_radius: float = 0.00635
     """r1, m. *Estimate* from the GRAB Model O kinematics code."""
     distal_pulley_radius: float = 0.008

@@ -134,8 +134,8 @@ class EnergyMapLibrary:
             if getattr(self, name).shape != shape:
                 raise ValueError(f"{name} has shape {getattr(self, name).shape}, expected {shape}")
         self._x0, self._y0 = float(self.xs[0]), float(self.ys[0])
-        self._dx = float(self.xs[1] - self.xs[0])
-        self._dy = float(self.ys[1] - self.ys[0])
+        self._dx = round(float(self.xs[1] - self.xs[0]), 12)
+        self._dy = round(float(self.ys[1] - self.ys[0]), 12)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -158,7 +158,7 @@ class EnergyMapLibrary:
         grad = energy_gradient(result.energy, xs, ys)
         return cls(
             hand=hand,
-            object_radius=float(object_radius),
+            object_radius=round(float(object_radius), 12),
             xs=xs,
             ys=ys,
             actuations=actuation_pairs(values),
@@ -196,10 +196,14 @@ class EnergyMapLibrary:
                 lib = cls.load(file, expected_key=key)
                 return lib, True
             except (ValueError, OSError, KeyError, zipfile.BadZipFile, EOFError) as exc:
-                warnings.warn(f"rebuilding energy maps: cache file {file} unusable ({exc})",
-                              stacklevel=2)
+                warnings.warn(
+                    f"rebuilding energy maps: cache file {file} unusable ({exc})", stacklevel=2
+                )
         lib = cls.build(
-            hand, object_radius, grid_spacing=grid_spacing, actuation_values=values,
+            hand,
+            object_radius,
+            grid_spacing=grid_spacing,
+            actuation_values=values,
             progress=progress,
         )
         lib.save(file)
@@ -284,6 +288,23 @@ class EnergyMapLibrary:
     def bounds(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """((x_min, x_max), (y_min, y_max)) of the grid, m."""
         return (float(self.xs[0]), float(self.xs[-1])), (float(self.ys[0]), float(self.ys[-1]))
+
+    @property
+    def feasible(self) -> NDArray[np.bool_]:
+        """(nx, ny): the object can physically be there (it overlaps neither the palm nor an open
+        finger). The same for every map.
+
+        Two different boundaries end the caged region, and dynamics must tell them apart: where
+        a position is *infeasible* the object is pressed against a wall (the palm, or a finger at
+        its open joint limit) and stays; where it is feasible but not caged, the object escapes.
+        """
+        return np.isfinite(self.q_left[0, ..., 0]) & np.isfinite(self.q_right[0, ..., 0])
+
+    def is_feasible(self, xy: ArrayLike) -> NDArray[np.bool_]:
+        """Whether the object can be at ``xy`` (..., 2), m (nearest node; see :attr:`feasible`)."""
+        _, p = self._check_inputs(0, xy)
+        i, j = self._nearest(p)
+        return self.feasible[i, j]
 
     @property
     def caged_any(self) -> NDArray[np.bool_]:
@@ -382,7 +403,8 @@ class EnergyMapLibrary:
 
         ``field(l, X, Y)`` returns (energy, caged) arrays of shape (L, nx, ny) for map indices
         ``l`` (L, 1, 1) and grid coordinates ``X``, ``Y`` (1, nx, ny); γ comes from the same
-        finite differences as a physical library. Finger configurations are NaN.
+        finite differences as a physical library. Finger configurations are 0 (open) and every
+        node is feasible.
         """
         xs = np.asarray(xs, dtype=float)
         ys = np.asarray(ys, dtype=float)
@@ -393,7 +415,9 @@ class EnergyMapLibrary:
         energy = np.broadcast_to(np.asarray(energy, dtype=float), (act.shape[0], xs.size, ys.size))
         caged = np.broadcast_to(np.asarray(caged, dtype=bool), energy.shape).copy()
         energy = np.where(caged, energy, np.nan)
-        nan_q = np.full((*energy.shape, 2), np.nan)
+        # Synthetic libraries have no fingers: mark every node feasible with q = 0 so that
+        # dynamics treat the caged boundary as an escape, not a wall.
+        q_open = np.zeros((*energy.shape, 2))
         return cls(
             hand=hand if hand is not None else HandParams.t42(),
             object_radius=float(object_radius),
@@ -403,8 +427,8 @@ class EnergyMapLibrary:
             energy=energy,
             gradient=energy_gradient(energy, xs, ys),
             caged=caged,
-            q_left=nan_q,
-            q_right=nan_q.copy(),
+            q_left=q_open,
+            q_right=q_open.copy(),
         )
 
 

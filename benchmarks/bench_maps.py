@@ -1,0 +1,109 @@
+"""Benchmark: building the 100-map library vs a brute-force per-point reference (JSON out).
+
+    python benchmarks/bench_maps.py [--radius-mm 18] [--grid-mm 1] [--reference-points 24]
+
+The library build (``EnergyMapLibrary.build``) is timed end to end with its peak traced memory.
+The reference evaluates the definition directly: per object position and actuator value, a
+flood fill of the finger's configuration space on a 1° grid and a minimum over the admissible
+component (``t42_env.reference.finger_energy_bruteforce``), plus a raster flood fill for each
+map's caged test; it is timed on a few random positions and scaled to the full grid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+import tracemalloc
+
+import numpy as np
+
+from t42_env import EnergyMapLibrary, HandParams
+from t42_env.energy import hand_equilibrium
+from t42_env.hand import LEFT
+from t42_env.maps import workspace_axes
+from t42_env.reference import caged_flood_fill, finger_energy_bruteforce
+
+
+def time_build(hand: HandParams, radius: float, spacing: float) -> dict:
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    lib = EnergyMapLibrary.build(hand, radius, grid_spacing=spacing)
+    seconds = time.perf_counter() - t0
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return {
+        "seconds": round(seconds, 3),
+        "peak_memory_mb": round(peak / 2**20, 1),
+        "grid_shape": [int(lib.xs.size), int(lib.ys.size)],
+        "n_maps": lib.n_maps,
+        "caged_nodes": int(lib.caged.sum()),
+    }
+
+
+def time_reference(hand: HandParams, radius: float, spacing: float, n_points: int) -> dict:
+    xs, ys = workspace_axes(hand, radius, spacing)
+    rng = np.random.default_rng(0)
+    pts = np.column_stack([rng.choice(xs, n_points), rng.choice(ys, n_points)])
+    values = np.linspace(0.1, 1.0, 10)
+    t0 = time.perf_counter()
+    for p in pts:
+        for a in values:
+            finger_energy_bruteforce(hand, LEFT, radius, p, a, step=np.radians(1.0))
+    per_finger_solve = (time.perf_counter() - t0) / (n_points * values.size)
+    eq = hand_equilibrium(hand, radius, pts, (0.5, 0.5))
+    t0 = time.perf_counter()
+    n_ff = 0
+    for k, p in enumerate(pts):
+        if eq.feasible[k]:
+            caged_flood_fill(hand, radius, p, eq.q_left[k], eq.q_right[k], cell=1e-3)
+            n_ff += 1
+    per_flood_fill = (time.perf_counter() - t0) / max(n_ff, 1)
+    n_grid = xs.size * ys.size
+    # 10 left-finger solves per point (the right finger is its mirror), 100 caged tests.
+    estimate = n_grid * (10 * per_finger_solve + 100 * per_flood_fill)
+    return {
+        "per_finger_solve_ms": round(per_finger_solve * 1e3, 3),
+        "per_caged_flood_fill_ms": round(per_flood_fill * 1e3, 3),
+        "sampled_points": n_points,
+        "estimated_full_grid_seconds": round(estimate, 1),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--radius-mm", type=float, default=18.0)
+    ap.add_argument("--grid-mm", type=float, default=1.0)
+    ap.add_argument("--reference-points", type=int, default=24)
+    args = ap.parse_args()
+    hand = HandParams.t42()
+    radius, spacing = args.radius_mm / 1000, args.grid_mm / 1000
+    build = time_build(hand, radius, spacing)
+    ref = time_reference(hand, radius, spacing, args.reference_points)
+    print(
+        json.dumps(
+            {
+                "benchmark": "energy_map_library_build",
+                "radius_mm": args.radius_mm,
+                "grid_mm": args.grid_mm,
+                "machine": {"python": platform.python_version(), "cpus": _cpus()},
+                "library_build": build,
+                "bruteforce_reference": ref,
+                "speedup_vs_reference": round(ref["estimated_full_grid_seconds"] / build["seconds"]),
+                "target_seconds": 20.0,
+                "aim_seconds": 5.0,
+            },
+            indent=1,
+        )
+    )
+
+
+def _cpus() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+
+
+if __name__ == "__main__":
+    main()

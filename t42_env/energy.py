@@ -1,0 +1,469 @@
+"""Energy model of the Model T42 caging a disk: equilibrium configuration, energy, caged test.
+
+For an object (disk of radius R) at p and an actuation pair a, each finger settles in the
+configuration q of least energy among the configurations it can actually reach (DESIGN §4.2):
+
+    E_finger(q) = ½k1(q1 − q1_open)² + ½k2·q2²  +  U(θ_A − θ(q)),   θ(q) = (r1·Δq1 + r2·q2)/r_s
+
+with U the back-driven actuator's energy (paper Eq. 1–3: U(Δ) = τ·max(Δ, 0)) and θ(q) the spool
+angle that an inextensible tendon takes up. The links are capsules that never penetrate the
+object, and a finger closes *from open*: admissible configurations are those connected to the
+open one in the finger's free configuration space with the object present — never a finger that
+has passed through the object.
+
+The fingers touch only the object, so the hand's energy is the sum of two finger energies, each
+depending on its own actuator: 10 + 10 finger solves give all 100 maps, and the right finger is
+the mirror image of the left one. Only the caged test couples the fingers.
+
+How a finger is solved, for all object positions at once. For a fixed proximal angle q1 the
+links that collide with a disk form one interval of q2, so the free q2 of that "column" is at
+most two intervals: ``A = [0, a_hi]`` (the distal link short of the object) and
+``B = [b_lo, q2_max]`` (past it). Sweeping columns from q1_open gives which intervals are
+connected to the open configuration — a flood fill that is one-dimensional per column. Within a
+column the energy is convex in q2 and minimised in closed form; across columns it is sampled
+(the columns end exactly where the straight finger first touches the object) and refined by a
+golden-section search.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from t42_env.geometry import (
+    angle_from_y,
+    contact_half_width,
+    point_in_polygon,
+    point_segment_distance,
+    segment_segment_closest,
+    wrap_angle,
+)
+from t42_env.hand import LEFT, RIGHT, HandParams, finger_points
+
+Array = NDArray[np.float64]
+
+N_COLUMNS_APPROACH = 96
+"""Columns (q1 samples) between q1_open and the straight finger's first contact."""
+N_COLUMNS_BEYOND = 48
+"""Columns between that first contact and the q1 joint limit (only distal bending gets there)."""
+GOLDEN_ITERATIONS = 24
+"""Golden-section steps on q1 around the best column (bracket shrinks by 0.618 per step)."""
+CHUNK = 1024
+"""Object positions solved together (bounds the temporary arrays to tens of MB)."""
+_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class FingerEquilibrium:
+    """Equilibrium of one finger for positions (n,) and actuator values (A,).
+
+    ``q`` (A, n, 2) joint angles, rad; ``energy`` (A, n), J; ``touching`` (A, n): the finger
+    touches the object; ``feasible`` (n,): the object can be there at all (the open finger and the
+    palm leave room). ``q`` and ``energy`` are NaN where not feasible.
+    """
+
+    q: Array
+    energy: Array
+    touching: NDArray[np.bool_]
+    feasible: NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class MapsResult:
+    """All maps on a grid: ``energy`` (L, nx, ny) J (NaN where not caged), ``caged`` (L, nx, ny),
+    ``q_left``/``q_right`` (L, nx, ny, 2) rad (NaN where the object cannot be placed)."""
+
+    energy: Array
+    caged: NDArray[np.bool_]
+    q_left: Array
+    q_right: Array
+
+
+@dataclass(frozen=True)
+class HandEquilibrium:
+    """The whole hand at positions (n,) for one actuation pair."""
+
+    q_left: Array
+    q_right: Array
+    energy: Array
+    caged: NDArray[np.bool_]
+    feasible: NDArray[np.bool_]
+
+
+# ---------------------------------------------------------------------------- one finger
+def _canonical(side: int, xy: Array) -> Array:
+    """Positions seen by the left finger: the right finger is the left one mirrored in x."""
+    if side == LEFT:
+        return xy
+    if side == RIGHT:
+        return xy * np.array([-1.0, 1.0])
+    raise ValueError(f"side must be -1 (left) or +1 (right), got {side}")
+
+
+def _column_intervals(hand: HandParams, rho: float, p: Array, q1: Array) -> tuple[Array, Array]:
+    """Free q2 intervals of the left finger at proximal angle(s) q1 for an object at p.
+
+    ``p`` (..., 2) broadcasts against ``q1`` (...). Returns (a_hi, b_lo): the free set is
+    [0, a_hi] (empty if a_hi < 0) ∪ [b_lo, q2_max] (empty if b_lo > q2_max). A column where the
+    proximal link itself collides is empty.
+    """
+    q2max = hand.distal_max_angle
+    base = np.array([-hand.base_half_separation, 0.0])
+    d_base = p - base
+    dist_base = np.linalg.norm(d_base, axis=-1)
+    prox_hw = contact_half_width(dist_base, hand.proximal_length, rho)
+    prox_hit = np.abs(wrap_angle(q1 - angle_from_y(d_base))) < prox_hw - _TOL  # NaN → False
+
+    joint = base + hand.proximal_length * np.stack([np.sin(q1), np.cos(q1)], axis=-1)
+    d_joint = p - joint
+    dist_joint = np.linalg.norm(d_joint, axis=-1)
+    hw = contact_half_width(dist_joint, hand.distal_length, rho)
+    centre = wrap_angle(angle_from_y(d_joint) - q1)
+    lo, hi = centre - hw, centre + hw
+    no_blob = np.isnan(hw) | (hi <= 0.0) | (lo >= q2max)
+    a_hi = np.where(
+        no_blob, q2max, np.where(lo > -_TOL, np.minimum(np.maximum(lo, 0.0), q2max), -1.0)
+    )
+    b_lo = np.where(no_blob | (hi >= q2max), np.inf, np.maximum(hi, 0.0))
+    blocked = prox_hit | (hw >= np.pi)
+    return np.where(blocked, -1.0, a_hi), np.where(blocked, np.inf, b_lo)
+
+
+def _best_q2(hand: HandParams, q1: Array, theta_a: Array) -> Array:
+    """q2 minimising the finger energy at fixed q1 with no contact (convex in q2, closed form).
+
+    With α = θ_A − r1·Δq1/r_s and β = r2/r_s the energy is ½k2q2² + U(α − βq2); its derivative is
+    monotone, so the minimiser is min(βτ/k2, max(q_quad, q_sat)) (servo spring: q_quad solves the
+    unsaturated balance, q_sat is where the servo saturates) or min(βτ/k2, α/β) when
+    torque-limited. Not yet clipped to the joint range.
+    """
+    beta = hand.distal_pulley_radius / hand.spool_radius
+    alpha = theta_a - hand.proximal_pulley_radius * (q1 - hand.proximal_open_angle) / (
+        hand.spool_radius
+    )
+    k2 = hand.distal_spring if hand.joint_springs else 0.0
+    tau = hand.actuator_torque
+    q_torque = beta * tau / k2 if k2 > 0 else np.inf
+    if hand.actuator_model == "torque_limited":
+        return np.minimum(q_torque, alpha / beta)
+    k = hand.servo_stiffness
+    q_quad = beta * k * alpha / (k2 + beta * beta * k)
+    q_sat = (alpha - tau / k) / beta
+    return np.minimum(q_torque, np.maximum(q_quad, q_sat))
+
+
+def _finger_energy(hand: HandParams, q1: Array, q2: Array, theta_a: Array) -> Array:
+    return hand.spring_energy(q1, q2) + hand.actuator_energy(theta_a - hand.tendon_angle(q1, q2))
+
+
+def _energy_in(
+    hand: HandParams, q1: Array, q2_free: Array, lo: Array, hi: Array, theta_a: Array
+) -> tuple[Array, Array]:
+    """Energy and q2 of the best configuration of interval [lo, hi] (inf where empty)."""
+    q2 = np.clip(q2_free, lo, np.maximum(hi, lo))
+    e = _finger_energy(hand, q1, q2, theta_a)
+    return np.where(hi >= lo, e, np.inf), q2
+
+
+def _column_energy(
+    hand: HandParams,
+    q1: Array,
+    a_hi: Array,
+    b_lo: Array,
+    use_a: NDArray[np.bool_],
+    use_b: NDArray[np.bool_],
+    theta_a: Array,
+) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """Least energy over the usable intervals of columns. Returns (energy, q2, came_from_b)."""
+    q2_free = _best_q2(hand, q1, theta_a)
+    zero = np.zeros_like(a_hi)
+    e_a, q2_a = _energy_in(hand, q1, q2_free, zero, np.where(use_a, a_hi, -1.0), theta_a)
+    e_b, q2_b = _energy_in(
+        hand, q1, q2_free, b_lo, np.where(use_b, hand.distal_max_angle, -np.inf), theta_a
+    )
+    from_b = e_b < e_a
+    return np.where(from_b, e_b, e_a), np.where(from_b, q2_b, q2_a), from_b
+
+
+def _reachable(a_hi: Array, b_lo: Array, q2max: float) -> tuple[NDArray, NDArray]:
+    """Which column intervals connect to the open configuration (column 0, interval A).
+
+    Columns (…, N) are ordered in q1. Neighbouring A intervals always overlap (both contain
+    q2 = 0), neighbouring B intervals too (both contain q2_max); A and B of neighbours overlap iff
+    a_hi ≥ b_lo. Forward, backward and forward sweeps settle a single disk obstacle.
+    """
+    valid_a = a_hi >= 0.0
+    valid_b = b_lo <= q2max
+    reach_a = np.zeros_like(valid_a)
+    reach_b = np.zeros_like(valid_b)
+    reach_a[..., 0] = valid_a[..., 0]
+    n = a_hi.shape[-1]
+    for order in (range(1, n), range(n - 2, -1, -1), range(1, n)):
+        step = 1 if order.step == 1 else -1
+        for i in order:
+            j = i - step
+            from_a = reach_a[..., j]
+            from_b = reach_b[..., j]
+            reach_a[..., i] |= valid_a[..., i] & (
+                from_a | (from_b & (b_lo[..., j] <= a_hi[..., i]))
+            )
+            reach_b[..., i] |= valid_b[..., i] & (
+                from_b | (from_a & (a_hi[..., j] >= b_lo[..., i]))
+            )
+    return reach_a, reach_b
+
+
+def _solve_canonical(
+    hand: HandParams, radius: float, p: Array, theta_a: Array
+) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """Left-finger equilibrium for positions p (n, 2) and spool commands theta_a (A,).
+
+    Returns q (A, n, 2), energy (A, n) and feasible (n,).
+    """
+    rho = radius + hand.link_half_thickness
+    q1o, q1m, q2m = hand.proximal_open_angle, hand.proximal_max_angle, hand.distal_max_angle
+    base = np.array([-hand.base_half_separation, 0.0])
+    d_base = p - base
+    dist_base = np.linalg.norm(d_base, axis=-1)
+    phi = angle_from_y(d_base)
+    # The straight finger (q2 = 0) is one segment of length L1 + L2: its first contact ends the
+    # approach, and the open finger must not overlap the object at all.
+    hw = contact_half_width(dist_base, hand.finger_length, rho)
+    open_hits = np.abs(wrap_angle(q1o - phi)) < hw - _TOL
+    feasible = (p[:, 1] >= radius - _TOL) & ~open_hits
+    ahead = ~np.isnan(hw) & (q1o <= phi - hw + _TOL)
+    q1_end = np.where(ahead, np.clip(phi - hw, q1o, q1m), q1m)
+    u1 = np.linspace(0.0, 1.0, N_COLUMNS_APPROACH)
+    u2 = np.linspace(0.0, 1.0, N_COLUMNS_BEYOND + 1)[1:]
+    cols = np.concatenate(
+        [q1o + (q1_end - q1o)[:, None] * u1, q1_end[:, None] + (q1m - q1_end)[:, None] * u2],
+        axis=1,
+    )  # (n, N)
+    a_hi, b_lo = _column_intervals(hand, rho, p[:, None, :], cols)
+    a_hi[:, 0] = np.where(feasible, np.maximum(a_hi[:, 0], 0.0), -1.0)
+    reach_a, reach_b = _reachable(a_hi, b_lo, q2m)
+
+    ta = theta_a[:, None, None]
+    e_col, _, from_b = _column_energy(
+        hand, cols[None], a_hi[None], b_lo[None], reach_a[None], reach_b[None], ta
+    )  # (A, n, N)
+    k = np.argmin(e_col, axis=-1)  # (A, n)
+    take = np.take_along_axis
+    best_b = take(from_b, k[..., None], axis=-1)[..., 0]
+    e_best = take(e_col, k[..., None], axis=-1)[..., 0]
+    q1_best = take(np.broadcast_to(cols, e_col.shape), k[..., None], axis=-1)[..., 0]
+
+    # Bracket the best column by its neighbours when they are reachable through the same interval.
+    n_cols = cols.shape[1]
+    same = np.where(best_b[..., None], reach_b[None], reach_a[None])  # (A, n, N)
+
+    def neighbour(offset: int) -> Array:
+        j = np.clip(k + offset, 0, n_cols - 1)
+        ok = take(same, j[..., None], axis=-1)[..., 0] & (k + offset >= 0) & (k + offset < n_cols)
+        q = take(np.broadcast_to(cols, e_col.shape), j[..., None], axis=-1)[..., 0]
+        return np.where(ok, q, q1_best)
+
+    lo, hi = neighbour(-1), neighbour(+1)
+    theta = np.broadcast_to(theta_a[:, None], k.shape)
+    p_b = np.broadcast_to(p[None], (*k.shape, 2))
+
+    def evaluate(q1: Array) -> tuple[Array, Array]:
+        ah, bl = _column_intervals(hand, rho, p_b, q1)
+        e, q2, _ = _column_energy(hand, q1, ah, bl, ~best_b, best_b, theta)
+        return e, q2
+
+    # Golden-section search on q1 within [lo, hi]; keep the best point ever evaluated.
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1, _ = evaluate(x1)
+    f2, _ = evaluate(x2)
+    best_q1, best_e = q1_best, e_best
+    for _ in range(GOLDEN_ITERATIONS):
+        for x, f in ((x1, f1), (x2, f2)):
+            better = f < best_e
+            best_q1 = np.where(better, x, best_q1)
+            best_e = np.where(better, f, best_e)
+        left = f1 < f2
+        hi = np.where(left, x2, hi)
+        lo = np.where(left, lo, x1)
+        x2n = np.where(left, x1, lo + g * (hi - lo))
+        x1n = np.where(left, hi - g * (hi - lo), x2)
+        f_new, _ = evaluate(np.where(left, x1n, x2n))
+        f1, f2 = np.where(left, f_new, f2), np.where(left, f1, f_new)
+        x1, x2 = x1n, x2n
+    e_final, q2_final = evaluate(best_q1)
+    q = np.stack([best_q1, q2_final], axis=-1)
+    q = np.where(feasible[None, :, None], q, np.nan)
+    energy = np.where(feasible[None], e_final, np.nan)
+    return q, energy, feasible
+
+
+def finger_equilibrium(
+    hand: HandParams,
+    side: int,
+    radius: float,
+    xy: ArrayLike,
+    actuation: ArrayLike,
+    *,
+    progress: bool = False,
+) -> FingerEquilibrium:
+    """Equilibrium of finger ``side`` for object positions ``xy`` (n, 2), m, and actuator
+    values ``actuation`` (A,) in [0, 1]."""
+    p = np.atleast_2d(np.asarray(xy, dtype=float))
+    if p.shape[-1] != 2 or p.ndim != 2:
+        raise ValueError(f"xy must have shape (n, 2), got {np.shape(xy)}")
+    a = np.atleast_1d(np.asarray(actuation, dtype=float))
+    if np.any(~np.isfinite(a)) or a.min() < 0 or a.max() > 1:
+        raise ValueError(f"actuation values must lie in [0, 1], got {a.tolist()}")
+    if not (np.isfinite(radius) and radius > 0):
+        raise ValueError(f"object radius must be a positive number of metres, got {radius!r}")
+    canon = _canonical(side, p)
+    theta_a = hand.actuator_angle(a)
+    qs, es, fs = [], [], []
+    chunks = range(0, p.shape[0], CHUNK)
+    if progress:
+        from tqdm.auto import tqdm
+
+        chunks = tqdm(chunks, desc=f"{'left' if side == LEFT else 'right'} finger", unit="chunk")
+    for start in chunks:
+        q, e, f = _solve_canonical(hand, radius, canon[start : start + CHUNK], theta_a)
+        qs.append(q)
+        es.append(e)
+        fs.append(f)
+    q = np.concatenate(qs, axis=1)
+    energy = np.concatenate(es, axis=1)
+    feasible = np.concatenate(fs)
+    touching = finger_clearance(hand, side, radius, p[None], q) <= 1e-6
+    return FingerEquilibrium(q=q, energy=energy, touching=touching & feasible, feasible=feasible)
+
+
+def finger_clearance(hand: HandParams, side: int, radius: float, xy: Array, q: Array) -> Array:
+    """Gap (m) between the object's surface and finger ``side``'s capsules (negative: overlap)."""
+    base, joint, tip = finger_points(hand, side, q[..., 0], q[..., 1])
+    d = np.minimum(point_segment_distance(xy, base, joint), point_segment_distance(xy, joint, tip))
+    return d - radius - hand.link_half_thickness
+
+
+# ---------------------------------------------------------------------------- caged test
+def _seal(hand: HandParams, q_left: Array, q_right: Array) -> tuple[Array, Array]:
+    """Closest approach of the two fingers: (gap between link axes, m; loop polygon (..., 6, 2)).
+
+    The loop runs base_L, (joint_L), seal point on L, seal point on R, (joint_R), base_R, where
+    the seal points are the closest points of the two fingers; a joint is replaced by its seal
+    point when the seal lies on the proximal link.
+    """
+    lb, lj, lt = finger_points(hand, LEFT, q_left[..., 0], q_left[..., 1])
+    rb, rj, rt = finger_points(hand, RIGHT, q_right[..., 0], q_right[..., 1])
+    gap = polygon = None
+    for on_l_distal, (la, lz) in enumerate(((lb, lj), (lj, lt))):
+        for on_r_distal, (ra, rz) in enumerate(((rb, rj), (rj, rt))):
+            d, s, t = segment_segment_closest(la, lz, ra, rz)
+            xl = la + s[..., None] * (lz - la)
+            xr = ra + t[..., None] * (rz - ra)
+            poly = np.stack(
+                np.broadcast_arrays(
+                    lb, lj if on_l_distal else xl, xl, xr, rj if on_r_distal else xr, rb
+                ),
+                axis=-2,
+            )
+            if gap is None:
+                gap, polygon = d, poly
+            else:
+                closer = d < gap
+                gap = np.where(closer, d, gap)
+                polygon = np.where(closer[..., None, None], poly, polygon)
+    return gap, polygon
+
+
+def finger_gap(hand: HandParams, q_left: ArrayLike, q_right: ArrayLike) -> Array:
+    """Closest distance (m) between the two fingers' link axes; the object of radius R can pass
+    between them iff it is ≥ 2(R + h)."""
+    return _seal(hand, np.asarray(q_left, float), np.asarray(q_right, float))[0]
+
+
+def caged(
+    hand: HandParams, radius: float, xy: ArrayLike, q_left: ArrayLike, q_right: ArrayLike
+) -> NDArray[np.bool_]:
+    """Whether the object at ``xy`` is caged by the fingers fixed at ``q_left``/``q_right``.
+
+    All broadcast, (..., 2). The object's centre must stay ≥ R + h from every link and ≥ R above
+    the palm. It cannot escape iff the two fingers' inflated links overlap (gap < 2(R + h), so the
+    palm and the fingers close a loop) and the centre lies inside that loop (see :func:`_seal`).
+    Agrees with the flood fill :func:`t42_env.reference.caged_flood_fill`.
+    """
+    p = np.asarray(xy, dtype=float)
+    gap, polygon = _seal(hand, np.asarray(q_left, float), np.asarray(q_right, float))
+    sealed = gap < 2.0 * (radius + hand.link_half_thickness)
+    inside = point_in_polygon(np.broadcast_to(p, (*polygon.shape[:-2], 2)), polygon)
+    return sealed & inside & np.isfinite(gap)
+
+
+# ---------------------------------------------------------------------------- the whole hand
+def hand_equilibrium(
+    hand: HandParams, radius: float, xy: ArrayLike, actuation: ArrayLike
+) -> HandEquilibrium:
+    """Equilibrium of both fingers, total energy (J) and caged flag for positions ``xy`` (n, 2)
+    and one actuation pair ``actuation`` = (a_left, a_right)."""
+    a = np.asarray(actuation, dtype=float)
+    if a.shape != (2,):
+        raise ValueError(f"actuation must be a pair (a_left, a_right), got shape {a.shape}")
+    p = np.atleast_2d(np.asarray(xy, dtype=float))
+    left = finger_equilibrium(hand, LEFT, radius, p, a[:1])
+    right = finger_equilibrium(hand, RIGHT, radius, p, a[1:])
+    feasible = left.feasible & right.feasible
+    ql, qr = left.q[0], right.q[0]
+    is_caged = caged(hand, radius, p, ql, qr) & feasible
+    energy = np.where(feasible, left.energy[0] + right.energy[0], np.nan)
+    return HandEquilibrium(q_left=ql, q_right=qr, energy=energy, caged=is_caged, feasible=feasible)
+
+
+def compute_maps(
+    hand: HandParams,
+    radius: float,
+    xs: Array,
+    ys: Array,
+    actuation_values: Array,
+    *,
+    progress: bool = False,
+) -> MapsResult:
+    """All n² energy maps on the grid xs × ys (m) for the per-finger value set (n,).
+
+    Map l = n·i + j has the left actuator at values[i] and the right one at values[j]. The left
+    finger is solved once per value; on a grid symmetric in x the right finger is its mirror image
+    (M_(a,b)(x, y) = M_(b,a)(−x, y)), otherwise it is solved too.
+    """
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    p = np.stack([X.ravel(), Y.ravel()], axis=-1)
+    nx, ny = X.shape
+    v = np.asarray(actuation_values, dtype=float)
+    left = finger_equilibrium(hand, LEFT, radius, p, v, progress=progress)
+    if np.allclose(xs, -xs[::-1], atol=1e-12):
+        # The right finger at (x, y) is the left finger at (−x, y), same joint angles.
+        def mirrored(a: Array) -> Array:
+            return a.reshape(a.shape[0], nx, ny, *a.shape[2:])[:, ::-1].reshape(a.shape)
+
+        right = FingerEquilibrium(
+            q=mirrored(left.q),
+            energy=mirrored(left.energy),
+            touching=mirrored(left.touching),
+            feasible=left.feasible.reshape(nx, ny)[::-1].ravel(),
+        )
+    else:
+        right = finger_equilibrium(hand, RIGHT, radius, p, v, progress=progress)
+    n = v.size
+    feasible = left.feasible & right.feasible
+    is_caged = caged(hand, radius, p[None, None], left.q[:, None], right.q[None, :])
+    is_caged &= feasible[None, None]
+    energy = left.energy[:, None] + right.energy[None, :]
+    energy = np.where(is_caged, energy, np.nan)
+    shape = (n * n, nx, ny)
+    q_left = np.broadcast_to(left.q[:, None], (n, n, *left.q.shape[1:]))
+    q_right = np.broadcast_to(right.q[None, :], (n, n, *right.q.shape[1:]))
+    return MapsResult(
+        energy=energy.reshape(shape),
+        caged=is_caged.reshape(shape),
+        q_left=q_left.reshape(*shape, 2).copy(),
+        q_right=q_right.reshape(*shape, 2).copy(),
+    )

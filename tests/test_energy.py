@@ -1,0 +1,213 @@
+"""Physics of the energy model against closed forms, symmetry and brute-force references."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from t42_env import EnergyMapLibrary, HandParams
+from t42_env.energy import (
+    caged,
+    finger_clearance,
+    finger_equilibrium,
+    finger_gap,
+    hand_equilibrium,
+)
+from t42_env.hand import LEFT, RIGHT
+from t42_env.reference import caged_flood_fill, finger_energy_bruteforce
+
+R18 = 0.018
+
+
+def random_positions(rng: np.random.Generator, hand: HandParams, radius: float, n: int):
+    b = hand.base_half_separation
+    return np.column_stack([rng.uniform(-b, b, n), rng.uniform(radius, hand.finger_length, n)])
+
+
+def test_library_mirror_symmetry(lib18_coarse: EnergyMapLibrary):
+    """M_(a,b)(x, y) = M_(b,a)(−x, y) for every pair, on the whole grid."""
+    lib = lib18_coarse
+    n = lib.actuation_values.size
+    for l in range(lib.n_maps):
+        i, j = divmod(l, n)
+        swapped = j * n + i
+        np.testing.assert_array_equal(lib.caged[l], lib.caged[swapped][::-1])
+        np.testing.assert_allclose(lib.energy[l], lib.energy[swapped][::-1], equal_nan=True)
+
+
+def test_right_finger_against_independent_kinematics(hand: HandParams, rng):
+    """The solver's mirror trick for the right finger agrees with a brute force that uses the
+    right finger's own kinematics (base at +b, closing toward −x)."""
+    pts = random_positions(rng, hand, R18, 12)
+    eq = finger_equilibrium(hand, RIGHT, R18, pts, [0.15, 0.6])
+    step = np.radians(0.2)
+    checked = 0
+    for n, p in enumerate(pts):
+        for k, a in enumerate((0.15, 0.6)):
+            bf = finger_energy_bruteforce(hand, RIGHT, R18, p, a, step=step)
+            assert bf.feasible == bool(eq.feasible[n])
+            if bf.feasible:
+                # One grid step at the steepest energy slope bounds the brute force's error.
+                assert eq.energy[k, n] == pytest.approx(bf.energy, abs=0.01)
+                checked += 1
+    assert checked >= 10
+
+
+def test_energy_non_negative(lib18_coarse: EnergyMapLibrary):
+    e = lib18_coarse.energy
+    assert np.isfinite(e).any()
+    assert np.nanmin(e) >= 0.0
+
+
+def test_zero_gradient_where_no_finger_touches(lib18_coarse: EnergyMapLibrary):
+    """Where neither finger touches the object at a node and its four neighbours, M is the two
+    free fingers' energy, a constant: γ = 0 exactly."""
+    lib = lib18_coarse
+    hand, r = lib.hand, lib.object_radius
+    X, Y = np.meshgrid(lib.xs, lib.ys, indexing="ij")
+    xy = np.stack([X, Y], axis=-1)[None]
+    free = (finger_clearance(hand, LEFT, r, xy, lib.q_left) > 1e-6) & (
+        finger_clearance(hand, RIGHT, r, xy, lib.q_right) > 1e-6
+    )
+    free &= lib.caged
+    inner = free[:, 1:-1, 1:-1] & free[:, :-2, 1:-1] & free[:, 2:, 1:-1]
+    inner &= free[:, 1:-1, :-2] & free[:, 1:-1, 2:]
+    assert inner.sum() >= 10, "the test needs nodes where no finger touches"
+    g = lib.gradient[:, :, 1:-1, 1:-1].transpose(0, 2, 3, 1)[inner]
+    np.testing.assert_allclose(g, 0.0, atol=1e-9)
+    # …and somewhere a finger does touch, the gradient is far from zero.
+    assert np.nanmax(np.abs(lib.gradient)) > 1.0
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {},  # tendon-limited: the finger takes up exactly θ_A
+        {"actuator_torque": 0.05},  # torque-limited: the springs balance τ·r_i/r_s first
+        {"actuator_model": "servo_spring", "servo_stiffness": 0.5},  # soft servo spring
+    ],
+)
+def test_free_finger_matches_closed_form(hand: HandParams, changes):
+    """A finger that touches nothing sits at the closed-form tendon-vs-springs equilibrium."""
+    h = hand.replace(**changes)
+    values = np.array([0.03, 0.06, 0.1])
+    expected = h.free_finger_configuration(values)
+    assert np.all(expected[:, 0] < h.proximal_max_angle)
+    assert np.all(expected[:, 1] < h.distal_max_angle)
+    # A small object near the far (right) finger base: out of the left finger's way.
+    eq = finger_equilibrium(h, LEFT, 0.005, [[0.04, 0.006]], values)
+    assert not eq.touching.any()
+    np.testing.assert_allclose(eq.q[:, 0, :], expected, atol=2e-4)
+
+
+def test_closed_form_branches_differ(hand: HandParams):
+    """The three parametrisations above really exercise different branches."""
+    a = np.array([0.1])
+    q_tendon = hand.free_finger_configuration(a)
+    q_torque = hand.replace(actuator_torque=0.05).free_finger_configuration(a)
+    theta = hand.tendon_angle(*q_tendon[0])
+    assert theta == pytest.approx(hand.actuator_angle(0.1))
+    assert hand.tendon_angle(*q_torque[0]) < 0.5 * theta
+
+
+def test_no_admissible_configuration_beyond_the_object(hand: HandParams, rng):
+    """The equilibrium lies in the component of free configuration space connected to the
+    open finger (brute-force flood fill), never past the object — even where a configuration
+    past the object, collision-free but unreachable, would have less energy."""
+    pts = random_positions(rng, hand, R18, 30)
+    values = (0.2, 1.0)
+    eq = finger_equilibrium(hand, LEFT, R18, pts, values)
+    trapped = 0
+    for n, p in enumerate(pts):
+        if not eq.feasible[n]:
+            continue
+        for k, a in enumerate(values):
+            bf = finger_energy_bruteforce(hand, LEFT, R18, p, a, step=np.radians(0.2))
+            q = eq.q[k, n]
+            assert finger_clearance(hand, LEFT, R18, p, q) >= -1e-9  # no penetration
+            assert eq.energy[k, n] == pytest.approx(bf.energy, abs=0.01)
+            if bf.energy_any_free < bf.energy - 0.05:
+                trapped += 1
+                assert eq.energy[k, n] > bf.energy_any_free + 0.04
+    assert trapped >= 5, "the sample should contain the trap the model must avoid"
+
+
+def test_caged_agrees_with_flood_fill(hand: HandParams, rng):
+    """Fast caged test vs a raster flood fill of the object's free space, on random samples
+    (samples whose finger gap is within two raster cells of the object's size are ambiguous on
+    the raster and left out)."""
+    cell = 4e-4
+    pts = random_positions(rng, hand, R18, 40)
+    agree = total = n_caged = 0
+    for actuation in ((0.1, 0.1), (0.1, 1.0), (0.3, 0.7), (1.0, 1.0)):
+        eq = hand_equilibrium(hand, R18, pts, actuation)
+        gap = finger_gap(hand, eq.q_left, eq.q_right)
+        for n, p in enumerate(pts):
+            if not eq.feasible[n] or abs(gap[n] - 2 * (R18 + hand.link_half_thickness)) < 2 * cell:
+                continue
+            ref = caged_flood_fill(hand, R18, p, eq.q_left[n], eq.q_right[n], cell=cell)
+            agree += ref == bool(eq.caged[n])
+            total += 1
+            n_caged += ref
+    assert total >= 60 and 0 < n_caged < total
+    assert agree == total
+
+
+def test_caged_false_when_fingers_open(hand: HandParams):
+    """Open fingers leave a 2(b − h) gap: nothing of radius R < b − h is caged."""
+    q_open = np.array([hand.proximal_open_angle, 0.0])
+    assert not caged(hand, R18, [0.0, 0.05], q_open, q_open)
+
+
+def test_library_gradient_matches_fine_finite_differences(lib18_coarse: EnergyMapLibrary, rng):
+    """γ on the grid vs central differences (0.1 mm) of an independent pointwise evaluation."""
+    lib = lib18_coarse
+    errors = []
+    while len(errors) < 60:
+        l = int(rng.integers(lib.n_maps))
+        i = int(rng.integers(2, lib.xs.size - 2))
+        j = int(rng.integers(2, lib.ys.size - 2))
+        if not lib.caged[l, i - 2 : i + 3, j - 2 : j + 3].all():
+            continue
+        p = np.array([lib.xs[i], lib.ys[j]])
+        d = 1e-4
+        probe = p + np.array([[d, 0], [-d, 0], [0, d], [0, -d]])
+        e = hand_equilibrium(lib.hand, lib.object_radius, probe, lib.actuations[l]).energy
+        fine = -np.array([e[0] - e[1], e[2] - e[3]]) / (2 * d)
+        errors.append(
+            np.linalg.norm(fine - lib.gradient[l, :, i, j]) / max(np.linalg.norm(fine), 1)
+        )
+    errors = np.array(errors)
+    assert np.median(errors) < 0.02
+    assert np.percentile(errors, 90) < 0.10
+
+
+def test_larger_object_smaller_caged_workspace(hand: HandParams):
+    areas = []
+    for radius in (0.018, 0.022, 0.027):
+        lib = EnergyMapLibrary.build(hand, radius, grid_spacing=0.003)
+        areas.append(lib.caged_any.sum() * lib.grid_spacing**2)
+    assert areas[0] > areas[1] > areas[2] > 0
+
+
+def test_stronger_actuator_stores_more_energy(hand: HandParams, rng):
+    """Energy is monotone in the command: closing a finger further can only back-drive it more."""
+    pts = random_positions(rng, hand, R18, 50)
+    eq = finger_equilibrium(hand, LEFT, R18, pts, np.linspace(0.1, 1.0, 10))
+    ok = eq.feasible
+    assert np.all(np.diff(eq.energy[:, ok], axis=0) >= -1e-9)
+
+
+def test_bad_inputs_raise(hand: HandParams):
+    with pytest.raises(ValueError, match="actuation"):
+        finger_equilibrium(hand, LEFT, R18, [[0.0, 0.05]], [1.2])
+    with pytest.raises(ValueError, match="radius"):
+        finger_equilibrium(hand, LEFT, -0.01, [[0.0, 0.05]], [0.5])
+    with pytest.raises(ValueError, match="side"):
+        finger_equilibrium(hand, 0, R18, [[0.0, 0.05]], [0.5])
+    with pytest.raises(ValueError, match="pair"):
+        hand_equilibrium(hand, R18, [[0.0, 0.05]], [0.5])
+    with pytest.raises(ValueError, match="positive"):
+        HandParams(proximal_length=-1.0)
+    with pytest.raises(ValueError, match="actuator_model"):
+        HandParams(actuator_model="magic")  # type: ignore[arg-type]
