@@ -48,7 +48,7 @@ N_COLUMNS_APPROACH = 96
 """Columns (q1 samples) between q1_open and the straight finger's first contact."""
 N_COLUMNS_BEYOND = 48
 """Columns between that first contact and the q1 joint limit (only distal bending gets there)."""
-GOLDEN_ITERATIONS = 24
+GOLDEN_ITERATIONS = 18
 """Golden-section steps on q1 around the best column (bracket shrinks by 0.618 per step)."""
 CHUNK = 1024
 """Object positions solved together (bounds the temporary arrays to tens of MB)."""
@@ -356,24 +356,27 @@ def _seal(hand: HandParams, q_left: Array, q_right: Array) -> tuple[Array, Array
     """
     lb, lj, lt = finger_points(hand, LEFT, q_left[..., 0], q_left[..., 1])
     rb, rj, rt = finger_points(hand, RIGHT, q_right[..., 0], q_right[..., 1])
-    gap = polygon = None
-    for on_l_distal, (la, lz) in enumerate(((lb, lj), (lj, lt))):
-        for on_r_distal, (ra, rz) in enumerate(((rb, rj), (rj, rt))):
-            d, s, t = segment_segment_closest(la, lz, ra, rz)
-            xl = la + s[..., None] * (lz - la)
-            xr = ra + t[..., None] * (rz - ra)
-            poly = np.stack(
-                np.broadcast_arrays(
-                    lb, lj if on_l_distal else xl, xl, xr, rj if on_r_distal else xr, rb
-                ),
-                axis=-2,
-            )
-            if gap is None:
-                gap, polygon = d, poly
-            else:
-                closer = d < gap
-                gap = np.where(closer, d, gap)
-                polygon = np.where(closer[..., None, None], poly, polygon)
+    # Pair k: left link k // 2 (0 proximal, 1 distal) against right link k % 2.
+    links_l = ((lb, lj), (lj, lt))
+    links_r = ((rb, rj), (rj, rt))
+    pairs = [segment_segment_closest(*links_l[k // 2], *links_r[k % 2]) for k in range(4)]
+    gaps = np.stack([d for d, _, _ in pairs])
+    k = np.argmin(np.where(np.isnan(gaps), np.inf, gaps), axis=0)
+    pick = np.arange(4)[(slice(None),) + (None,) * k.ndim] == k  # (4, ...) one-hot
+    gap = np.sum(np.where(pick, gaps, 0.0), axis=0)
+    gap = np.where(np.isnan(gaps).any(axis=0), np.nan, gap)
+    s = np.sum(np.where(pick, np.stack([p[1] for p in pairs]), 0.0), axis=0)[..., None]
+    t = np.sum(np.where(pick, np.stack([p[2] for p in pairs]), 0.0), axis=0)[..., None]
+    l_distal = (k >= 2)[..., None]
+    r_distal = (k % 2 == 1)[..., None]
+    la, lz = np.where(l_distal, lj, lb), np.where(l_distal, lt, lj)
+    ra, rz = np.where(r_distal, rj, rb), np.where(r_distal, rt, rj)
+    xl = la + s * (lz - la)
+    xr = ra + t * (rz - ra)
+    polygon = np.stack(
+        np.broadcast_arrays(lb, np.where(l_distal, lj, xl), xl, xr, np.where(r_distal, rj, xr), rb),
+        axis=-2,
+    )
     return gap, polygon
 
 
@@ -454,8 +457,12 @@ def compute_maps(
         right = finger_equilibrium(hand, RIGHT, radius, p, v, progress=progress)
     n = v.size
     feasible = left.feasible & right.feasible
-    is_caged = caged(hand, radius, p[None, None], left.q[:, None], right.q[None, :])
-    is_caged &= feasible[None, None]
+    # Only where the object can be at all; elsewhere nothing is caged.
+    ok = np.flatnonzero(feasible)
+    is_caged = np.zeros((n, n, p.shape[0]), dtype=bool)
+    is_caged[:, :, ok] = caged(
+        hand, radius, p[ok][None, None], left.q[:, None][:, :, ok], right.q[None, :][:, :, ok]
+    )
     energy = left.energy[:, None] + right.energy[None, :]
     energy = np.where(is_caged, energy, np.nan)
     shape = (n * n, nx, ny)

@@ -52,16 +52,17 @@ def segment_segment_closest(
     """Closest points of segments [p1, q1] and [p2, q2] (broadcast, (..., 2)).
 
     Returns (distance, s, t): the closest points are p1 + s·(q1 − p1) and p2 + t·(q2 − p2),
-    s, t ∈ [0, 1]. Standard clamped parametric solution; handles parallel and degenerate cases.
+    s, t ∈ [0, 1]. Clamped parametric solution on the two lines; handles parallel segments.
+    Written per component (no reductions over the last axis): it is on the map build's hot path.
     """
-    d1 = q1 - p1
-    d2 = q2 - p2
-    r = p1 - p2
-    a = np.sum(d1 * d1, axis=-1)
-    e = np.sum(d2 * d2, axis=-1)
-    f = np.sum(d2 * r, axis=-1)
-    c = np.sum(d1 * r, axis=-1)
-    b = np.sum(d1 * d2, axis=-1)
+    d1x, d1y = q1[..., 0] - p1[..., 0], q1[..., 1] - p1[..., 1]
+    d2x, d2y = q2[..., 0] - p2[..., 0], q2[..., 1] - p2[..., 1]
+    rx, ry = p1[..., 0] - p2[..., 0], p1[..., 1] - p2[..., 1]
+    a = d1x * d1x + d1y * d1y
+    e = d2x * d2x + d2y * d2y
+    f = d2x * rx + d2y * ry
+    c = d1x * rx + d1y * ry
+    b = d1x * d2x + d1y * d2y
     tiny = 1e-300
     denom = a * e - b * b
     # s on the infinite lines (parallel: pick 0), clamped; then t from s.
@@ -73,9 +74,9 @@ def segment_segment_closest(
     t = np.clip(t_line, 0.0, 1.0)
     # Only when t had to be clamped does s move: to the point of segment 1 closest to t's end.
     s = np.where(t == t_line, s, np.clip((b * t - c) / np.maximum(a, tiny), 0.0, 1.0))
-    c1 = p1 + s[..., None] * d1
-    c2 = p2 + t[..., None] * d2
-    return np.linalg.norm(c1 - c2, axis=-1), s, t
+    dx = rx + s * d1x - t * d2x
+    dy = ry + s * d1y - t * d2y
+    return np.hypot(dx, dy), s, t
 
 
 def point_in_polygon(p: Array, vertices: Array) -> NDArray[np.bool_]:

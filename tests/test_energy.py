@@ -211,3 +211,27 @@ def test_bad_inputs_raise(hand: HandParams):
         HandParams(proximal_length=-1.0)
     with pytest.raises(ValueError, match="actuator_model"):
         HandParams(actuator_model="magic")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [{"joint_springs": False}, {"actuator_model": "servo_spring", "servo_stiffness": 2.0}],
+    ids=["pure-eq3", "servo-spring"],
+)
+def test_model_variants_against_bruteforce(hand: HandParams, rng, changes):
+    """The pure Eq. 3 form (no joint springs) and the servo-spring actuator are solved as
+    exactly as the default: same brute-force definition, same tolerance."""
+    h = hand.replace(**changes)
+    pts = random_positions(rng, h, R18, 10)
+    eq = finger_equilibrium(h, LEFT, R18, pts, [0.2, 0.7])
+    checked = 0
+    for n, p in enumerate(pts):
+        for k, a in enumerate((0.2, 0.7)):
+            bf = finger_energy_bruteforce(h, LEFT, R18, p, a, step=np.radians(0.2))
+            assert bf.feasible == bool(eq.feasible[n])
+            if bf.feasible:
+                assert eq.energy[k, n] == pytest.approx(bf.energy, abs=0.01)
+                checked += 1
+    assert checked >= 8
+    lib = EnergyMapLibrary.build(h, R18, grid_spacing=0.004)
+    assert np.nanmin(lib.energy) >= 0.0 and lib.caged.any()
