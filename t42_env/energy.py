@@ -17,8 +17,8 @@ the mirror image of the left one. Only the caged test couples the fingers.
 
 How a finger is solved, for all object positions at once. For a fixed proximal angle q1 the
 links that collide with a disk form one interval of q2, so the free q2 of that "column" is at
-most two intervals: ``A = [0, a_hi]`` (the distal link short of the object) and
-``B = [b_lo, q2_max]`` (past it). Sweeping columns from q1_open gives which intervals are
+most two intervals: ``L = [q2_min, l_hi]`` (the distal link short of the object) and
+``U = [u_lo, q2_max]`` (past it). Sweeping columns from q1_open gives which intervals are
 connected to the open configuration — a flood fill that is one-dimensional per column. Within a
 column the energy is convex in q2 and minimised in closed form; across columns it is sampled
 (the columns end exactly where the straight finger first touches the object) and refined by a
@@ -105,11 +105,11 @@ def _canonical(side: int, xy: Array) -> Array:
 def _column_intervals(hand: HandParams, rho: float, p: Array, q1: Array) -> tuple[Array, Array]:
     """Free q2 intervals of the left finger at proximal angle(s) q1 for an object at p.
 
-    ``p`` (..., 2) broadcasts against ``q1`` (...). Returns (a_hi, b_lo): the free set is
-    [0, a_hi] (empty if a_hi < 0) ∪ [b_lo, q2_max] (empty if b_lo > q2_max). A column where the
-    proximal link itself collides is empty.
+    ``p`` (..., 2) broadcasts against ``q1`` (...). Returns (l_hi, u_lo): the free set is
+    [q2_min, l_hi] (empty if l_hi < q2_min) ∪ [u_lo, q2_max] (empty if u_lo > q2_max). A column
+    where the proximal link itself collides is empty.
     """
-    q2max = hand.distal_max_angle
+    q2min, q2max = hand.distal_min_angle, hand.distal_max_angle
     base = np.array([-hand.base_half_separation, 0.0])
     d_base = p - base
     dist_base = np.linalg.norm(d_base, axis=-1)
@@ -122,13 +122,15 @@ def _column_intervals(hand: HandParams, rho: float, p: Array, q1: Array) -> tupl
     hw = contact_half_width(dist_joint, hand.distal_length, rho)
     centre = wrap_angle(angle_from_y(d_joint) - q1)
     lo, hi = centre - hw, centre + hw
-    no_blob = np.isnan(hw) | (hi <= 0.0) | (lo >= q2max)
-    a_hi = np.where(
-        no_blob, q2max, np.where(lo > -_TOL, np.minimum(np.maximum(lo, 0.0), q2max), -1.0)
+    no_blob = np.isnan(hw) | (hi <= q2min) | (lo >= q2max)
+    l_hi = np.where(
+        no_blob,
+        q2max,
+        np.where(lo > q2min - _TOL, np.clip(lo, q2min, q2max), -np.inf),
     )
-    b_lo = np.where(no_blob | (hi >= q2max), np.inf, np.maximum(hi, 0.0))
+    u_lo = np.where(no_blob | (hi >= q2max), np.inf, np.maximum(hi, q2min))
     blocked = prox_hit | (hw >= np.pi)
-    return np.where(blocked, -1.0, a_hi), np.where(blocked, np.inf, b_lo)
+    return np.where(blocked, -np.inf, l_hi), np.where(blocked, np.inf, u_lo)
 
 
 def _best_q2(hand: HandParams, q1: Array, theta_a: Array) -> Array:
@@ -170,49 +172,52 @@ def _energy_in(
 def _column_energy(
     hand: HandParams,
     q1: Array,
-    a_hi: Array,
-    b_lo: Array,
-    use_a: NDArray[np.bool_],
-    use_b: NDArray[np.bool_],
+    l_hi: Array,
+    u_lo: Array,
+    use_l: NDArray[np.bool_],
+    use_u: NDArray[np.bool_],
     theta_a: Array,
 ) -> tuple[Array, Array, NDArray[np.bool_]]:
-    """Least energy over the usable intervals of columns. Returns (energy, q2, came_from_b)."""
+    """Least energy over the usable intervals of columns. Returns (energy, q2, came_from_u)."""
     q2_free = _best_q2(hand, q1, theta_a)
-    zero = np.zeros_like(a_hi)
-    e_a, q2_a = _energy_in(hand, q1, q2_free, zero, np.where(use_a, a_hi, -1.0), theta_a)
-    e_b, q2_b = _energy_in(
-        hand, q1, q2_free, b_lo, np.where(use_b, hand.distal_max_angle, -np.inf), theta_a
+    q2min = np.full_like(l_hi, hand.distal_min_angle)
+    e_l, q2_l = _energy_in(hand, q1, q2_free, q2min, np.where(use_l, l_hi, -np.inf), theta_a)
+    e_u, q2_u = _energy_in(
+        hand, q1, q2_free, u_lo, np.where(use_u, hand.distal_max_angle, -np.inf), theta_a
     )
-    from_b = e_b < e_a
-    return np.where(from_b, e_b, e_a), np.where(from_b, q2_b, q2_a), from_b
+    from_u = e_u < e_l
+    return np.where(from_u, e_u, e_l), np.where(from_u, q2_u, q2_l), from_u
 
 
-def _reachable(a_hi: Array, b_lo: Array, q2max: float) -> tuple[NDArray, NDArray]:
-    """Which column intervals connect to the open configuration (column 0, interval A).
+def _reachable(
+    l_hi: Array, u_lo: Array, start_l: NDArray, start_u: NDArray, q2min: float, q2max: float
+) -> tuple[NDArray, NDArray]:
+    """Which column intervals connect to the open configuration (in column 0).
 
-    Columns (…, N) are ordered in q1. Neighbouring A intervals always overlap (both contain
-    q2 = 0), neighbouring B intervals too (both contain q2_max); A and B of neighbours overlap iff
-    a_hi ≥ b_lo. Forward, backward and forward sweeps settle a single disk obstacle.
+    Columns (…, N) are ordered in q1. Neighbouring L intervals always overlap (both contain
+    q2_min), neighbouring U intervals too (both contain q2_max); L and U of neighbours overlap iff
+    l_hi ≥ u_lo. Forward, backward and forward sweeps settle a single disk obstacle.
     """
-    valid_a = a_hi >= 0.0
-    valid_b = b_lo <= q2max
-    reach_a = np.zeros_like(valid_a)
-    reach_b = np.zeros_like(valid_b)
-    reach_a[..., 0] = valid_a[..., 0]
-    n = a_hi.shape[-1]
+    valid_l = l_hi >= q2min
+    valid_u = u_lo <= q2max
+    reach_l = np.zeros_like(valid_l)
+    reach_u = np.zeros_like(valid_u)
+    reach_l[..., 0] = valid_l[..., 0] & start_l
+    reach_u[..., 0] = valid_u[..., 0] & start_u
+    n = l_hi.shape[-1]
     for order in (range(1, n), range(n - 2, -1, -1), range(1, n)):
         step = 1 if order.step == 1 else -1
         for i in order:
             j = i - step
-            from_a = reach_a[..., j]
-            from_b = reach_b[..., j]
-            reach_a[..., i] |= valid_a[..., i] & (
-                from_a | (from_b & (b_lo[..., j] <= a_hi[..., i]))
+            from_l = reach_l[..., j]
+            from_u = reach_u[..., j]
+            reach_l[..., i] |= valid_l[..., i] & (
+                from_l | (from_u & (u_lo[..., j] <= l_hi[..., i]))
             )
-            reach_b[..., i] |= valid_b[..., i] & (
-                from_b | (from_a & (a_hi[..., j] >= b_lo[..., i]))
+            reach_u[..., i] |= valid_u[..., i] & (
+                from_u | (from_l & (l_hi[..., j] >= u_lo[..., i]))
             )
-    return reach_a, reach_b
+    return reach_l, reach_u
 
 
 def _solve_canonical(
@@ -241,23 +246,27 @@ def _solve_canonical(
         [q1o + (q1_end - q1o)[:, None] * u1, q1_end[:, None] + (q1m - q1_end)[:, None] * u2],
         axis=1,
     )  # (n, N)
-    a_hi, b_lo = _column_intervals(hand, rho, p[:, None, :], cols)
-    a_hi[:, 0] = np.where(feasible, np.maximum(a_hi[:, 0], 0.0), -1.0)
-    reach_a, reach_b = _reachable(a_hi, b_lo, q2m)
+    l_hi, u_lo = _column_intervals(hand, rho, p[:, None, :], cols)
+    # The open configuration (q1_open, 0) is free where feasible; it lies in U only when the
+    # object blocks the distal link's backward range entirely below 0.
+    start_u = feasible & (u_lo[:, 0] <= 0.0) & (l_hi[:, 0] < 0.0)
+    start_l = feasible & ~start_u
+    l_hi[:, 0] = np.where(start_l, np.maximum(l_hi[:, 0], 0.0), l_hi[:, 0])
+    reach_l, reach_u = _reachable(l_hi, u_lo, start_l, start_u, hand.distal_min_angle, q2m)
 
     ta = theta_a[:, None, None]
-    e_col, _, from_b = _column_energy(
-        hand, cols[None], a_hi[None], b_lo[None], reach_a[None], reach_b[None], ta
+    e_col, _, from_u = _column_energy(
+        hand, cols[None], l_hi[None], u_lo[None], reach_l[None], reach_u[None], ta
     )  # (A, n, N)
     k = np.argmin(e_col, axis=-1)  # (A, n)
     take = np.take_along_axis
-    best_b = take(from_b, k[..., None], axis=-1)[..., 0]
+    best_u = take(from_u, k[..., None], axis=-1)[..., 0]
     e_best = take(e_col, k[..., None], axis=-1)[..., 0]
     q1_best = take(np.broadcast_to(cols, e_col.shape), k[..., None], axis=-1)[..., 0]
 
     # Bracket the best column by its neighbours when they are reachable through the same interval.
     n_cols = cols.shape[1]
-    same = np.where(best_b[..., None], reach_b[None], reach_a[None])  # (A, n, N)
+    same = np.where(best_u[..., None], reach_u[None], reach_l[None])  # (A, n, N)
 
     def neighbour(offset: int) -> Array:
         j = np.clip(k + offset, 0, n_cols - 1)
@@ -270,8 +279,8 @@ def _solve_canonical(
     p_b = np.broadcast_to(p[None], (*k.shape, 2))
 
     def evaluate(q1: Array) -> tuple[Array, Array]:
-        ah, bl = _column_intervals(hand, rho, p_b, q1)
-        e, q2, _ = _column_energy(hand, q1, ah, bl, ~best_b, best_b, theta)
+        l_hi, u_lo = _column_intervals(hand, rho, p_b, q1)
+        e, q2, _ = _column_energy(hand, q1, l_hi, u_lo, ~best_u, best_u, theta)
         return e, q2
 
     # Golden-section search on q1 within [lo, hi]; keep the best point ever evaluated.

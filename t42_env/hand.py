@@ -78,7 +78,11 @@ class HandParams:
     proximal_max_angle: float = math.radians(90.0)
     """Upper joint limit of q1, rad. *Estimate*."""
     distal_max_angle: float = math.radians(90.0)
-    """Upper joint limit of q2 (q2 ≥ 0 always), rad. *Estimate*."""
+    """Upper joint limit of q2, rad. *Estimate*."""
+    distal_min_angle: float = 0.0
+    """Lower joint limit of q2, rad: 0 is a hard stop at the straight finger. A negative value
+    lets the object bend the distal link backward against its spring (a compliant or flexure
+    joint): a model variant, not a measured T42 property."""
 
     @classmethod
     def t42(cls) -> HandParams:
@@ -119,6 +123,8 @@ class HandParams:
             raise ValueError("need proximal_open_angle < proximal_max_angle ≤ π/2")
         if not 0 < self.distal_max_angle <= math.pi / 2 + 1e-9:
             raise ValueError("need 0 < distal_max_angle ≤ π/2")
+        if not -math.pi / 2 < self.distal_min_angle <= 0.0:
+            raise ValueError("need −π/2 < distal_min_angle ≤ 0")
 
     # ------------------------------------------------------------------ derived quantities
     @property

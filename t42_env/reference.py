@@ -91,7 +91,9 @@ def finger_energy_bruteforce(
     p = np.asarray(xy, dtype=float)
     rho = radius + hand.link_half_thickness
     q1 = np.arange(hand.proximal_open_angle, hand.proximal_max_angle + step / 2, step)
-    q2 = np.arange(0.0, hand.distal_max_angle + step / 2, step)
+    # Integer multiples of the step, so that q2 = 0 (the open finger) is a grid value.
+    q2 = np.arange(np.ceil(hand.distal_min_angle / step), hand.distal_max_angle / step + 0.5) * step
+    open_j = int(np.argmin(np.abs(q2)))
     Q1, Q2 = np.meshgrid(q1, q2, indexing="ij")
     base, joint, tip = finger_points(hand, side, Q1, Q2)
     clear = np.minimum(
@@ -101,10 +103,10 @@ def finger_energy_bruteforce(
     theta_a = float(hand.actuator_angle(actuation))
     energy = hand.spring_energy(Q1, Q2) + hand.actuator_energy(theta_a - hand.tendon_angle(Q1, Q2))
     nan = np.array([np.nan, np.nan])
-    if not free[0, 0] or p[1] < radius:
+    if not free[0, open_j] or p[1] < radius:
         return BruteForceFinger(np.nan, nan, np.nan, nan, False)
     labels, _ = ndimage.label(free)
-    admissible = labels == labels[0, 0]
+    admissible = labels == labels[0, open_j]
     e_adm = np.where(admissible, energy, np.inf)
     e_free = np.where(free, energy, np.inf)
     k = np.unravel_index(np.argmin(e_adm), e_adm.shape)

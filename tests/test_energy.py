@@ -215,8 +215,12 @@ def test_bad_inputs_raise(hand: HandParams):
 
 @pytest.mark.parametrize(
     "changes",
-    [{"joint_springs": False}, {"actuator_model": "servo_spring", "servo_stiffness": 2.0}],
-    ids=["pure-eq3", "servo-spring"],
+    [
+        {"joint_springs": False},
+        {"actuator_model": "servo_spring", "servo_stiffness": 2.0},
+        {"distal_min_angle": -np.radians(30.0)},
+    ],
+    ids=["pure-eq3", "servo-spring", "distal-bends-back"],
 )
 def test_model_variants_against_bruteforce(hand: HandParams, rng, changes):
     """The pure Eq. 3 form (no joint springs) and the servo-spring actuator are solved as
