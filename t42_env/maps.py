@@ -49,14 +49,16 @@ def workspace_axes(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Grid axes (m) covering every position where the object can be caged.
 
-    x spans [−b, b] (a caged centre lies between the finger bases since fingers only close
-    inward), symmetric about 0 so that the mirror of a grid point is a grid point; y spans
+    x spans [−w, w] with w = b + (L1 + L2)·sin(max(0, −q1_open)): a caged centre lies between
+    the fingers, which only close inward from their open pose (w = b for parallel open fingers).
+    It is symmetric about 0 so that the mirror of a grid point is a grid point; y spans
     [R, L1 + L2] (the palm below, the fingertips' reach above).
     """
     validate_radius(hand, object_radius)
     if not (np.isfinite(grid_spacing) and 1e-4 <= grid_spacing <= 0.01):
         raise ValueError(f"grid_spacing must be in [0.1 mm, 10 mm], got {grid_spacing} m")
-    half = int(np.floor(hand.base_half_separation / grid_spacing + 1e-9))
+    splay = max(0.0, -np.sin(hand.proximal_open_angle)) * hand.finger_length
+    half = int(np.floor((hand.base_half_separation + splay) / grid_spacing + 1e-9))
     xs = np.arange(-half, half + 1) * grid_spacing
     ny = int(np.floor((hand.finger_length - object_radius) / grid_spacing + 1e-9)) + 1
     ys = object_radius + np.arange(ny) * grid_spacing
@@ -378,6 +380,32 @@ class EnergyMapLibrary:
             out = total / wsum
         # Positions exactly on a defined node with zero-weight neighbours still get their value.
         return np.where(wsum > 1e-12, out, np.nan)
+
+    def gamma_all(self, xy: ArrayLike) -> NDArray[np.float64]:
+        """γ of every map at one position ``xy`` (2,), m → (L, 2), N.
+
+        The same interpolation as :meth:`gamma` (bilinear, uncaged corners skipped, NaN where
+        none is caged), specialised to one point so a controller choosing among all maps pays
+        one slice of the four corner nodes instead of a gather per map.
+        """
+        p = np.asarray(xy, dtype=float)
+        if p.shape != (2,) or not bool(self.contains(p)):
+            (x0, x1), (y0, y1) = self.bounds
+            raise ValueError(f"position must be one (x, y) in x ∈ [{x0:.4f}, {x1:.4f}], "
+                             f"y ∈ [{y0:.4f}, {y1:.4f}] m, got {xy!r}")
+        fx = (p[0] - self._x0) / self._dx
+        fy = (p[1] - self._y0) / self._dy
+        i0 = min(max(int(np.floor(fx)), 0), self.xs.size - 2)
+        j0 = min(max(int(np.floor(fy)), 0), self.ys.size - 2)
+        tx, ty = fx - i0, fy - j0
+        corners = self.gradient[:, :, i0:i0 + 2, j0:j0 + 2]  # (L, 2, 2, 2)
+        w = np.array([[(1.0 - tx) * (1.0 - ty), (1.0 - tx) * ty], [tx * (1.0 - ty), tx * ty]])
+        ok = np.isfinite(corners[:, 0])
+        wl = np.where(ok, w, 0.0)  # (L, 2, 2)
+        total = np.einsum("lij,lcij->lc", wl, np.where(ok[:, None], corners, 0.0))
+        wsum = wl.sum(axis=(1, 2))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where((wsum > 1e-12)[:, None], total / wsum[:, None], np.nan)
 
     def map_index(self, actuation: ArrayLike) -> int:
         """Index of the map whose actuation pair equals ``actuation`` (2,)."""
