@@ -361,51 +361,58 @@ class EnergyMapLibrary:
         gy = self._bilinear(self.gradient[:, 1], l, xy)
         return np.stack([gx, gy], axis=-1)
 
-    def _bilinear(self, field: NDArray, l: ArrayLike, xy: ArrayLike) -> NDArray[np.float64]:
-        li, p = self._check_inputs(l, xy)
+    def _corners(self, p: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """Lower-left node (i0, j0) of the cell around positions p (..., 2) and the bilinear
+        weights of its four corners, shape (..., 2, 2) indexed [di, dj]."""
         fx = (p[..., 0] - self._x0) / self._dx
         fy = (p[..., 1] - self._y0) / self._dy
         i0 = np.clip(np.floor(fx).astype(int), 0, self.xs.size - 2)
         j0 = np.clip(np.floor(fy).astype(int), 0, self.ys.size - 2)
-        tx, ty = fx - i0, fy - j0
-        total = np.zeros(p.shape[:-1])
-        wsum = np.zeros(p.shape[:-1])
-        for di, wx in ((0, 1.0 - tx), (1, tx)):
-            for dj, wy in ((0, 1.0 - ty), (1, ty)):
-                v = field[li, i0 + di, j0 + dj]
-                w = np.where(np.isfinite(v), wx * wy, 0.0)
-                total += w * np.where(np.isfinite(v), v, 0.0)
-                wsum += w
+        tx, ty = (fx - i0)[..., None], (fy - j0)[..., None]
+        w = np.stack(
+            [
+                (1.0 - tx) * np.concatenate([1.0 - ty, ty], -1),
+                tx * np.concatenate([1.0 - ty, ty], -1),
+            ],
+            axis=-2,
+        )
+        return i0, j0, w
+
+    @staticmethod
+    def _blend(values: NDArray, w: NDArray) -> NDArray[np.float64]:
+        """Weighted mean over the trailing (2, 2) corners, skipping undefined (NaN) corners;
+        NaN where all four are undefined."""
+        ok = np.isfinite(values)
+        wl = np.where(ok, w, 0.0)
+        total = np.sum(wl * np.where(ok, values, 0.0), axis=(-2, -1))
+        wsum = np.sum(wl, axis=(-2, -1))
         with np.errstate(invalid="ignore", divide="ignore"):
-            out = total / wsum
-        # Positions exactly on a defined node with zero-weight neighbours still get their value.
-        return np.where(wsum > 1e-12, out, np.nan)
+            return np.where(wsum > 1e-12, total / wsum, np.nan)
+
+    _DI = np.array([[0, 0], [1, 1]])
+    _DJ = np.array([[0, 1], [0, 1]])
+
+    def _bilinear(self, field: NDArray, l: ArrayLike, xy: ArrayLike) -> NDArray[np.float64]:
+        li, p = self._check_inputs(l, xy)
+        i0, j0, w = self._corners(p)
+        values = field[
+            li[..., None, None], i0[..., None, None] + self._DI, j0[..., None, None] + self._DJ
+        ]
+        return self._blend(values, w)
 
     def gamma_all(self, xy: ArrayLike) -> NDArray[np.float64]:
         """γ of every map at one position ``xy`` (2,), m → (L, 2), N.
 
-        The same interpolation as :meth:`gamma` (bilinear, uncaged corners skipped, NaN where
-        none is caged), specialised to one point so a controller choosing among all maps pays
-        one slice of the four corner nodes instead of a gather per map.
+        The same interpolation as :meth:`gamma`, specialised to one point so that a controller
+        choosing among all maps slices the four corner nodes once instead of gathering per map.
         """
         p = np.asarray(xy, dtype=float)
-        if p.shape != (2,) or not bool(self.contains(p)):
-            (x0, x1), (y0, y1) = self.bounds
-            raise ValueError(f"position must be one (x, y) in x ∈ [{x0:.4f}, {x1:.4f}], "
-                             f"y ∈ [{y0:.4f}, {y1:.4f}] m, got {xy!r}")
-        fx = (p[0] - self._x0) / self._dx
-        fy = (p[1] - self._y0) / self._dy
-        i0 = min(max(int(np.floor(fx)), 0), self.xs.size - 2)
-        j0 = min(max(int(np.floor(fy)), 0), self.ys.size - 2)
-        tx, ty = fx - i0, fy - j0
-        corners = self.gradient[:, :, i0:i0 + 2, j0:j0 + 2]  # (L, 2, 2, 2)
-        w = np.array([[(1.0 - tx) * (1.0 - ty), (1.0 - tx) * ty], [tx * (1.0 - ty), tx * ty]])
-        ok = np.isfinite(corners[:, 0])
-        wl = np.where(ok, w, 0.0)  # (L, 2, 2)
-        total = np.einsum("lij,lcij->lc", wl, np.where(ok[:, None], corners, 0.0))
-        wsum = wl.sum(axis=(1, 2))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where((wsum > 1e-12)[:, None], total / wsum[:, None], np.nan)
+        if p.shape != (2,):
+            raise ValueError(f"position must be one (x, y) pair, got shape {p.shape}")
+        self._check_inputs(0, p)
+        i0, j0, w = self._corners(p)
+        corners = self.gradient[:, :, i0 : i0 + 2, j0 : j0 + 2]  # (L, 2, 2, 2)
+        return self._blend(corners, w)
 
     def map_index(self, actuation: ArrayLike) -> int:
         """Index of the map whose actuation pair equals ``actuation`` (2,)."""

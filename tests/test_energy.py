@@ -13,7 +13,7 @@ from t42_env.energy import (
     finger_gap,
     hand_equilibrium,
 )
-from t42_env.hand import LEFT, RIGHT
+from t42_env.hand import LEFT, RIGHT, finger_points
 from t42_env.reference import caged_flood_fill, finger_energy_bruteforce
 
 R18 = 0.018
@@ -239,3 +239,49 @@ def test_model_variants_against_bruteforce(hand: HandParams, rng, changes):
     assert checked >= 8
     lib = EnergyMapLibrary.build(h, R18, grid_spacing=0.004)
     assert np.nanmin(lib.energy) >= 0.0 and lib.caged.any()
+
+
+def _contact_normals(hand: HandParams, side: int, xy, q):
+    """Unit normals (…, 2) from finger ``side``'s closest link point to the object centre."""
+    base, joint, tip = finger_points(hand, side, q[..., 0], q[..., 1])
+    best_d, best_cp = None, None
+    for a, b in ((base, joint), (joint, tip)):
+        ab = b - a
+        t = np.clip(np.sum((xy - a) * ab, -1) / np.sum(ab * ab, -1), 0.0, 1.0)
+        cp = a + t[..., None] * ab
+        d = np.linalg.norm(xy - cp, axis=-1)
+        if best_d is None:
+            best_d, best_cp = d, cp
+        else:
+            closer = d < best_d
+            best_d = np.where(closer, d, best_d)
+            best_cp = np.where(closer[..., None], cp, best_cp)
+    n = xy - best_cp
+    return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def test_gradient_is_the_frictionless_contact_force(lib18_coarse: EnergyMapLibrary):
+    """Envelope theorem: with one finger touching, dM/dp = −λ·n, so γ points along the contact
+    normal (from the link toward the object's centre). Checked where the left finger alone
+    touches and the normal varies by < 3° between a node and its four neighbours (the finite
+    differences do not straddle a change of contact)."""
+    lib = lib18_coarse
+    hand, r = lib.hand, lib.object_radius
+    X, Y = np.meshgrid(lib.xs, lib.ys, indexing="ij")
+    xy = np.stack([X, Y], axis=-1)[None]
+    only_left = (
+        (finger_clearance(hand, LEFT, r, xy, lib.q_left) < 1e-6)
+        & (finger_clearance(hand, RIGHT, r, xy, lib.q_right) > 1e-4)
+        & lib.caged
+    )
+    n = _contact_normals(hand, LEFT, xy, lib.q_left)
+    c = (slice(None), slice(1, -1), slice(1, -1))
+    smooth = only_left[c].copy()
+    for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+        nb = (slice(None), slice(1 + di, lib.xs.size - 1 + di), slice(1 + dj, lib.ys.size - 1 + dj))
+        smooth &= only_left[nb] & (np.sum(n[nb] * n[c], axis=-1) > np.cos(np.radians(3.0)))
+    g = lib.gradient.transpose(0, 2, 3, 1)[c][smooth]
+    normal = n[c][smooth]
+    assert g.shape[0] >= 100
+    cos = np.sum(g * normal, axis=-1) / np.linalg.norm(g, axis=-1)
+    assert np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max() < 2.0
