@@ -1,6 +1,7 @@
 """T42 caging: physics of the Yale OpenHand Model T42 and the ``T42Caging-v0`` environment.
 
-Physics modules (``hand``, ``energy``, ``maps``) never import Gymnasium.
+Physics modules (``hand``, ``energy``, ``maps``) never import Gymnasium. Importing the package
+registers ``T42Caging-v0`` (see :mod:`t42_env.registration`).
 """
 
 from t42_env.actions import (
@@ -11,9 +12,13 @@ from t42_env.actions import (
 )
 from t42_env.hand import HandParams
 from t42_env.maps import EnergyMapLibrary
+from t42_env.registration import ENV_ID, register_envs
+
+register_envs()
 
 __all__ = [
     "DEFAULT_ACTUATION_VALUES",
+    "ENV_ID",
     "EnergyMapLibrary",
     "HandParams",
     "action_to_actuation",

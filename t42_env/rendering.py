@@ -1,0 +1,150 @@
+"""Draw the hand, the object, the goal and the current energy map to an RGB array (numpy only).
+
+Top view in the hand frame (+y up the image). The applied map is shaded (dark = low energy)
+with iso-energy contour lines, grey where the object would not be caged; the fingers are drawn
+as capsules at the equilibrium the library stores for the object's nearest node, or — where
+that is unknown (synthetic libraries, NaN) — at the free-finger closed form.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from t42_env.hand import LEFT, RIGHT, HandParams, finger_points
+from t42_env.maps import EnergyMapLibrary
+
+MARGIN = 0.015
+"""m of world shown around the hand's reach."""
+N_CONTOURS = 10
+"""Iso-energy levels drawn per map."""
+
+COLORS: dict[str, tuple[int, int, int]] = {
+    "background": (255, 255, 255),
+    "uncaged": (225, 225, 225),
+    "low": (40, 60, 140),
+    "high": (250, 230, 120),
+    "contour": (60, 60, 60),
+    "palm": (90, 90, 90),
+    "finger": (70, 110, 200),
+    "object": (40, 170, 70),
+    "dropped": (210, 50, 50),
+    "goal": (220, 30, 160),
+}
+
+
+def view_window(library: EnergyMapLibrary) -> tuple[float, float, float, float]:
+    """(x_min, x_max, y_min, y_max) of the drawn world, m."""
+    hand = library.hand
+    half = hand.base_half_separation + hand.link_half_thickness + MARGIN
+    return -half, half, -MARGIN, hand.finger_length + MARGIN
+
+
+def pixel_coordinates(library: EnergyMapLibrary, size: int) -> tuple[NDArray, NDArray]:
+    """World coordinates (m) of the pixel centres, each (H, W); width = ``size``."""
+    x0, x1, y0, y1 = view_window(library)
+    scale = (x1 - x0) / size
+    height = round((y1 - y0) / scale)
+    xs = x0 + (np.arange(size) + 0.5) * scale
+    ys = y1 - (np.arange(height) + 0.5) * scale  # row 0 at the top
+    return np.meshgrid(xs, ys)
+
+
+def world_to_pixel(library: EnergyMapLibrary, size: int, xy: ArrayLike) -> tuple[int, int]:
+    """(row, column) of the pixel containing world point ``xy`` (m)."""
+    x0, x1, _, y1 = view_window(library)
+    scale = (x1 - x0) / size
+    p = np.asarray(xy, dtype=float)
+    return int((y1 - p[1]) / scale), int((p[0] - x0) / scale)
+
+
+def _segment_distance(px: NDArray, py: NDArray, a: NDArray, b: NDArray) -> NDArray:
+    d = b - a
+    t = np.clip(((px - a[0]) * d[0] + (py - a[1]) * d[1]) / max(float(d @ d), 1e-18), 0.0, 1.0)
+    return np.hypot(px - (a[0] + t * d[0]), py - (a[1] + t * d[1]))
+
+
+def finger_configuration(
+    library: EnergyMapLibrary, action: int, position: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(q_left, q_right), rad, of the hand holding actuation ``action`` with the object at
+    ``position``: the library's equilibrium at the nearest node, else the free-finger closed
+    form (clipped to the joint limits), else open."""
+    hand = library.hand
+    p = np.clip(np.asarray(position, dtype=float), [library.xs[0], library.ys[0]],
+                [library.xs[-1], library.ys[-1]])
+    i = int(np.clip(np.rint((p[0] - library.xs[0]) / library.grid_spacing), 0, library.xs.size - 1))
+    j = int(np.clip(np.rint((p[1] - library.ys[0]) / (library.ys[1] - library.ys[0])), 0,
+                    library.ys.size - 1))
+    q = [library.q_left[action, i, j], library.q_right[action, i, j]]
+    fallback = _free_configuration(hand, library.actuations[action])
+    return tuple(qk if np.all(np.isfinite(qk)) else fb for qk, fb in zip(q, fallback, strict=True))
+
+
+def _free_configuration(hand: HandParams, actuation: NDArray) -> list[NDArray[np.float64]]:
+    if not hand.joint_springs:
+        return [np.array([hand.proximal_open_angle, 0.0])] * 2
+    q = hand.free_finger_configuration(actuation)  # (2 fingers, 2 joints)
+    lo = np.array([hand.proximal_open_angle, 0.0])
+    hi = np.array([hand.proximal_max_angle, hand.distal_max_angle])
+    return [np.clip(q[0], lo, hi), np.clip(q[1], lo, hi)]
+
+
+def render_frame(
+    library: EnergyMapLibrary,
+    position: ArrayLike,
+    goal: ArrayLike,
+    action: int,
+    *,
+    size: int = 320,
+    dropped: bool = False,
+    goal_tolerance: float | None = None,
+) -> NDArray[np.uint8]:
+    """An (H, W, 3) uint8 image of map ``action``, the hand, the object at ``position`` and the
+    goal (m). The object is green while caged, red once ``dropped``."""
+    px, py = pixel_coordinates(library, size)
+    img = np.empty((*px.shape, 3), dtype=np.uint8)
+    img[:] = COLORS["background"]
+
+    # The map: nearest grid node of each pixel inside the grid.
+    inside = library.contains(np.stack([px, py], axis=-1))
+    dx = library.grid_spacing
+    dy = float(library.ys[1] - library.ys[0])
+    gi = np.clip(np.rint((px - library.xs[0]) / dx).astype(int), 0, library.xs.size - 1)
+    gj = np.clip(np.rint((py - library.ys[0]) / dy).astype(int), 0, library.ys.size - 1)
+    energy = library.energy[action][gi, gj]
+    finite = inside & np.isfinite(energy)
+    img[inside & ~finite] = COLORS["uncaged"]
+    if finite.any():
+        e = energy[finite]
+        lo, hi = float(e.min()), float(e.max())
+        t = (energy - lo) / (hi - lo) if hi > lo else np.zeros_like(energy)
+        t = np.where(finite, np.clip(t, 0.0, 1.0), 0.0)
+        low, high = np.array(COLORS["low"]), np.array(COLORS["high"])
+        shade = low + t[..., None] * (high - low)
+        img[finite] = shade[finite].astype(np.uint8)
+        level = np.minimum((t * N_CONTOURS).astype(int), N_CONTOURS - 1)
+        edge = np.zeros_like(finite)
+        edge[:, 1:] |= (level[:, 1:] != level[:, :-1]) & finite[:, 1:] & finite[:, :-1]
+        edge[1:, :] |= (level[1:, :] != level[:-1, :]) & finite[1:, :] & finite[:-1, :]
+        img[edge] = COLORS["contour"]
+
+    hand = library.hand
+    scale = px[0, 1] - px[0, 0]
+    img[np.abs(py) <= max(1.5 * scale, 0.001)] = COLORS["palm"]
+    for side, q in zip((LEFT, RIGHT), finger_configuration(library, action, position),
+                       strict=True):
+        base, joint, tip = finger_points(hand, side, q[0], q[1])
+        for a, b in ((base, joint), (joint, tip)):
+            img[_segment_distance(px, py, a, b) <= hand.link_half_thickness] = COLORS["finger"]
+
+    g = np.asarray(goal, dtype=float)
+    r = library.object_radius
+    ring = np.abs(np.hypot(px - g[0], py - g[1]) - r) <= 1.5 * scale
+    p = np.asarray(position, dtype=float)
+    disk = np.hypot(px - p[0], py - p[1]) <= r
+    img[disk] = COLORS["dropped" if dropped else "object"]
+    img[ring] = COLORS["goal"]
+    tol = goal_tolerance if goal_tolerance is not None else 2 * scale
+    img[np.hypot(px - g[0], py - g[1]) <= max(tol, 2 * scale)] = COLORS["goal"]
+    return img

@@ -1,0 +1,71 @@
+"""Small synthetic energy-map libraries with closed-form flows, shared by the env tests."""
+
+from __future__ import annotations
+
+import functools
+import tempfile
+
+import numpy as np
+
+from t42_env import EnergyMapLibrary, HandParams, actuation_pairs
+
+SPACING = 0.001
+"""Grid spacing of the synthetic libraries, m."""
+XS = np.round(np.arange(-30, 31) * SPACING, 12)
+RADIUS = 0.010
+"""Object radius of the synthetic libraries, m: the palm wall (centre y ≥ R) is the grid bottom."""
+YS = np.round(RADIUS + np.arange(0, 61) * SPACING, 12)
+CENTRE = np.array([0.0, 0.040])
+"""Centre of the caged disk, m."""
+CAGE_RADIUS = 0.025
+"""m."""
+STIFFNESS = 1000.0
+"""k of the bowls, N/m: γ = −k (p − c_l), 10 N at 1 cm."""
+
+
+def bowl_centres(n: int = 100) -> np.ndarray:
+    """Minimum c_l (m) of bowl l: a 10 × 10 lattice inside the cage (±12 mm about CENTRE)."""
+    side = round(np.sqrt(n))
+    u = np.linspace(-0.012, 0.012, side)
+    cx, cy = np.meshgrid(u, u, indexing="ij")
+    return CENTRE + np.stack([cx.ravel(), cy.ravel()], axis=-1)
+
+
+def bowl_library(stiffness: float = STIFFNESS) -> EnergyMapLibrary:
+    """Map l: E = ½k|p − c_l|², caged inside the disk |p − CENTRE| ≤ CAGE_RADIUS."""
+    centres = bowl_centres()
+
+    def field(idx, X, Y):
+        c = centres[idx.ravel()]
+        cx = c[:, 0][:, None, None]
+        cy = c[:, 1][:, None, None]
+        energy = 0.5 * stiffness * ((X - cx) ** 2 + (Y - cy) ** 2)
+        caged = (X - CENTRE[0]) ** 2 + (Y - CENTRE[1]) ** 2 <= CAGE_RADIUS**2
+        return energy, np.broadcast_to(caged, energy.shape)
+
+    return EnergyMapLibrary.from_field(field, xs=XS, ys=YS, actuations=actuation_pairs(),
+                                     object_radius=RADIUS)
+
+
+def uniform_library(
+    force_x: float, *, force_y: float = 0.0, cage_everywhere: bool = True
+) -> EnergyMapLibrary:
+    """Every map: E = −F·p, so γ = (F_x, F_y) N everywhere; caged on the whole grid (or, with
+    ``cage_everywhere=False``, only for x ≤ 10 mm, so a rightward push drops the object)."""
+
+    def field(idx, X, Y):
+        energy = np.broadcast_to(-force_x * X - force_y * Y, (idx.shape[0], *X.shape[1:]))
+        caged = np.ones_like(energy, dtype=bool) if cage_everywhere else np.broadcast_to(
+            X <= 0.010 + 1e-12, energy.shape)
+        return energy, caged
+
+    return EnergyMapLibrary.from_field(field, xs=XS, ys=YS, actuations=actuation_pairs(),
+                                     object_radius=RADIUS)
+
+
+@functools.lru_cache(maxsize=1)
+def real_library() -> EnergyMapLibrary:
+    """The physical 18 mm T42 library, built once per test process into a temporary cache."""
+    lib, _ = EnergyMapLibrary.cached(HandParams.t42(), 0.018,
+                                     cache_dir=tempfile.mkdtemp(prefix="t42-env-tests-"))
+    return lib

@@ -1,0 +1,344 @@
+"""EnergyFlowDynamics and flow_step: closed forms, friction, dropping, interpolation, seeds."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from env_fixtures import STIFFNESS, bowl_centres, bowl_library, real_library, uniform_library
+
+from t42_env import EnergyMapLibrary
+from t42_env import dynamics as dyn
+from t42_env.dynamics import (
+    BACKENDS,
+    Dynamics,
+    EnergyFlowDynamics,
+    FlowParams,
+    NormalStream,
+    flow_step,
+    make_dynamics,
+    start_action,
+)
+
+QUIET = FlowParams(process_noise=0.0, observation_noise=0.0, friction_force=0.0)
+
+
+@pytest.fixture(scope="module")
+def bowl():
+    return bowl_library()
+
+
+def test_uniform_field_closed_form():
+    """Constant γ = F: the object moves μ(F − f)T, or v_max·T once the cap binds."""
+    lib = uniform_library(4.0)
+    p0 = np.array([[-0.010, 0.030]])
+    params = FlowParams(mobility=0.005, friction_force=1.0, max_speed=1.0, process_noise=0.0)
+    out, caged = flow_step(lib, p0, np.array([7]), params)
+    assert caged[0]
+    np.testing.assert_allclose(out[0] - p0[0], [0.005 * (4.0 - 1.0) * params.control_period, 0],
+                               rtol=1e-12, atol=1e-15)
+    capped = FlowParams(mobility=0.005, friction_force=1.0, max_speed=0.01, process_noise=0.0)
+    out, _ = flow_step(lib, p0, np.array([7]), capped)
+    np.testing.assert_allclose(out[0] - p0[0], [0.01 * capped.control_period, 0], atol=1e-15)
+
+
+def test_palm_is_a_wall_the_object_slides_along():
+    """γ = (F_x, −F_y) at the palm: the palm cancels F_y, the object slides μ(F_x − f)T along
+    it and never sinks below y = R; away from the palm it moves diagonally until it lands."""
+    from env_fixtures import RADIUS
+
+    lib = uniform_library(3.0, force_y=-8.0)
+    params = FlowParams(mobility=0.005, friction_force=1.0, max_speed=1.0, process_noise=0.5)
+    p0 = np.array([[-0.010, RADIUS], [-0.010, RADIUS + 0.02]])
+    out, caged = flow_step(lib, p0, np.array([0, 0]), params, rng=np.random.default_rng(3))
+    assert caged.all()
+    assert out[0, 1] == RADIUS and np.all(out[:, 1] >= RADIUS)
+    quiet = FlowParams(mobility=0.005, friction_force=1.0, max_speed=1.0, process_noise=0.0)
+    out, _ = flow_step(lib, p0, np.array([0, 0]), quiet)
+    assert out[0, 0] - p0[0, 0] == pytest.approx(0.005 * 2.0 * 0.2, rel=1e-12)
+    np.testing.assert_allclose(out[0, 1], RADIUS, atol=0)
+    # Landing within the period: straight flight to the palm, then sliding (closed form).
+    start = np.array([[-0.010, RADIUS + 0.003]])
+    out, _ = flow_step(lib, start, np.array([0]), quiet)
+    g = np.array([3.0, -8.0])
+    v1 = 0.005 * (np.linalg.norm(g) - 1.0) * g / np.linalg.norm(g)
+    tau = 0.003 / -v1[1]
+    assert 0 < tau < 0.2
+    np.testing.assert_allclose(out[0], [-0.010 + tau * v1[0] + (0.2 - tau) * 0.005 * 2.0, RADIUS],
+                               rtol=0, atol=1e-12)
+    # Pressed into the palm harder than friction allows to slide: no motion at all.
+    out, _ = flow_step(uniform_library(0.5, force_y=-30.0), p0[:1], np.array([0]), quiet)
+    np.testing.assert_array_equal(out, p0[:1])
+
+
+def test_no_motion_below_friction_threshold():
+    """|γ| ≤ f: not a single nanometre of motion, even with process noise on."""
+    lib = uniform_library(0.05)
+    p0 = np.array([[-0.005, 0.030], [0.002, 0.050]])
+    params = FlowParams(friction_force=0.06, process_noise=0.5)
+    out, caged = flow_step(lib, p0, np.array([0, 99]), params, rng=np.random.default_rng(0))
+    assert caged.all()
+    np.testing.assert_array_equal(out, p0)
+    # Just above the threshold the object does move.
+    out, _ = flow_step(uniform_library(0.07), p0, np.array([0, 99]), params.__class__(
+        friction_force=0.06, process_noise=0.0))
+    assert np.all(out[:, 0] > p0[:, 0])
+
+
+def test_exponential_relaxation_matches_closed_form(bowl):
+    """Bowl, no friction, no cap: p(T) = c + (p0 − c)·exp(−μkT) (midpoint rule, O(h²))."""
+    params = FlowParams(mobility=0.005, max_speed=10.0, friction_force=0.0, process_noise=0.0,
+                        max_substep=0.0005)
+    c = bowl_centres()
+    actions = np.array([0, 45, 99])
+    p0 = np.array([[0.004, 0.045], [-0.006, 0.030], [0.010, 0.035]])
+    out, caged = flow_step(bowl, p0, actions, params)
+    assert caged.all()
+    exact = c[actions] + (p0 - c[actions]) * math.exp(-0.005 * STIFFNESS * params.control_period)
+    np.testing.assert_allclose(out, exact, atol=2e-6)
+
+
+def test_constant_action_converges_to_the_minimum(bowl):
+    """Repeating one action drives the object to that map's minimum (within f/k with friction)."""
+    c = bowl_centres()
+    for friction in (0.0, 0.5):
+        params = FlowParams(friction_force=friction, process_noise=0.0, observation_noise=0.0)
+        d = EnergyFlowDynamics(bowl, params)
+        d.reset(np.array([0.012, 0.055]), np.random.default_rng(1))
+        for _ in range(60):
+            obs = d.apply(12)
+        assert obs.caged
+        err = np.linalg.norm(d.position - c[12])
+        assert err <= friction / STIFFNESS + 1e-6
+        if friction > 0:  # friction stops it short of the exact minimum, at |γ| ≤ f
+            assert err > 0.5 * friction / STIFFNESS
+
+
+def test_interpolated_gamma_matches_library(bowl):
+    """The kernel's field = EnergyMapLibrary.gamma (incl. renormalised cage-edge cells)."""
+    rng = np.random.default_rng(2)
+    ang = rng.uniform(0, 2 * np.pi, 400)
+    rad = 0.0249 * np.sqrt(rng.uniform(0, 1, 400))
+    p0 = np.stack([rad * np.cos(ang), 0.040 + rad * np.sin(ang)], axis=-1)
+    actions = rng.integers(0, 100, 400)
+    keep = bowl.is_caged(actions, p0)
+    p0, actions = p0[keep], actions[keep]
+    T = 1e-9  # short enough that the midpoint offset (≈ k·|γ|·T/2) is negligible
+    params = FlowParams(control_period=T, mobility=1.0, max_speed=1e9, friction_force=0.0,
+                        process_noise=0.0)
+    out, caged = flow_step(bowl, p0, actions, params)
+    assert caged.all()
+    np.testing.assert_allclose((out - p0) / T, bowl.gamma(actions, p0), rtol=1e-5, atol=1e-4)
+
+
+def test_physical_flow_is_mirror_symmetric():
+    """M_(a,b)(x, y) = M_(b,a)(−x, y) ⇒ the flow of the mirrored start under the mirrored action
+    is the mirrored flow (noise-free), including which objects are dropped."""
+    from t42_env.actions import mirror_action
+
+    lib = real_library()
+    rng = np.random.default_rng(8)
+    nodes = np.argwhere(lib.caged_any)
+    pick = nodes[rng.choice(len(nodes), 300, replace=False)]
+    p = np.stack([lib.xs[pick[:, 0]], lib.ys[pick[:, 1]]], axis=-1)
+    p += rng.uniform(-0.3, 0.3, p.shape) * lib.grid_spacing
+    p[:, 1] = np.maximum(p[:, 1], lib.ys[0])
+    a = rng.integers(0, 100, 300)
+    quiet = FlowParams(process_noise=0.0)
+    out, caged = flow_step(lib, p, a, quiet)
+    out_m, caged_m = flow_step(lib, p * [-1, 1], mirror_action(a), quiet)
+    assert 0 < caged.sum() < 300  # some objects kept, some dropped: both branches checked
+    agree = caged == caged_m
+    assert agree.mean() > 0.99  # a start exactly on a cage edge may round either way
+    np.testing.assert_allclose(out_m[agree & caged] * [-1, 1], out[agree & caged], atol=1e-9)
+
+
+def test_physical_flow_ends_on_the_palm():
+    """The T42 cannot push the object away from the palm (paper, Sec. IV-A): repeating a
+    symmetric closing action brings every kept object down to the palm wall y = R."""
+    lib = real_library()
+    nodes = np.argwhere(lib.caged[44])
+    p = np.stack([lib.xs[nodes[:, 0]], lib.ys[nodes[:, 1]]], axis=-1)
+    alive = np.ones(len(p), dtype=bool)
+    quiet = FlowParams(process_noise=0.0)
+    for _ in range(40):
+        new, held = flow_step(lib, p, np.full(len(p), 44), quiet)
+        alive &= held
+        p = np.where(alive[:, None], new, p)
+    assert alive.mean() > 0.5
+    np.testing.assert_allclose(p[alive, 1], max(lib.object_radius, lib.ys[0]), atol=1e-12)
+
+
+def test_object_pushed_out_of_the_cage_is_dropped():
+    lib = uniform_library(20.0, cage_everywhere=False)  # caged only for x ≤ 10 mm, push +x
+    out, caged = flow_step(lib, np.array([[0.008, 0.03], [-0.02, 0.03]]), np.array([5, 5]),
+                           FlowParams(process_noise=0.0))
+    assert not caged[0] and out[0, 0] > 0.0105  # left the caged nodes
+    assert caged[1] and out[1, 0] == pytest.approx(-0.02 + 0.05 * 0.2)
+    d = EnergyFlowDynamics(lib, FlowParams(observation_noise=0.0))
+    d.reset(np.array([0.008, 0.03]), np.random.default_rng(0))
+    obs = d.apply(5)
+    assert not obs.caged and not d.caged
+    again = d.apply(5)  # a dropped object stays dropped and does not move
+    np.testing.assert_array_equal(again.position, obs.position)
+
+
+def test_uncaged_start_counts_as_dropped(bowl):
+    out, caged = flow_step(bowl, np.array([[0.029, 0.011]]), np.array([0]), QUIET)
+    assert not caged[0]
+    np.testing.assert_array_equal(out[0], [0.029, 0.011])
+
+
+def test_same_seed_same_trajectory_and_noise_statistics(bowl):
+    def run(seed):
+        d = EnergyFlowDynamics(bowl)
+        traj = [d.reset(np.array([0.01, 0.05]), np.random.default_rng(seed)).position]
+        for a in (3, 3, 77, 50, 50, 9):
+            traj.append(d.apply(a).position)
+        return np.array(traj)
+
+    np.testing.assert_array_equal(run(5), run(5))
+    assert not np.array_equal(run(5), run(6))
+    # Observation noise has the documented per-axis standard deviation.
+    d = EnergyFlowDynamics(bowl, FlowParams(observation_noise=0.001))
+    rng = np.random.default_rng(9)
+    errs = [d.reset(np.array([0.0, 0.04]), rng).position - [0.0, 0.04] for _ in range(4000)]
+    assert np.std(errs, axis=0) == pytest.approx([0.001, 0.001], rel=0.06)
+
+
+def test_normal_stream_single_and_batched_agree():
+    """N streams read together give what N streams read one by one give."""
+    batched = NormalStream([np.random.default_rng(s) for s in range(3)], block=4)
+    singles = [NormalStream([np.random.default_rng(s)], block=4) for s in range(3)]
+    idx = np.arange(3)
+    zero = np.zeros(1, dtype=np.int64)
+    for step in range(10):
+        sel = idx if step % 3 else idx[[0, 2]]
+        rows = batched.take(sel)
+        for r, k in zip(rows, sel, strict=True):
+            np.testing.assert_array_equal(r, singles[k].take(zero)[0])
+
+
+def test_start_action_is_the_loosest_caging_one(bowl):
+    assert start_action(bowl, [0.0, 0.04]) == 0  # every map cages there; (0.1, 0.1) is loosest
+    with pytest.raises(ValueError, match="not caged"):
+        start_action(bowl, [0.029, 0.011])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"control_period": 0.0}, "control_period"),
+        ({"mobility": -1.0}, "mobility"),
+        ({"max_speed": float("nan")}, "max_speed"),
+        ({"friction_force": -0.1}, "friction_force"),
+        ({"process_noise": -1}, "process_noise"),
+        ({"observation_noise": float("inf")}, "observation_noise"),
+        ({"max_substep": 0.0}, "max_substep"),
+        ({"mobility": True}, "mobility"),
+    ],
+)
+def test_bad_parameters_raise(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        FlowParams(**kwargs)
+
+
+def test_bad_inputs_raise(bowl):
+    with pytest.raises(ValueError, match=r"\(N, 2\)"):
+        flow_step(bowl, np.zeros(2), np.array([0]))
+    with pytest.raises(ValueError, match=r"\[0, 100\)"):
+        flow_step(bowl, np.zeros((1, 2)), np.array([100]))
+    with pytest.raises(ValueError, match="integer"):
+        flow_step(bowl, np.zeros((1, 2)), np.array([1.5]))
+    d = EnergyFlowDynamics(bowl)
+    with pytest.raises(RuntimeError, match="reset"):
+        d.apply(0)
+    d.reset(np.array([0.0, 0.04]), np.random.default_rng(0))
+    with pytest.raises(ValueError, match=r"\[0, 100\)"):
+        d.apply(-1)
+
+
+def test_numpy_scalars_are_accepted():
+    assert FlowParams(control_period=np.float32(0.25)).control_period == np.float32(0.25)
+
+
+def test_substeps_follow_the_grid(bowl):
+    # v_max·T = 1 cm at half-a-millimetre pieces → 20 sub-steps.
+    assert FlowParams().n_substeps(bowl) == 20
+    assert FlowParams(max_substep=0.002).n_substeps(bowl) == 5
+
+
+def test_backends_resolve_lazily(bowl, tmp_path, monkeypatch):
+    assert isinstance(make_dynamics("sim", bowl, FlowParams()), Dynamics)
+    with pytest.raises(ValueError, match="'sim', 'hardware'"):
+        make_dynamics("nope", bowl, FlowParams())
+    with pytest.raises(ValueError, match="no extra arguments"):
+        make_dynamics("sim", bowl, FlowParams(), port="/dev/null")
+    (tmp_path / "fake_backend.py").write_text(textwrap.dedent("""
+        from t42_env.dynamics import EnergyFlowDynamics, FlowParams
+        CALLS = []
+        def factory(*, library, control_period, port):
+            CALLS.append((control_period, port))
+            return EnergyFlowDynamics(library, FlowParams(control_period=control_period))
+    """))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(BACKENDS, "fake", "fake_backend:factory")
+    assert "fake_backend" not in sys.modules
+    d = make_dynamics("fake", bowl, FlowParams(control_period=0.3), port="/dev/ttyUSB0")
+    assert d.control_period == 0.3
+    assert sys.modules["fake_backend"].CALLS == [(0.3, "/dev/ttyUSB0")]
+    monkeypatch.delitem(sys.modules, "fake_backend")
+
+
+def test_numba_kernel_equals_its_python_source(bowl):
+    """The compiled kernel and the plain-Python function it is compiled from agree."""
+    kernel = dyn._flow_kernel
+    if not hasattr(kernel, "py_func"):
+        pytest.fail("numba is not installed: the kernel runs un-compiled")
+    rng = np.random.default_rng(4)
+    p = np.array([[0.01, 0.05], [-0.02, 0.035], [0.0, 0.04]])
+    a = np.array([3, 60, 99])
+    z = rng.standard_normal(p.shape)
+    plan = dyn.FlowPlan.build(bowl, FlowParams(), 0.1)
+    fast = plan.run(p, a, z)
+    t = plan.table
+    out = np.empty_like(p)
+    held = np.empty(3, dtype=bool)
+    # py_func calls the compiled helpers, which accept the same arguments.
+    kernel.py_func(t.grad, t.caged, t.wall, t.geometry, plan.phys, plan.n_substeps, p, a, z, out,
+                   held)
+    np.testing.assert_allclose(out, fast[0], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(held, fast[1])
+
+
+def _push_left_library(wall: bool) -> EnergyMapLibrary:
+    """Uniform push toward −x (γ = (−20, 0) N); left of x = 5 mm the object is not caged: there
+    is a wall there (an open finger: infeasible) or nothing (an escape)."""
+    xs = np.linspace(0.0, 0.02, 21)
+    ys = np.linspace(0.02, 0.06, 41)
+
+    def field(l, X, Y):
+        return 20.0 * X + 0.0 * l, (X >= 0.005 - 1e-12) & (l >= 0)
+
+    lib = EnergyMapLibrary.from_field(field, xs=xs, ys=ys, actuations=[[0.5, 0.5]])
+    if wall:
+        q = lib.q_left.copy()
+        q[:, xs < 0.005 - 1e-12] = np.nan  # the object cannot be there at all
+        lib = dataclasses.replace(lib, q_left=q)
+    return lib
+
+
+def test_wall_stops_the_object_but_an_open_edge_drops_it():
+    """The caged region ends in two ways: against an open finger (a wall: the object is pressed
+    against it and stays held) or at an opening (the object escapes: dropped)."""
+    start = np.array([[0.013, 0.04], [0.012, 0.03]])  # 1 cm of travel would cross x = 5 mm
+    walled, held_w = flow_step(_push_left_library(True), start, np.array([0, 0]))
+    assert held_w.all()
+    np.testing.assert_allclose(walled[:, 1], start[:, 1])  # the push is along x only
+    assert np.all(walled[:, 0] < 0.0056) and np.all(walled[:, 0] >= 0.0045)
+    _, held_open = flow_step(_push_left_library(False), start, np.array([0, 0]))
+    assert not held_open.any()
