@@ -1,0 +1,123 @@
+"""``t42 graph``, ``t42 graph-analysis`` and the figures ``t42 plot components``,
+``t42 plot path-lengths``, ``t42 plot path``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+from agents.graph import DEFAULT_EPSILON, DEFAULT_MIN_GRADIENT, DEFAULT_NODE_STEP
+
+
+def _graph_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--radius-mm", type=float, default=18.0, help="object radius, mm (18)")
+    p.add_argument("--epsilon-deg", type=float, default=math.degrees(DEFAULT_EPSILON),
+                   help="ε, degrees (22.5)")
+    p.add_argument("--node-mm", type=float, default=DEFAULT_NODE_STEP * 1e3,
+                   help="node spacing, mm (2)")
+    p.add_argument("--min-gradient", type=float, default=DEFAULT_MIN_GRADIENT,
+                   help="|γ| threshold, N (0.001)")
+    p.add_argument("--flow", action="store_true",
+                   help="the flow graph (one control period of the env's dynamics per edge)")
+
+
+def _build(args: argparse.Namespace):  # -> (graph, library)
+    from agents.graph import EnergyGradientGraph
+    from experiments.graph_analysis import load_library
+
+    if not (math.isfinite(args.epsilon_deg) and 0 < args.epsilon_deg <= 180):
+        raise ValueError(f"--epsilon-deg must be in (0, 180], got {args.epsilon_deg}")
+    lib = load_library(args.radius_mm)
+    if args.flow:
+        g = EnergyGradientGraph.from_flow(lib, node_step=args.node_mm * 1e-3,
+                                          min_gradient=args.min_gradient)
+    else:
+        g = EnergyGradientGraph.from_library(
+            lib, node_step=args.node_mm * 1e-3, epsilon=math.radians(args.epsilon_deg),
+            min_gradient=args.min_gradient,
+        )
+    return g, lib
+
+
+def _cmd_graph(args: argparse.Namespace) -> int:
+    g, _ = _build(args)
+    stats = g.statistics()
+    if args.json:
+        print(json.dumps(stats))
+    else:
+        for k, v in stats.items():
+            print(f"{k:>26}: {v}")
+    return 0
+
+
+def _cmd_analysis(args: argparse.Namespace) -> int:
+    from experiments.graph_analysis import analyse
+
+    print(json.dumps(analyse(full=args.full), indent=1 if args.pretty else None))
+    return 0
+
+
+def _cmd_components(args: argparse.Namespace) -> int:
+    from experiments.graph_figures import plot_components
+
+    g, lib = _build(args)
+    print(plot_components(g, lib, args.output))
+    return 0
+
+
+def _cmd_path_lengths(args: argparse.Namespace) -> int:
+    from experiments.graph_figures import plot_path_lengths
+
+    g, lib = _build(args)
+    print(plot_path_lengths(g, lib, args.output))
+    return 0
+
+
+def _cmd_path(args: argparse.Namespace) -> int:
+    from experiments.graph_figures import plot_path
+
+    g, lib = _build(args)
+    start = [v * 1e-3 for v in args.start]
+    goal = [v * 1e-3 for v in args.goal]
+    for name, p in (("--start", start), ("--goal", goal)):
+        if not bool(lib.contains(p)):
+            (x0, x1), (y0, y1) = lib.bounds
+            raise ValueError(f"{name} must lie in x ∈ [{x0 * 1e3:.0f}, {x1 * 1e3:.0f}] mm, "
+                             f"y ∈ [{y0 * 1e3:.0f}, {y1 * 1e3:.0f}] mm")
+    print(plot_path(g, lib, start, goal, args.output))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._SubParsersAction
+             ) -> None:
+    """Add the graph commands and figures."""
+    p = subparsers.add_parser("graph", help="build the energy-gradient graph, print statistics")
+    _graph_options(p)
+    p.add_argument("--json", action="store_true", help="one JSON line")
+    p.set_defaults(func=_cmd_graph)
+
+    p = subparsers.add_parser(
+        "graph-analysis", help="SCC statistics for 18/22/27 mm, ε and spacing sweeps, evidence"
+    )
+    p.add_argument("--full", action="store_true", help="sensitivity sweeps for every radius")
+    p.add_argument("--pretty", action="store_true", help="indented JSON")
+    p.set_defaults(func=_cmd_analysis)
+
+    figures = (
+        ("components", "the three largest SCCs shaded by edge count (Fig. 4)", _cmd_components,
+         "components.png"),
+        ("path-lengths", "normalized summed shortest-path length per start node (Fig. 6)",
+         _cmd_path_lengths, "path_lengths.png"),
+        ("path", "a planned path over the workspace (Fig. 7 style)", _cmd_path, "path.png"),
+    )
+    for name, help_, func, default in figures:
+        p = plot_subparsers.add_parser(name, help=help_)
+        _graph_options(p)
+        p.add_argument("-o", "--output", default=default, help=f"PNG path ({default})")
+        if name == "path":
+            p.add_argument("--start", type=float, nargs=2, metavar=("X", "Y"), required=True,
+                           help="start, mm")
+            p.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), required=True,
+                           help="goal, mm")
+        p.set_defaults(func=func)
