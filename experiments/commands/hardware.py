@@ -1,0 +1,180 @@
+"""``t42 calibrate`` and ``t42 hil``: the hardware layer from the command line.
+
+``t42 calibrate --port /dev/ttyUSB0 --camera 0 -o t42_calibration.json`` finds the servo limits
+(close until a current threshold) and checks the camera's marker layout, then saves the
+calibration the backend loads. ``--emulated`` runs the same procedure on the emulated hand.
+``t42 hil --emulated --episodes N [--json]`` runs a policy on the emulated hand through the real
+Dynamixel SDK and ArUco tracking and prints success rate, tracking error and bus statistics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+
+
+def _library(radius_mm: float, progress: bool, synthetic: bool = False):  # -> EnergyMapLibrary
+    from t42_env import EnergyMapLibrary, HandParams
+
+    if synthetic:
+        from hardware.testing import attractor_library
+
+        return attractor_library(object_radius=radius_mm / 1000.0)
+
+    lib, _ = EnergyMapLibrary.cached(HandParams.t42(), radius_mm / 1000.0, progress=progress)
+    return lib
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from hardware.calibration import Calibration, check_layout, find_servo_limits
+    from hardware.servos import HardwareError, ServoLimits, T42Servos
+    from hardware.tracker import ArucoTracker, MarkerLayout
+
+    closing = tuple(args.closing)
+    layout = MarkerLayout()
+    with contextlib.ExitStack() as stack:
+        if args.emulated:
+            from hardware.hil import EmulatedHand
+
+            hand = stack.enter_context(EmulatedHand(_library(args.radius_mm, False,
+                                                             args.synthetic), seed=args.seed))
+            port, camera = hand.port_name, hand.camera
+            latency = 50.0
+        else:
+            if args.port is None:
+                raise ValueError("--port is required (e.g. /dev/ttyUSB0), or use --emulated")
+            from hardware.backend import open_camera
+
+            port, latency = args.port, 16.0
+            camera = open_camera(args.camera) if args.camera is not None else None
+        wide = (ServoLimits(0, 4095), ServoLimits(0, 4095))
+        try:
+            servos = stack.enter_context(T42Servos(
+                port, ids=tuple(args.ids), baudrate=args.baud, model_number=args.model,
+                limits=wide, current_limit=args.current_limit, latency_ms=latency))
+            left, right = find_servo_limits(servos, closing=closing, step=args.step,
+                                            taut_current=args.taut_current,
+                                            stall_current=args.stall_current)
+            report: dict[str, object] = {
+                "limits": {"left": vars(left.limits), "right": vars(right.limits)},
+                "sweep_points": [int(left.positions.size), int(right.positions.size)],
+            }
+            if camera is not None:
+                ok, frame = camera.read()
+                if not ok:
+                    raise ValueError(f"camera {args.camera!r} delivered no frame")
+                report["camera"] = check_layout(ArucoTracker(layout), frame)
+        except HardwareError as exc:
+            raise ValueError(str(exc)) from exc
+        calib = Calibration(limits=(left.limits, right.limits), ids=tuple(args.ids),
+                            baudrate=args.baud, model_number=args.model,
+                            current_limit=args.current_limit, layout=layout,
+                            notes="emulated rig" if args.emulated else f"port {port}")
+        path = calib.save(args.output)
+        report["saved"] = str(path)
+    print(json.dumps(report, indent=1, default=str))
+    return 0
+
+
+def _hil(args: argparse.Namespace) -> int:
+    from hardware.hil import run_hil
+    from hardware.servos import HardwareError
+
+    if not args.emulated:
+        raise ValueError("`t42 hil` runs on the emulated hand (--emulated); on a real rig use "
+                         "gym.make('T42Caging-v0', backend='hardware', port=..., camera=...)")
+    lib = _library(args.radius_mm, not args.json, args.synthetic)
+    try:
+        report = run_hil(
+            lib, episodes=args.episodes, seed=args.seed, policy=args.policy,
+            goal_tolerance=args.tolerance_mm / 1000.0, max_steps=args.max_steps,
+            drop_rate=args.drop_rate, corrupt_rate=args.corrupt_rate, noise_sigma=args.noise,
+            blur_sigma=args.blur, jitter_px=args.jitter,
+            fault_at=tuple(args.fault_at) if args.fault_at else None,
+            object_mode=args.object,
+        )
+    except HardwareError as exc:
+        raise ValueError(str(exc)) from exc
+    if args.json:
+        print(json.dumps(_finite(report)))
+        return 0
+    return _print_hil(report)
+
+
+def _print_hil(report: dict) -> int:
+    bus = report["bus"]
+    lines = [
+        f"policy {report['policy']}, {report['episodes']} episodes (seed {report['seed']})",
+        f"success rate {report['success_rate']:.2f} (same tasks in pure simulation: "
+        f"{report['sim_success_rate']:.2f}); outcomes {report['statuses']}",
+        f"tracking error median {report['tracking_error_mm']:.3f} mm, 95th percentile "
+        f"{report['tracking_error_p95_mm']:.3f} mm over {report['frames']} frames "
+        f"({report['frames_lost']} lost)",
+        f"bus: {bus['transactions']} transactions, {bus['retries']} retries, "
+        f"{bus['timeouts']} timeouts, {bus['corrupt']} corrupt, {bus['hardware_faults']} "
+        f"hardware faults, {bus['failures']} failures; emulator dropped "
+        f"{bus['emulator_dropped']}, corrupted {bus['emulator_corrupted']}",
+    ]
+    for fault in report["faults"]:
+        lines.append(f"fault: {fault}")
+    print("\n".join(lines))
+    return 0
+
+
+def _finite(v: object) -> object:
+    """The report with NaN replaced by None (JSON has no NaN)."""
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_finite(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersAction) -> None:
+    c = sub.add_parser("calibrate", help="find servo limits and check the camera markers")
+    c.add_argument("--port", help="serial port of the servo bus, e.g. /dev/ttyUSB0")
+    c.add_argument("--camera", default=None, help="camera index or path (omit: servos only)")
+    c.add_argument("--emulated", action="store_true", help="calibrate the emulated hand")
+    c.add_argument("-o", "--output", default="t42_calibration.json", help="calibration file")
+    c.add_argument("--ids", type=int, nargs=2, default=[1, 2], metavar=("LEFT", "RIGHT"))
+    c.add_argument("--closing", type=int, nargs=2, default=[1, -1], metavar=("LEFT", "RIGHT"),
+                   help="+1 if a finger closes toward higher encoder ticks, else -1")
+    c.add_argument("--baud", type=int, default=1_000_000, help="bus baud rate, bit/s")
+    c.add_argument("--model", type=int, default=1020, help="expected model number (XM430-W350)")
+    c.add_argument("--current-limit", type=int, default=350,
+                   help="servo Current Limit, counts (XM430: 2.69 mA each)")
+    c.add_argument("--step", type=int, default=32, help="sweep step, ticks")
+    c.add_argument("--taut-current", type=int, default=8, help="tendon-taut threshold, counts")
+    c.add_argument("--stall-current", type=int, default=250, help="closed threshold, counts")
+    c.add_argument("--radius-mm", type=float, default=18.0, help="object radius (emulated)")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--synthetic", action="store_true",
+                   help="emulated hand on a synthetic attractor library (no energy model)")
+    c.set_defaults(func=_calibrate)
+
+    h = sub.add_parser("hil", help="hardware-in-the-loop episodes on the emulated hand")
+    h.add_argument("--emulated", action="store_true", help="use the emulated hand (required)")
+    h.add_argument("--episodes", type=int, default=3, help="number of episodes")
+    h.add_argument("--seed", type=int, default=0)
+    h.add_argument("--policy", choices=("graph", "greedy"), default="graph")
+    h.add_argument("--radius-mm", type=float, default=18.0, help="object radius (mm)")
+    h.add_argument("--tolerance-mm", type=float, default=3.0, help="success radius (mm)")
+    h.add_argument("--max-steps", type=int, default=80, help="actions per episode")
+    h.add_argument("--drop-rate", type=float, default=0.0, help="chance a servo reply is lost")
+    h.add_argument("--corrupt-rate", type=float, default=0.0,
+                   help="chance a servo reply is corrupted")
+    h.add_argument("--noise", type=float, default=2.0, help="camera pixel noise, grey levels")
+    h.add_argument("--blur", type=float, default=0.6, help="camera blur σ, px")
+    h.add_argument("--jitter", type=float, default=0.5, help="marker corner jitter σ, px")
+    h.add_argument("--fault-at", type=int, nargs=2, metavar=("EPISODE", "STEP"),
+                   help="inject a servo overload error at this episode and step")
+    h.add_argument("--object", choices=("marker", "circle"), default="marker",
+                   help="track the object's ArUco marker or (circle) the bare cylinder")
+    h.add_argument("--synthetic", action="store_true",
+                   help="synthetic attractor library instead of the physical energy maps")
+    h.add_argument("--json", action="store_true", help="print one JSON object")
+    h.set_defaults(func=_hil)

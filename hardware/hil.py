@@ -1,0 +1,465 @@
+"""Hardware in the loop on the emulated hand.
+
+:class:`EmulatedHand` is the world: a :class:`~hardware.emulator.DynamixelEmulator` whose two
+servos are the T42's tendons, the simulator's own energy-flow physics
+(:class:`~t42_env.dynamics.EnergyFlowDynamics`) moving the object whenever the goal positions
+are written (one control period per command), and a :class:`~hardware.synthetic_camera.
+SyntheticCamera` that renders the result with ArUco markers. The code under test — the real
+``dynamixel_sdk`` driver, the ArUco tracker and :class:`~hardware.backend.HardwareDynamics` —
+only sees the pty and the frames, exactly as on the real hand.
+
+:func:`run_hil` runs a policy (the graph planner, the greedy gradient choice, or any callable
+``(xy, goal) → action``) for a few episodes and reports success, tracking error and bus counts.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hardware.backend import HardwareDynamics
+from hardware.calibration import Calibration
+from hardware.emulator import DynamixelEmulator, ServoPlant
+from hardware.servos import HardwareError, ServoLimits
+from hardware.synthetic_camera import SyntheticCamera
+from t42_env.actions import actuation_to_action
+from t42_env.dynamics import DEFAULT_CONTROL_PERIOD, EnergyFlowDynamics, FlowParams
+from t42_env.hand import LEFT, RIGHT, finger_points
+from t42_env.maps import EnergyMapLibrary
+
+Policy = Callable[[NDArray[np.float64], NDArray[np.float64]], int | None]
+"""(observed object xy, goal xy) in m → action index, or None to give up."""
+
+EMULATED_LATENCY_MS = 50.0
+"""Reply timeout allowance on the emulated bus, ms: generous, so that a loaded machine's
+scheduling delays are not mistaken for lost packets (real U2D2: 16 ms)."""
+
+EMULATED_TIME_SCALE = 25.0
+"""Emulated servo seconds per wall-clock second, so a full-travel move takes ≈ 40 ms."""
+
+HARD_STOP_MARGIN = 40
+"""Ticks between the calibrated closed limit and the emulated finger's hard stop."""
+
+
+def emulated_calibration() -> Calibration:
+    """The emulated rig's calibration: mirrored servos (left closes toward higher ticks, right
+    toward lower), tendons taut at 300 / 3800 ticks, fingers closed at 3260 / 840 ticks."""
+    return Calibration(limits=(ServoLimits(300, 3260), ServoLimits(3800, 840)),
+                       notes="emulated T42 (hardware.hil.emulated_calibration)")
+
+
+def plants_for(calibration: Calibration) -> dict[int, ServoPlant]:
+    """Servo plants whose tendon is taut at each open limit and whose finger stops just past
+    each closed limit, so that calibrating them gives back ``calibration`` (± the step)."""
+    plants = {}
+    for dxl_id, lim in zip(calibration.ids, calibration.limits, strict=True):
+        closing = 1 if lim.closed > lim.open else -1
+        plants[dxl_id] = ServoPlant(taut=lim.open, hard_stop=lim.closed + closing *
+                                    HARD_STOP_MARGIN, closing=closing)
+    return plants
+
+
+def _warm_up(flow: EnergyFlowDynamics) -> None:
+    """Run the flow once so its JIT compilation happens now, not inside the emulator thread
+    (where a seconds-long first call would stall the bus and look like lost packets)."""
+    lib = flow.library
+    l, i, j = np.argwhere(lib.caged)[0]
+    flow.reset(np.array([lib.xs[i], lib.ys[j]]), np.random.default_rng(0))
+    flow.apply(int(l))
+
+
+class EmulatedHand:
+    """The emulated T42: bus emulator + energy-flow object physics + synthetic camera.
+
+    ``calibration``: the rig's calibration (default :func:`emulated_calibration`); the
+    emulated plants follow it. ``flow_params``: the object physics (control period included).
+    Camera options: ``noise_sigma`` grey levels, ``blur_sigma`` px, ``jitter_px`` px.
+    ``drop_rate`` / ``corrupt_rate``: chance of each servo reply being lost / corrupted.
+    ``object_marker=False``: a bare cylinder (track it with ``object_mode="circle"``).
+    ``seed`` feeds the object's process noise, the camera and the bus faults.
+    """
+
+    def __init__(
+        self,
+        library: EnergyMapLibrary,
+        *,
+        calibration: Calibration | None = None,
+        flow_params: FlowParams | None = None,
+        control_period: float = DEFAULT_CONTROL_PERIOD,
+        time_scale: float = EMULATED_TIME_SCALE,
+        noise_sigma: float = 2.0,
+        blur_sigma: float = 0.6,
+        jitter_px: float = 0.5,
+        drop_rate: float = 0.0,
+        corrupt_rate: float = 0.0,
+        object_marker: bool = True,
+        seed: int = 0,
+    ) -> None:
+        for name, v in (("drop_rate", drop_rate), ("corrupt_rate", corrupt_rate)):
+            if not 0.0 <= v < 0.5:
+                raise ValueError(f"{name} must be in [0, 0.5), got {v}")
+        self.library = library
+        self.calibration = calibration if calibration is not None else emulated_calibration()
+        seeds = np.random.SeedSequence(seed).spawn(3)
+        self.flow = EnergyFlowDynamics(
+            library, flow_params if flow_params is not None else FlowParams(
+                control_period=control_period)
+        )
+        self._rng = np.random.default_rng(seeds[0])
+        _warm_up(self.flow)
+        self._lock = threading.Lock()
+        self.placed = False
+        self.steps = 0
+        self.emulator = DynamixelEmulator(
+            self.calibration.ids, model_number=self.calibration.model_number,
+            plants=plants_for(self.calibration), time_scale=time_scale,
+            goal_listener=self._on_goals,
+        )
+        self.emulator.faults.drop_probability = drop_rate
+        self.emulator.faults.corrupt_probability = corrupt_rate
+        self.emulator.faults.rng = np.random.default_rng(seeds[1])
+        self.camera = SyntheticCamera(
+            self._scene, layout=self.calibration.layout, object_radius=library.object_radius,
+            noise_sigma=noise_sigma, blur_sigma=blur_sigma, jitter_px=jitter_px,
+            object_marker=object_marker, seed=int(seeds[2].generate_state(1)[0]),
+        )
+
+    # ------------------------------------------------------------------ the world
+    @property
+    def port_name(self) -> str:
+        """The pty path the driver opens."""
+        return self.emulator.port_name
+
+    @property
+    def true_position(self) -> NDArray[np.float64]:
+        """Where the object really is, m (NaN before placement)."""
+        with self._lock:
+            return self.flow.position.copy()
+
+    @property
+    def caged(self) -> bool:
+        """Whether the object is still held."""
+        with self._lock:
+            return bool(self.placed and self.flow.caged)
+
+    def place(self, position: ArrayLike) -> None:
+        """Put the object at ``position`` (m) in the hand (the operator's job on a real rig)."""
+        with self._lock:
+            self.flow.reset(np.asarray(position, dtype=float), self._rng)
+            self.placed = True
+
+    def actuation_action(self, goals: dict[int, int]) -> int:
+        """The library action nearest to the commanded goal positions (ticks)."""
+        values = self.library.actuation_values
+        a = [lim.to_actuation(goals[i]) for i, lim in zip(self.calibration.ids,
+                                                           self.calibration.limits, strict=True)]
+        snapped = [values[int(np.argmin(np.abs(values - v)))] for v in a]
+        return int(actuation_to_action(snapped, values))
+
+    def _on_goals(self, goals: dict[int, int]) -> None:
+        # Called by the emulator thread after every goal write: one control period of flow.
+        action = self.actuation_action(goals)
+        with self._lock:
+            if self.placed and self.flow.caged:
+                self.flow.apply(action)
+                self.steps += 1
+
+    def _scene(self) -> tuple[NDArray[np.float64] | None, list[NDArray[np.float64]]]:
+        with self._lock:
+            if not self.placed:
+                return None, []
+            p = self.flow.position.copy()
+            caged = self.flow.caged
+            action = self.flow.action
+        lib = self.library
+        if not caged:
+            # A dropped object slides out past the fingertips, off the caging workspace.
+            return np.array([p[0], lib.ys[-1] + 2 * lib.object_radius]), []
+        i = int(np.abs(lib.xs - p[0]).argmin())
+        j = int(np.abs(lib.ys - p[1]).argmin())
+        fingers = []
+        for side, q in ((LEFT, lib.q_left), (RIGHT, lib.q_right)):
+            q1, q2 = q[action, i, j]
+            if np.isfinite(q1) and np.isfinite(q2):
+                base, joint, tip = finger_points(lib.hand, side, q1, q2)
+                fingers.append(np.stack([base, joint, tip]))
+        return p, fingers
+
+    # ------------------------------------------------------------------ the backend on it
+    def dynamics(
+        self,
+        *,
+        control_period: float | None = None,
+        retries: int = 3,
+        latency_ms: float | None = None,
+        object_mode: str = "marker",
+        **kwargs: object,
+    ) -> HardwareDynamics:
+        """A :class:`HardwareDynamics` driving this hand through the real SDK and the tracker
+        (``object_mode`` "marker" or "circle"); closing it closes the hand too."""
+        calib = self.calibration
+        servos = calib.servos(self.port_name, retries=retries,
+                              latency_ms=latency_ms if latency_ms is not None
+                              else EMULATED_LATENCY_MS)
+        kwargs.setdefault("hold", False)  # emulated time: no need to wait in wall-clock time
+        return HardwareDynamics(
+            servos, calib.tracker(object_mode=object_mode,
+                                  object_radius=self.library.object_radius),
+            self.camera, self.library,
+            control_period=control_period if control_period is not None
+            else self.flow.control_period,
+            placer=self.place, closers=(self.close,), **kwargs,  # type: ignore[arg-type]
+        )
+
+    def close(self) -> None:
+        """Stop the emulator and close its pty."""
+        self.emulator.close()
+
+    def __enter__(self) -> EmulatedHand:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------------- policies
+def greedy_policy(library: EnergyMapLibrary, *, min_gradient: float = 1e-3) -> Policy:
+    """The action whose γ at the object points most directly at the goal (among the maps that
+    cage it there with |γ| ≥ ``min_gradient`` N); ``None`` where no map qualifies. The choice
+    itself is :func:`agents.policies.aligned_actions`, shared with the agents' greedy policy."""
+    from agents.policies import aligned_actions
+
+    def policy(xy: NDArray[np.float64], goal: NDArray[np.float64]) -> int | None:
+        p = np.asarray(xy, dtype=float)
+        a = int(aligned_actions(library, p[None], (np.asarray(goal, float) - p)[None],
+                                min_gradient=min_gradient)[0])
+        return None if a < 0 else a
+
+    return policy
+
+
+def graph_policy(library: EnergyMapLibrary):  # -> (Policy, GraphPlanner)
+    """The paper's planner (agents.planner.GraphPlanner on the gradient graph) as a policy."""
+    from agents.graph import EnergyGradientGraph
+    from agents.planner import GraphPlanner
+
+    planner = GraphPlanner(EnergyGradientGraph.from_library(library), library)
+
+    def policy(xy: NDArray[np.float64], goal: NDArray[np.float64]) -> int | None:
+        return planner.next_action(xy, goal)
+
+    return policy, planner
+
+
+# ---------------------------------------------------------------------------- episodes
+@dataclass(frozen=True)
+class Episode:
+    """One HIL episode: ``status`` ∈ {"success", "dropped", "no_path", "max_steps", "fault"}."""
+
+    start: NDArray[np.float64]
+    goal: NDArray[np.float64]
+    status: str
+    steps: int
+    tracking_errors: NDArray[np.float64]
+    """|tracked − true| per valid observation, m."""
+    final_error: float
+    """|true final position − goal|, m."""
+    fault: str = ""
+
+
+def run_episode(
+    dynamics: HardwareDynamics,
+    hand: EmulatedHand,
+    policy: Policy,
+    start: ArrayLike,
+    goal: ArrayLike,
+    *,
+    goal_tolerance: float = 0.003,
+    max_steps: int = 80,
+    rng: np.random.Generator | None = None,
+) -> Episode:
+    """Run ``policy`` from ``start`` toward ``goal`` (m) through the hardware backend; success
+    is judged on the *tracked* position, as on the real rig."""
+    s = np.asarray(start, dtype=float)
+    g = np.asarray(goal, dtype=float)
+    errors: list[float] = []
+    status, steps, fault = "max_steps", 0, ""
+    try:
+        obs = dynamics.reset(s, rng if rng is not None else np.random.default_rng(0))
+        for steps in range(max_steps + 1):
+            if obs.valid:
+                errors.append(float(np.linalg.norm(obs.position - hand.true_position)))
+            if not obs.caged:
+                status = "dropped"
+                break
+            if obs.valid and math.dist(obs.position, g) <= goal_tolerance:
+                status = "success"
+                break
+            if steps == max_steps:
+                break
+            action = policy(obs.position, g)
+            if action is None:
+                status = "no_path"
+                break
+            obs = dynamics.apply(int(action))
+    except HardwareError as exc:
+        status, fault = "fault", str(exc)
+    return Episode(s, g, status, steps, np.array(errors),
+                   float(np.linalg.norm(hand.true_position - g)), fault)
+
+
+def sample_tasks(
+    library: EnergyMapLibrary,
+    n: int,
+    rng: np.random.Generator,
+    *,
+    planner: object | None = None,
+    min_distance: float = 0.008,
+) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """``n`` (start, goal) pairs, m: starts caged, goals ≥ ``min_distance`` away and, with a
+    planner, connected to the start in its graph."""
+    from t42_env.env import sample_caged_position
+
+    tasks = []
+    for _ in range(1000 * max(n, 1)):
+        if len(tasks) == n:
+            break
+        s = sample_caged_position(library, rng)
+        g = sample_caged_position(library, rng)
+        if math.dist(s, g) < min_distance:
+            continue
+        if planner is not None and planner.plan(s, g) is None:  # type: ignore[attr-defined]
+            continue
+        tasks.append((s, g))
+    if len(tasks) < n:
+        raise ValueError(f"found only {len(tasks)} of {n} tasks with connected goals")
+    return tasks
+
+
+def run_hil(
+    library: EnergyMapLibrary,
+    *,
+    episodes: int = 3,
+    seed: int = 0,
+    policy: str | Policy = "graph",
+    goal_tolerance: float = 0.003,
+    max_steps: int = 80,
+    drop_rate: float = 0.0,
+    corrupt_rate: float = 0.0,
+    noise_sigma: float = 2.0,
+    blur_sigma: float = 0.6,
+    jitter_px: float = 0.5,
+    fault_at: tuple[int, int] | None = None,
+    tasks: list[tuple[ArrayLike, ArrayLike]] | None = None,
+    object_mode: str = "marker",
+) -> dict[str, object]:
+    """Episodes on the emulated hand; returns the report (JSON-ready).
+
+    ``policy``: ``"graph"`` (the paper's planner), ``"greedy"`` or a callable. The same tasks
+    are also run in pure simulation (same physics, no bus, no camera) for comparison.
+    ``fault_at=(episode, step)`` raises a servo hardware error (overload) at that step.
+    ``tasks``: explicit (start, goal) pairs (m) instead of ``episodes`` drawn ones.
+    ``object_mode``: track the object by its marker or (``"circle"``) as a bare disk.
+    """
+    if tasks is not None:
+        episodes = len(tasks)
+    if episodes < 1:
+        raise ValueError(f"episodes must be ≥ 1, got {episodes}")
+    rng = np.random.default_rng(seed)
+    planner = None
+    if policy == "graph":
+        fn, planner = graph_policy(library)
+        name = "graph"
+    elif policy == "greedy":
+        fn, name = greedy_policy(library), "greedy"
+    elif callable(policy):
+        fn, name = policy, getattr(policy, "__name__", "custom")
+    else:
+        raise ValueError(f"policy must be 'graph', 'greedy' or a callable, got {policy!r}")
+    if tasks is None:
+        tasks = sample_tasks(library, episodes, rng, planner=planner)
+    tasks = [(np.asarray(s, dtype=float), np.asarray(g, dtype=float)) for s, g in tasks]
+    sim_success = _simulate(library, fn, tasks, goal_tolerance, max_steps, seed)
+    results: list[Episode] = []
+    hand = EmulatedHand(library, noise_sigma=noise_sigma, blur_sigma=blur_sigma,
+                        jitter_px=jitter_px, drop_rate=drop_rate, corrupt_rate=corrupt_rate,
+                        object_marker=object_mode == "marker", seed=seed)
+    dyn = hand.dynamics(object_mode=object_mode)
+    try:
+        for k, (s, g) in enumerate(tasks):
+            step_policy = fn
+            if fault_at is not None and fault_at[0] == k:
+                step_policy = _faulting(fn, hand, fault_at[1])
+            results.append(run_episode(dyn, hand, step_policy, s, g,
+                                       goal_tolerance=goal_tolerance, max_steps=max_steps))
+        bus = dyn.servos.stats.as_dict()
+    finally:
+        dyn.close()
+    emu = hand.emulator.stats
+    errs = np.concatenate([e.tracking_errors for e in results]) if results else np.zeros(0)
+    return {
+        "policy": name,
+        "object_mode": object_mode,
+        "episodes": episodes,
+        "seed": seed,
+        "success_rate": float(np.mean([e.status == "success" for e in results])),
+        "sim_success_rate": sim_success,
+        "statuses": [e.status for e in results],
+        "steps": [e.steps for e in results],
+        "final_error_mm": [round(1000 * e.final_error, 3) for e in results],
+        "tracking_error_mm": float(1000 * np.median(errs)) if errs.size else float("nan"),
+        "tracking_error_p95_mm": float(1000 * np.percentile(errs, 95)) if errs.size else
+        float("nan"),
+        "frames": dyn.stats.frames,
+        "frames_lost": dyn.stats.lost,
+        "releases": dyn.stats.releases,
+        "bus": {
+            **bus,
+            "emulator_dropped": emu.dropped,
+            "emulator_corrupted": emu.corrupted,
+            "emulator_packets": emu.packets,
+        },
+        "faults": [e.fault for e in results if e.fault],
+    }
+
+
+def _faulting(policy: Policy, hand: EmulatedHand, at_step: int) -> Policy:
+    count = {"n": 0}
+
+    def wrapped(xy: NDArray[np.float64], goal: NDArray[np.float64]) -> int | None:
+        if count["n"] == at_step:
+            from hardware import control_table as ct
+
+            hand.emulator.set_hardware_error(hand.calibration.ids[0], ct.HW_OVERLOAD)
+        count["n"] += 1
+        return policy(xy, goal)
+
+    return wrapped
+
+
+def _simulate(library: EnergyMapLibrary, policy: Policy, tasks: list, tol: float,
+              max_steps: int, seed: int) -> float:
+    """Success rate of ``policy`` on ``tasks`` in the plain energy-flow simulator."""
+    wins = 0
+    for k, (s, g) in enumerate(tasks):
+        sim = EnergyFlowDynamics(library)
+        obs = sim.reset(s, np.random.default_rng([seed, k]))
+        for _ in range(max_steps + 1):
+            if not obs.caged:
+                break
+            if math.dist(obs.position, g) <= tol:
+                wins += 1
+                break
+            a = policy(obs.position, g)
+            if a is None:
+                break
+            obs = sim.apply(int(a))
+        with contextlib.suppress(Exception):
+            sim.close()
+    return wins / len(tasks)
