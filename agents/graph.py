@@ -96,6 +96,23 @@ def angle_between(u: ArrayLike, v: ArrayLike) -> NDArray[np.float64]:
     return np.where((nu > 0) & (nv > 0), np.arccos(np.clip(c, -1.0, 1.0)), np.nan)
 
 
+def best_aligned_action(
+    gammas: NDArray[np.float64],
+    caged: NDArray[np.bool_],
+    directions: ArrayLike,
+    min_gradient: float,
+) -> NDArray[np.int64]:
+    """L* of the paper's second Eq. 6, batched: the index along axis 0 of γ (L, ..., 2), N, that
+    makes the smallest angle with ``directions`` (..., 2), among maps that cage the object
+    (``caged`` (L, ...)) and push with |γ| ≥ ``min_gradient`` N; −1 where none qualifies. A zero
+    direction expresses no preference: the first qualifying map wins."""
+    mag = np.linalg.norm(gammas, axis=-1)
+    ok = caged & np.isfinite(mag) & (mag >= max(min_gradient, 1e-300))
+    angle = angle_between(gammas, directions)
+    angle = np.where(ok, np.where(np.isnan(angle), 4.0, angle), np.inf)  # 4 rad > any angle
+    return np.where(ok.any(axis=0), np.argmin(angle, axis=0), -1).astype(np.int64)
+
+
 def node_gradients(
     library: EnergyMapLibrary, positions: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
-from agents.graph import EnergyGradientGraph, angle_between
+from agents.graph import EnergyGradientGraph, best_aligned_action
 from t42_env.dynamics import Dynamics
 from t42_env.maps import EnergyMapLibrary
 
@@ -241,14 +241,9 @@ class GraphPlanner:
         that cage the object there with |γ| ≥ the graph's threshold; ``None`` if there is none."""
         p = _position(xy, "position")
         gam = self.library.gamma_all(p)
-        mag = np.linalg.norm(gam, axis=-1)
-        ok = self.library.is_caged(self._all_maps, np.broadcast_to(p, gam.shape))
-        ok &= np.isfinite(mag)
-        ok &= mag >= max(self.graph.min_gradient, 1e-300)
-        if not ok.any():
-            return None
-        angle = np.where(ok, angle_between(gam, np.asarray(direction, dtype=float)), np.inf)
-        return int(np.argmin(angle))
+        caged = self.library.is_caged(self._all_maps, np.broadcast_to(p, gam.shape))
+        best = int(best_aligned_action(gam, caged, direction, self.graph.min_gradient))
+        return None if best < 0 else best
 
     def reached(self, current_xy: ArrayLike, goal_xy: ArrayLike) -> bool:
         """‖current − goal‖ ≤ η."""

@@ -90,7 +90,9 @@ def main() -> None:
                 "machine": {"python": platform.python_version(), "cpus": _cpus()},
                 "library_build": build,
                 "bruteforce_reference": ref,
-                "speedup_vs_reference": round(ref["estimated_full_grid_seconds"] / build["seconds"]),
+                "speedup_vs_reference": round(
+                    ref["estimated_full_grid_seconds"] / build["seconds"]
+                ),
                 "target_seconds": 20.0,
                 "aim_seconds": 5.0,
             },

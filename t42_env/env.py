@@ -35,8 +35,9 @@ from t42_env.hand import HandParams
 from t42_env.maps import EnergyMapLibrary
 
 RewardType = Literal["sparse", "dense"]
-GoalSampler = Callable[[np.random.Generator, NDArray[np.float64]], ArrayLike]
-"""``goal_sampler(rng, start) -> goal`` (m): draws a goal the caller knows is reachable."""
+GoalSampler = Callable[[np.random.Generator, NDArray[np.float64]], ArrayLike | None]
+"""``goal_sampler(rng, start) -> goal`` (m): draws a goal the caller knows is reachable, or
+``None`` when the start has none (a new start is then drawn)."""
 ReachableGoalFn = Callable[[NDArray[np.float64], NDArray[np.float64]], bool]
 """``reachable_goal_fn(start, goal) -> bool``: whether the goal can be reached from the start."""
 
@@ -50,7 +51,9 @@ DEFAULT_DROP_PENALTY = 1.0
 DENSE_DISTANCE_SCALE = 0.01
 """m: the dense reward is −distance / 1 cm."""
 MAX_SAMPLE_TRIES = 1000
-"""Draws before reset gives up finding a goal that satisfies the constraints."""
+"""Goal draws per start before reset gives up on that start."""
+MAX_START_TRIES = 100
+"""Starts drawn before giving up when no goal can be found from them."""
 
 
 # ---------------------------------------------------------------------------- task
@@ -108,33 +111,57 @@ def sample_task(
     The start is ``start`` or a caged position (:func:`sample_caged_position`). The goal is
     ``goal``, else ``goal_sampler(rng, start)`` when given, else a caged position farther than
     η from the start; with ``require_reachable_goal`` such draws are repeated until
-    ``reachable_goal_fn(start, goal)`` holds. Demanding reachability with neither a sampler nor
-    a checker is an error: without the graph the env cannot know what is reachable.
+    ``reachable_goal_fn(start, goal)`` holds. A drawn start from which no goal is found (the
+    sampler returns ``None``, or no draw is reachable) is drawn again. Demanding reachability
+    with neither a sampler nor a checker is an error: without the graph the env cannot know what
+    is reachable.
     """
-    if start is None:
-        s = sample_caged_position(library, rng)
-    else:
-        s = _as_position(library, start, "options['start']")
-        start_action(library, s)  # raises ValueError if no map cages it
     if require_reachable_goal and goal_sampler is None and reachable_goal_fn is None:
         raise ValueError("require_reachable_goal needs a goal_sampler or a reachable_goal_fn "
                          "(e.g. from agents.graph); the env alone cannot tell what is reachable")
+    if start is not None:
+        s = _as_position(library, start, "options['start']")
+        start_action(library, s)  # raises ValueError if no map cages it
     if goal is not None:
+        if start is None:
+            s = sample_caged_position(library, rng)
         g = _as_position(library, goal, "options['goal']")
         if require_reachable_goal and reachable_goal_fn is not None and not reachable_goal_fn(s, g):
             raise ValueError(f"options['goal'] {g.tolist()} is not reachable from {s.tolist()}")
         return s, g
+    for _ in range(MAX_START_TRIES if start is None else 1):
+        if start is None:
+            s = sample_caged_position(library, rng)
+        g = _draw_goal(library, rng, s, goal_tolerance, require_reachable_goal, goal_sampler,
+                       reachable_goal_fn)
+        if g is not None:
+            return s, g
+    raise ValueError(f"no goal satisfying the constraints from {'any of ' if start is None else ''}"
+                     f"{MAX_START_TRIES if start is None else 1} start(s) ({MAX_SAMPLE_TRIES} "
+                     "goal draws each)")
+
+
+def _draw_goal(
+    library: EnergyMapLibrary,
+    rng: np.random.Generator,
+    s: NDArray[np.float64],
+    goal_tolerance: float,
+    require_reachable_goal: bool,
+    goal_sampler: GoalSampler | None,
+    reachable_goal_fn: ReachableGoalFn | None,
+) -> NDArray[np.float64] | None:
+    """A goal for start ``s`` (see :func:`sample_task`), or ``None`` if none is found."""
     if goal_sampler is not None:
-        return s, _as_position(library, goal_sampler(rng, s), "goal_sampler's goal")
+        g = goal_sampler(rng, s)
+        return None if g is None else _as_position(library, g, "goal_sampler's goal")
     for _ in range(MAX_SAMPLE_TRIES):
         g = sample_caged_position(library, rng)
         if math.dist(s, g) <= goal_tolerance:
             continue
         if require_reachable_goal and not reachable_goal_fn(s, g):  # type: ignore[misc]
             continue
-        return s, g
-    raise ValueError(f"no goal satisfying the constraints in {MAX_SAMPLE_TRIES} draws from start "
-                     f"{s.tolist()} m")
+        return g
+    return None
 
 
 def _dropped_flags(info: Any) -> Any:

@@ -240,3 +240,26 @@ def test_render_draws_object_goal_fingers_and_map(bowl, real_library):
     a = env.render()
     env.unwrapped._action = 99
     assert not np.array_equal(a, env.render())
+
+
+def test_start_without_reachable_goal_is_redrawn(bowl):
+    """A drawn start from which nothing is reachable is replaced, not an error; the same seed
+    gives the same task."""
+    from t42_env.env import sample_task
+
+    def reachable(s, g):  # only starts left of x = 0 have reachable goals (to their right)
+        return s[0] < 0.0 and g[0] > s[0]
+
+    tasks = []
+    for _ in range(2):
+        rng = np.random.default_rng(11)
+        tasks.append([sample_task(bowl, rng, goal_tolerance=0.003, require_reachable_goal=True,
+                                  reachable_goal_fn=reachable) for _ in range(20)])
+    assert all(s[0] < 0.0 and g[0] > s[0] for s, g in tasks[0])
+    np.testing.assert_array_equal(np.array(tasks[0]), np.array(tasks[1]))
+
+    def never(rng, s):
+        return None
+
+    with pytest.raises(ValueError, match="no goal satisfying the constraints"):
+        sample_task(bowl, np.random.default_rng(0), goal_tolerance=0.003, goal_sampler=never)

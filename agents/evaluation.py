@@ -1,0 +1,357 @@
+"""One evaluation harness for every agent on ``T42Caging-v0``.
+
+A :class:`TaskSet` is a fixed, seeded list of (start, goal, episode seed) for one object radius,
+drawn once and handed unchanged to every agent: ``reachable=True`` keeps only goals the paper's
+validity check accepts (a path exists in the energy-gradient graph), ``reachable=False`` keeps
+any caged goal. Each episode resets the env with the task's seed and its start/goal, so process
+and observation noise are the same numbers for every agent on the same task.
+
+Metrics per agent (:class:`AgentMetrics`): success rate with a Wilson 95 % interval, steps to
+success, path length over straight-line distance, drop, no-path and timeout rates, and the
+median decision latency (wall time of one ``predict`` call, ms — reported, never asserted).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+import t42_env  # noqa: F401  (registers T42Caging-v0)
+from agents.planner import GraphPlanner
+from t42_env.env import DEFAULT_GOAL_TOLERANCE, sample_caged_position, sample_task
+from t42_env.maps import EnergyMapLibrary
+from t42_env.registration import DEFAULT_MAX_EPISODE_STEPS, ENV_ID
+
+WILSON_Z = 1.959963984540054
+"""z of a two-sided 95 % interval."""
+MAX_START_DRAWS = 100
+"""Starts drawn for one task before giving up on finding one with a reachable goal."""
+
+
+class Agent(Protocol):
+    """Anything with SB3's ``predict`` (our policies, SB3 models)."""
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[Any, Any]: ...
+
+
+# ---------------------------------------------------------------------------- tasks
+@dataclass(frozen=True)
+class TaskSet:
+    """Fixed episodes: ``starts``, ``goals`` (N, 2) m, per-episode env ``seeds`` (N,); drawn
+    from ``seed`` for ``object_radius`` (m); ``reachable`` says goals passed the graph check."""
+
+    object_radius: float
+    starts: NDArray[np.float64]
+    goals: NDArray[np.float64]
+    seeds: NDArray[np.int64]
+    reachable: bool
+    seed: int
+
+    def __len__(self) -> int:
+        return int(self.seeds.size)
+
+    def straight_line(self) -> NDArray[np.float64]:
+        """Start-to-goal distance per task, m."""
+        return np.linalg.norm(self.goals - self.starts, axis=1)
+
+
+def reachable_goal_fn(planner: GraphPlanner) -> Callable[[NDArray, NDArray], bool]:
+    """The paper's validity check: ``fn(start, goal)`` is True when the planner finds a path
+    between the KNN candidates of start and goal (positions in m)."""
+
+    def fn(start: NDArray, goal: NDArray) -> bool:
+        return planner.plan(start, goal) is not None
+
+    return fn
+
+
+class ReachableGoalSampler:
+    """``goal_sampler(rng, start) -> goal`` (m) for the env: a graph node reachable from one of
+    the start's KNN candidates (the paper draws goals "corresponding to random nodes in the
+    graph"), uniformly, farther than η from the start, jittered by up to a quarter node step,
+    and confirmed by the planner's validity check.
+
+    Drawing among reachable nodes instead of rejecting uniform caged goals matters: from starts
+    near the palm only a few per cent of the workspace is reachable and rejection sampling runs
+    out of draws. When no reachable goal exists at all (the env cannot redraw its start), the
+    sampler returns a uniformly drawn caged goal and counts it in ``fallbacks``.
+    """
+
+    def __init__(self, planner: GraphPlanner, *, goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
+                 max_tries: int = 20) -> None:
+        self.planner = planner
+        self.goal_tolerance = float(goal_tolerance)
+        self.max_tries = int(max_tries)
+        self.fallbacks = 0
+
+    def reachable_nodes(self, start: ArrayLike) -> NDArray[np.int64]:
+        """Graph nodes reachable from any KNN candidate of ``start`` (m), farther than η."""
+        from scipy.sparse import csgraph
+
+        graph = self.planner.graph
+        cands, _ = self.planner.candidates(start)
+        seen = np.zeros(graph.n_nodes, dtype=bool)
+        for c in cands:
+            seen[csgraph.breadth_first_order(graph.adjacency, int(c), directed=True,
+                                             return_predecessors=False)] = True
+        far = np.linalg.norm(graph.positions - np.asarray(start, float), axis=1)
+        return np.flatnonzero(seen & (far > self.goal_tolerance))
+
+    def sample(self, rng: np.random.Generator, start: ArrayLike) -> NDArray[np.float64] | None:
+        """A reachable goal for ``start``, or ``None`` when there is none."""
+        nodes = self.reachable_nodes(start)
+        graph, lib = self.planner.graph, self.planner.library
+        for _ in range(self.max_tries if nodes.size else 0):
+            p = graph.positions[nodes[rng.integers(nodes.size)]]
+            g = p + rng.uniform(-0.25, 0.25, size=2) * graph.node_step
+            g = g if bool(lib.contains(g)) else p
+            if (np.linalg.norm(g - np.asarray(start, float)) > self.goal_tolerance
+                    and self.planner.plan(start, g) is not None):
+                return g
+        return None
+
+    def __call__(self, rng: np.random.Generator, start: NDArray[np.float64]) -> NDArray:
+        goal = self.sample(rng, start)
+        if goal is None:
+            self.fallbacks += 1
+            return sample_caged_position(self.planner.library, rng)
+        return goal
+
+
+def make_task_set(
+    library: EnergyMapLibrary,
+    n_tasks: int,
+    *,
+    seed: int = 0,
+    reachable: bool = True,
+    planner: GraphPlanner | None = None,
+    goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
+) -> TaskSet:
+    """Draw ``n_tasks`` (start, goal) pairs from one generator seeded ``seed``: starts uniform
+    over the caged workspace (the env's sampler), goals uniform caged farther than η
+    (``reachable=False``) or from :class:`ReachableGoalSampler` (``reachable=True``, needs
+    ``planner``; a start with no reachable goal is redrawn)."""
+    if not (isinstance(n_tasks, int | np.integer) and n_tasks >= 1):
+        raise ValueError(f"n_tasks must be a positive integer, got {n_tasks!r}")
+    if reachable and planner is None:
+        raise ValueError("a reachable task set needs the planner whose graph defines "
+                         "reachability")
+    rng = np.random.default_rng(seed)
+    sampler = (ReachableGoalSampler(planner, goal_tolerance=goal_tolerance)
+               if reachable and planner is not None else None)
+    starts, goals = np.zeros((n_tasks, 2)), np.zeros((n_tasks, 2))
+    for k in range(n_tasks):
+        for _ in range(MAX_START_DRAWS):
+            s = sample_caged_position(library, rng)
+            g = (sample_task(library, rng, goal_tolerance=goal_tolerance, start=s)[1]
+                 if sampler is None else sampler.sample(rng, s))
+            if g is not None:
+                break
+        else:
+            raise ValueError(f"no start with a reachable goal in {MAX_START_DRAWS} draws")
+        starts[k], goals[k] = s, g
+    # Episode seeds come from the same generator after the draws: a task set is one seed.
+    seeds = rng.integers(0, 2**31 - 1, size=n_tasks, dtype=np.int64)
+    return TaskSet(object_radius=library.object_radius, starts=starts, goals=goals, seeds=seeds,
+                   reachable=bool(reachable), seed=int(seed))
+
+
+# ---------------------------------------------------------------------------- metrics
+def wilson_interval(successes: int, n: int, z: float = WILSON_Z) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion (defaults to 95 %)."""
+    if not (isinstance(n, int | np.integer) and n >= 0 and 0 <= successes <= n):
+        raise ValueError(f"need 0 ≤ successes ≤ n with n ≥ 0, got {successes}/{n}")
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One episode: ``status`` ∈ {"success", "dropped", "no_path", "timeout"}, ``steps``
+    actions taken, true ``positions`` (k + 1, 2) m, ``actions`` (k,), ``decision_s`` (k,)."""
+
+    status: str
+    steps: int
+    positions: NDArray[np.float64]
+    actions: NDArray[np.int64]
+    decision_s: NDArray[np.float64]
+
+    @property
+    def path_length(self) -> float:
+        """Travelled distance of the true object centre, m."""
+        return float(np.linalg.norm(np.diff(self.positions, axis=0), axis=1).sum())
+
+
+@dataclass(frozen=True)
+class AgentMetrics:
+    """Aggregate metrics of one agent on one task set (rates in [0, 1], ms, m)."""
+
+    agent: str
+    episodes: int
+    success_rate: float
+    success_ci95: tuple[float, float]
+    mean_steps: float | None
+    median_steps: float | None
+    path_ratio_median: float | None
+    drop_rate: float
+    no_path_rate: float
+    timeout_rate: float
+    decision_ms: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def row(self) -> dict[str, Any]:
+        """The JSON row (``agent``, ``success_rate``, ``mean_steps``, ``drop_rate``,
+        ``decision_ms`` first, then the rest)."""
+        d = asdict(self)
+        d["success_ci95"] = list(self.success_ci95)
+        extra = d.pop("extra")
+        keys = ("agent", "success_rate", "mean_steps", "drop_rate", "decision_ms")
+        return {**{k: d.pop(k) for k in keys}, **d, **extra}
+
+
+def summarize(agent: str, episodes: Sequence[Episode], tasks: TaskSet) -> AgentMetrics:
+    """Aggregate ``episodes`` (in task order) into :class:`AgentMetrics`."""
+    n = len(episodes)
+    status = np.array([e.status for e in episodes])
+    ok = status == "success"
+    k = int(ok.sum())
+    steps = np.array([e.steps for e in episodes], dtype=float)
+    straight = tasks.straight_line()[:n]
+    ratio = np.array([e.path_length for e in episodes]) / np.maximum(straight, 1e-12)
+    decisions = np.concatenate([e.decision_s for e in episodes]) if n else np.zeros(0)
+    return AgentMetrics(
+        agent=agent,
+        episodes=n,
+        success_rate=k / n if n else 0.0,
+        success_ci95=wilson_interval(k, n),
+        mean_steps=float(steps[ok].mean()) if k else None,
+        median_steps=float(np.median(steps[ok])) if k else None,
+        path_ratio_median=float(np.median(ratio[ok])) if k else None,
+        drop_rate=float(np.mean(status == "dropped")) if n else 0.0,
+        no_path_rate=float(np.mean(status == "no_path")) if n else 0.0,
+        timeout_rate=float(np.mean(status == "timeout")) if n else 0.0,
+        decision_ms=float(np.median(decisions) * 1e3) if decisions.size else 0.0,
+    )
+
+
+# ---------------------------------------------------------------------------- running
+def make_eval_env(
+    library: EnergyMapLibrary, *, max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS,
+    **env_kwargs: Any,
+) -> gym.Env:
+    """``T42Caging-v0`` on ``library`` (simulation) for evaluation."""
+    return gym.make(ENV_ID, library=library, max_episode_steps=max_episode_steps, **env_kwargs)
+
+
+def run_episode(env: gym.Env, agent: Agent, start: ArrayLike, goal: ArrayLike,
+                seed: int) -> Episode:
+    """Reset ``env`` to (start, goal) with ``seed`` and let ``agent`` act until the episode
+    ends; an agent exposing ``last_no_path`` (the graph policy) ends it on Algorithm 1's
+    Failure."""
+    obs, _ = env.reset(seed=int(seed), options={"start": np.asarray(start),
+                                                "goal": np.asarray(goal)})
+    dyn = getattr(env.unwrapped, "dynamics", None)
+
+    def true_position() -> NDArray[np.float64]:
+        # The simulator exposes the true centre; other backends only the observation.
+        p = getattr(dyn, "position", None)
+        return np.array(p if p is not None else obs["observation"], dtype=float)
+
+    positions = [true_position()]
+    actions: list[int] = []
+    times: list[float] = []
+    status = "timeout"
+    while True:
+        t0 = time.perf_counter()
+        action, _ = agent.predict(obs, deterministic=True)
+        times.append(time.perf_counter() - t0)
+        no_path = getattr(agent, "last_no_path", None)
+        if no_path is not None and np.size(no_path) and bool(np.asarray(no_path).ravel()[0]):
+            status = "no_path"
+            break
+        a = int(np.asarray(action).reshape(-1)[0])
+        obs, _, terminated, truncated, info = env.step(a)
+        actions.append(a)
+        positions.append(true_position())
+        if info["is_success"]:
+            status = "success"
+            break
+        if info["dropped"]:
+            status = "dropped"
+            break
+        if terminated or truncated:
+            break
+    return Episode(status=status, steps=len(actions), positions=np.asarray(positions),
+                   actions=np.asarray(actions, dtype=np.int64),
+                   decision_s=np.asarray(times, dtype=float))
+
+
+def evaluate(
+    agent: Agent,
+    tasks: TaskSet,
+    library: EnergyMapLibrary,
+    *,
+    name: str = "agent",
+    max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> tuple[AgentMetrics, list[Episode]]:
+    """Run ``agent`` on every task of ``tasks`` (in order) on a fresh simulated env built with
+    ``env_kwargs`` (noise, η, …); returns the metrics and the episodes."""
+    if abs(tasks.object_radius - library.object_radius) > 1e-9:
+        raise ValueError(f"task set is for R = {tasks.object_radius * 1e3:g} mm, library for "
+                         f"{library.object_radius * 1e3:g} mm")
+    env = make_eval_env(library, max_episode_steps=max_episode_steps, **dict(env_kwargs or {}))
+    try:
+        episodes = [run_episode(env, agent, tasks.starts[k], tasks.goals[k], int(tasks.seeds[k]))
+                    for k in range(len(tasks))]
+    finally:
+        env.close()
+    return summarize(name, episodes, tasks), episodes
+
+
+def compare(
+    agents: Mapping[str, Agent],
+    tasks: TaskSet,
+    library: EnergyMapLibrary,
+    **kwargs: Any,
+) -> list[dict[str, Any]]:
+    """:func:`evaluate` every agent on the same ``tasks``; one JSON-ready row per agent."""
+    return [evaluate(agent, tasks, library, name=name, **kwargs)[0].row()
+            for name, agent in agents.items()]
+
+
+def format_table(rows: Sequence[Mapping[str, Any]], *, markdown: bool = False) -> str:
+    """The comparison rows as a fixed-width (or Markdown) table."""
+    cols = [("agent", "agent", "{}"), ("success_rate", "success", "{:.3f}"),
+            ("success_ci95", "95% CI", "[{:.2f}, {:.2f}]"), ("mean_steps", "steps", "{:.1f}"),
+            ("path_ratio_median", "path/straight", "{:.2f}"), ("drop_rate", "drop", "{:.3f}"),
+            ("no_path_rate", "no path", "{:.3f}"), ("timeout_rate", "timeout", "{:.3f}"),
+            ("decision_ms", "ms/decision", "{:.3f}")]
+
+    def cell(row: Mapping[str, Any], key: str, fmt: str) -> str:
+        v = row.get(key)
+        if v is None:
+            return "–"
+        return fmt.format(*v) if isinstance(v, list | tuple) else fmt.format(v)
+
+    table = [[h for _, h, _ in cols]] + [[cell(r, k, f) for k, _, f in cols] for r in rows]
+    if markdown:
+        lines = ["| " + " | ".join(table[0]) + " |", "|" + "---|" * len(cols)]
+        lines += ["| " + " | ".join(r) + " |" for r in table[1:]]
+        return "\n".join(lines)
+    widths = [max(len(r[i]) for r in table) for i in range(len(cols))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True))
+                     for r in table)

@@ -1,0 +1,321 @@
+"""stable-baselines3 agents on ``T42Caging-v0``: DQN, DQN + HER and PPO.
+
+Hyperparameters live in one table, :data:`HYPERPARAMS` (RL Zoo style: per algorithm the
+constructor keyword arguments plus the few environment settings), so every run of an algorithm
+uses the same numbers and a reader finds them in one place. None was tuned on the evaluation
+tasks; they are SB3/RL-Zoo defaults for small discrete goal tasks, scaled to small budgets.
+
+Training and evaluation use the same task distribution as the comparison's reachable task set:
+start uniform over the caged workspace, goal reachable in the paper's energy-gradient graph,
+sparse reward (1 on success, −1 on a drop). The networks see positions scaled to [−1, 1] by the
+observation space's bounds (:class:`ScaledDictExtractor`): raw metres (≈0.02–0.1) are badly
+conditioned inputs, and scaling inside the policy leaves the env, its rewards and HER's
+relabelling untouched.
+
+:func:`train` writes ``model.zip``, ``evaluations.npz`` (SB3's EvalCallback log, with success
+rates) and ``curve.json`` (the learning curve) into one directory; :func:`load_model` reads a
+model back.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import DQN, PPO, HerReplayBuffer
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+
+import t42_env  # noqa: F401  (registers T42Caging-v0)
+from agents.evaluation import ReachableGoalSampler
+from agents.planner import GraphPlanner
+from t42_env.maps import EnergyMapLibrary
+from t42_env.registration import DEFAULT_MAX_EPISODE_STEPS, ENV_ID
+
+ALGOS = ("dqn", "dqn-her", "ppo")
+
+QUICK_TIMESTEPS = 20_000
+"""Default training budget (env steps): minutes on 2 shared CPU cores."""
+BIG_TIMESTEPS = 300_000
+"""Budget behind ``--big``."""
+
+
+class ScaledDictExtractor(BaseFeaturesExtractor):
+    """Concatenate the Dict observation's Box entries, each mapped affinely from its bounds to
+    [−1, 1] (the T42 boxes are bounded: the map grid)."""
+
+    def __init__(self, observation_space: spaces.Dict) -> None:
+        keys = sorted(observation_space.spaces)
+        lows, highs = [], []
+        for k in keys:
+            box = observation_space.spaces[k]
+            if not (isinstance(box, spaces.Box) and np.all(np.isfinite(box.low))
+                    and np.all(np.isfinite(box.high)) and np.all(box.high > box.low)):
+                raise ValueError(f"observation entry {k!r} must be a bounded Box")
+            lows.append(box.low.ravel())
+            highs.append(box.high.ravel())
+        low = np.concatenate(lows).astype(np.float32)
+        high = np.concatenate(highs).astype(np.float32)
+        super().__init__(observation_space, features_dim=int(low.size))
+        self.keys = keys
+        self.register_buffer("centre", th.as_tensor((high + low) / 2))
+        self.register_buffer("half_range", th.as_tensor((high - low) / 2))
+
+    def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+        x = th.cat([th.flatten(observations[k], start_dim=1) for k in self.keys], dim=1)
+        return (x - self.centre) / self.half_range
+
+
+class TqdmProgress(BaseCallback):
+    """A tqdm progress bar over env steps. SB3's own ``progress_bar=True`` needs ``rich``, which
+    the project does not depend on; tqdm is already a dependency."""
+
+    def __init__(self, total: int) -> None:
+        super().__init__()
+        self.total = int(total)
+        self.bar: Any = None
+
+    def _on_training_start(self) -> None:
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=self.total, unit="step", desc="training")
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        return True
+
+    def _on_training_end(self) -> None:
+        self.bar.close()
+
+
+_POLICY_KWARGS = {"features_extractor_class": ScaledDictExtractor, "net_arch": [128, 128]}
+
+HYPERPARAMS: dict[str, dict[str, Any]] = {
+    "dqn": {
+        "env": {"n_envs": 1, "reward_type": "sparse", "max_episode_steps": 50},
+        "model": {
+            "policy": "MultiInputPolicy", "learning_rate": 5e-4, "buffer_size": 100_000,
+            "learning_starts": 256, "batch_size": 64, "gamma": 0.95, "train_freq": 4,
+            "gradient_steps": 1, "target_update_interval": 500, "exploration_fraction": 0.3,
+            "exploration_final_eps": 0.05, "policy_kwargs": _POLICY_KWARGS,
+        },
+    },
+    "dqn-her": {
+        "env": {"n_envs": 1, "reward_type": "sparse", "max_episode_steps": 50},
+        "model": {
+            "policy": "MultiInputPolicy", "learning_rate": 5e-4, "buffer_size": 100_000,
+            "learning_starts": 256, "batch_size": 64, "gamma": 0.95, "train_freq": 4,
+            "gradient_steps": 1, "target_update_interval": 500, "exploration_fraction": 0.3,
+            "exploration_final_eps": 0.05, "policy_kwargs": _POLICY_KWARGS,
+            "replay_buffer_class": HerReplayBuffer,
+            # copy_info_dict: relabelled rewards must still see info["dropped"] (drop penalty).
+            "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future",
+                                     "copy_info_dict": True},
+        },
+    },
+    "ppo": {
+        # The native numpy vector env through agents.sb3_vec_env (one process, N sub-envs).
+        "env": {"n_envs": 8, "reward_type": "sparse", "max_episode_steps": 50},
+        "model": {
+            "policy": "MultiInputPolicy", "n_steps": 128, "batch_size": 256, "n_epochs": 10,
+            "learning_rate": 3e-4, "gamma": 0.95, "gae_lambda": 0.95, "ent_coef": 0.01,
+            "clip_range": 0.2, "policy_kwargs": _POLICY_KWARGS,
+        },
+    },
+}
+
+_CLASSES: dict[str, type[BaseAlgorithm]] = {"dqn": DQN, "dqn-her": DQN, "ppo": PPO}
+
+
+def _check_algo(algo: str) -> None:
+    if algo not in ALGOS:
+        raise ValueError(f"algorithm must be one of {list(ALGOS)}, got {algo!r}")
+
+
+def hyperparameters(algo: str) -> dict[str, dict[str, Any]]:
+    """A deep copy of :data:`HYPERPARAMS` for ``algo`` (safe to modify)."""
+    _check_algo(algo)
+    return copy.deepcopy(HYPERPARAMS[algo])
+
+
+# ---------------------------------------------------------------------------- envs
+def make_train_env(
+    algo: str,
+    library: EnergyMapLibrary,
+    planner: GraphPlanner,
+    *,
+    seed: int,
+    n_envs: int | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+) -> VecEnv:
+    """The training VecEnv of ``algo``: PPO on the native vector env (SB3 adapter), DQN on one
+    Monitor-wrapped ``T42Caging-v0``; reachable goals via ``planner``'s graph."""
+    hp = hyperparameters(algo)["env"]
+    n = int(n_envs if n_envs is not None else hp["n_envs"])
+    kwargs = {"library": library, "reward_type": hp["reward_type"],
+              "goal_sampler": ReachableGoalSampler(planner), **(env_kwargs or {})}
+    if algo == "ppo":
+        from agents.sb3_vec_env import T42SB3VecEnv
+
+        venv: VecEnv = T42SB3VecEnv(n, max_episode_steps=hp["max_episode_steps"], **kwargs)
+    else:
+        def make() -> gym.Env:
+            return Monitor(gym.make(ENV_ID, max_episode_steps=hp["max_episode_steps"], **kwargs))
+
+        venv = DummyVecEnv([make] * n)
+    venv.seed(seed)
+    return venv
+
+
+def make_eval_vec_env(
+    library: EnergyMapLibrary, planner: GraphPlanner, *, seed: int,
+    max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS, env_kwargs: dict[str, Any] | None = None,
+) -> VecEnv:
+    """One Monitor-wrapped ``T42Caging-v0`` with reachable goals, for EvalCallback."""
+    kwargs = {"library": library, "goal_sampler": ReachableGoalSampler(planner),
+              "max_episode_steps": max_episode_steps,
+              **(env_kwargs or {})}
+    venv = DummyVecEnv([lambda: Monitor(gym.make(ENV_ID, **kwargs))])
+    venv.seed(seed)
+    return venv
+
+
+# ---------------------------------------------------------------------------- training
+@dataclass(frozen=True)
+class TrainResult:
+    """The trained ``model``, where it and its learning curve were written, and how long the
+    training took (s)."""
+
+    model: BaseAlgorithm
+    model_path: Path
+    curve_path: Path
+    timesteps: int
+    seconds: float
+    curve: dict[str, Any]
+
+
+def train(
+    algo: str,
+    library: EnergyMapLibrary,
+    planner: GraphPlanner,
+    out_dir: str | Path,
+    *,
+    timesteps: int = QUICK_TIMESTEPS,
+    seed: int = 0,
+    eval_points: int = 10,
+    eval_episodes: int = 20,
+    progress_bar: bool = False,
+    verbose: int = 0,
+    env_kwargs: dict[str, Any] | None = None,
+    torch_threads: int | None = 1,
+) -> TrainResult:
+    """Train ``algo`` ("dqn", "dqn-her", "ppo") for ``timesteps`` env steps with ``seed``.
+
+    An EvalCallback measures the deterministic policy's success rate on ``eval_episodes``
+    reachable-goal episodes at ``eval_points`` evenly spaced moments; the curve and the model go
+    to ``out_dir`` (``curve.json``, ``evaluations.npz``, ``model.zip``). ``torch_threads``:
+    1 by default — for 128-unit MLPs on a few shared cores thread synchronisation costs more
+    than it gains (measured ≈2× faster per gradient step here); ``None`` leaves torch's choice.
+    """
+    _check_algo(algo)
+    if not (isinstance(timesteps, int | np.integer) and timesteps >= 1):
+        raise ValueError(f"timesteps must be a positive integer, got {timesteps!r}")
+    if not (isinstance(eval_points, int) and eval_points >= 1):
+        raise ValueError(f"eval_points must be a positive integer, got {eval_points!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if torch_threads is not None:
+        th.set_num_threads(int(torch_threads))
+    hp = hyperparameters(algo)
+    venv = make_train_env(algo, library, planner, seed=seed, env_kwargs=env_kwargs)
+    # Evaluate on the training episode length: an untrained policy times out, and 50 steps
+    # already cover every reachable task the graph policy solves (median ≈ 4 steps).
+    eval_env = make_eval_vec_env(library, planner, seed=seed + 10_000,
+                                 max_episode_steps=hp["env"]["max_episode_steps"],
+                                 env_kwargs=env_kwargs)
+    model_kwargs = dict(hp["model"])
+    if algo == "ppo":
+        # A rollout must fit the budget, or a smoke run would never update.
+        # (a multiple of 8, so the rollout splits into whole mini-batches).
+        n_steps = max(8, min(model_kwargs["n_steps"], timesteps // venv.num_envs) // 8 * 8)
+        model_kwargs["n_steps"] = n_steps
+        model_kwargs["batch_size"] = min(model_kwargs["batch_size"],
+                                         model_kwargs["n_steps"] * venv.num_envs)
+    else:
+        model_kwargs["learning_starts"] = min(model_kwargs["learning_starts"],
+                                              max(timesteps // 4, 1))
+    policy = model_kwargs.pop("policy")
+    model = _CLASSES[algo](policy, venv, seed=seed, verbose=verbose, device="cpu",
+                           **model_kwargs)
+    # eval_freq counts calls of env.step, i.e. timesteps / n_envs.
+    freq = max(1, timesteps // (eval_points * venv.num_envs))
+    callback = EvalCallback(eval_env, n_eval_episodes=eval_episodes, eval_freq=freq,
+                            log_path=str(out), best_model_save_path=None, deterministic=True,
+                            verbose=0)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        # PPO trains on the native vector env and is evaluated on one ordinary env on purpose;
+        # SB3 warns about the differing VecEnv classes.
+        warnings.filterwarnings("ignore", message="Training and eval env are not of the same")
+        callbacks = CallbackList([callback, TqdmProgress(timesteps)] if progress_bar
+                                 else [callback])
+        model.learn(total_timesteps=int(timesteps), callback=callbacks)
+    seconds = time.perf_counter() - t0
+    model_path = out / "model.zip"
+    model.save(model_path)
+    curve = {
+        "algo": algo, "seed": seed, "timesteps_budget": int(timesteps),
+        "object_radius_m": library.object_radius, "train_seconds": seconds,
+        "timesteps": [int(t) for t in callback.evaluations_timesteps],
+        "success_rate": [float(np.mean(s)) if len(s) else float("nan")
+                         for s in callback.evaluations_successes],
+        "mean_reward": [float(np.mean(r)) for r in callback.evaluations_results],
+        "eval_episodes": eval_episodes,
+        "hyperparameters": _jsonable(hp),
+    }
+    curve_path = out / "curve.json"
+    curve_path.write_text(json.dumps(curve, indent=1))
+    venv.close()
+    eval_env.close()
+    return TrainResult(model, model_path, curve_path, int(model.num_timesteps), seconds, curve)
+
+
+def load_model(algo: str, path: str | Path) -> BaseAlgorithm:
+    """Load a model saved by :func:`train` (no env attached: ``predict`` only)."""
+    _check_algo(algo)
+    p = Path(path)
+    if not p.exists():
+        raise ValueError(f"no model file at {p}")
+    if algo == "dqn-her":
+        # HerReplayBuffer needs an env to rebuild; prediction does not use the buffer.
+        return DQN.load(p, device="cpu", custom_objects={"replay_buffer_class": None,
+                                                         "replay_buffer_kwargs": {}})
+    return _CLASSES[algo].load(p, device="cpu")
+
+
+def model_dir(root: str | Path, algo: str, radius_mm: float, seed: int) -> Path:
+    """Conventional location of a trained model: ``root/r{R}mm/{algo}/seed{S}``."""
+    _check_algo(algo)
+    return Path(root) / f"r{radius_mm:g}mm" / algo / f"seed{seed}"
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, type):
+        return obj.__name__
+    return obj

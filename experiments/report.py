@@ -1,0 +1,408 @@
+"""``t42 report``: every figure and table of the comparison in one Markdown file, from one command.
+
+:func:`write_report` builds the library, graph and planner per radius, a fixed reachable and an
+unrestricted task set per radius, evaluates every agent on them (graph planner, its flow-graph
+variant, greedy, random, and DQN / DQN+HER / PPO trained at the same budget, loaded when a model
+already exists), sweeps the graph policy's sensitivity to noise and to ε, m, η, and writes
+``report.md``, ``results.json`` and the figures into one directory. :data:`QUICK` is the
+default (minutes), :data:`BIG` the ``--big`` version, :data:`TINY` the test configuration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.evaluation import TaskSet, evaluate, format_table, make_task_set
+from agents.graph import DEFAULT_EPSILON
+from agents.planner import DEFAULT_ETA, DEFAULT_M, GraphPlanner
+from agents.policies import GraphPlannerPolicy, GreedyGradientPolicy, RandomPolicy
+from t42_env.dynamics import DEFAULT_OBSERVATION_NOISE, DEFAULT_PROCESS_NOISE, FlowParams
+from t42_env.env import DEFAULT_GOAL_TOLERANCE
+from t42_env.hand import HandParams
+from t42_env.maps import DEFAULT_GRID_SPACING, EnergyMapLibrary
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """What the report runs. Radii in mm, budgets in episodes and env steps."""
+
+    radii_mm: tuple[float, ...] = (18.0, 22.0, 27.0)
+    episodes: int = 100
+    """Tasks per task set (reachable and unrestricted), per radius."""
+    rl_timesteps: int = 20_000
+    rl_seeds: tuple[int, ...] = (0,)
+    rl_radii_mm: tuple[float, ...] = (18.0,)
+    """Radii RL agents are trained for (training dominates the run time)."""
+    sensitivity_episodes: int = 100
+    process_noise: tuple[float, ...] = (0.0, 0.1, 0.2, 0.4)
+    observation_noise_mm: tuple[float, ...] = (0.0, 0.5, 1.0, 2.0)
+    epsilon_deg: tuple[float, ...] = (10.0, 15.0, 22.5, 30.0, 45.0)
+    m: tuple[int, ...] = (1, 2, 4, 8)
+    eta_mm: tuple[float, ...] = (2.0, 3.0, 5.0)
+    control_period_s: tuple[float, ...] = (0.05, 0.1, 0.2)
+    """The env's control period: how far one action moves the object (≤ v_max·T)."""
+    grid_mm: float = DEFAULT_GRID_SPACING * 1e3
+    task_seed: int = 0
+    eval_points: int = 10
+    eval_episodes: int = 20
+    example_search: int = 60
+    """Tasks searched for the Fig. 5 example."""
+
+
+QUICK = ReportConfig()
+BIG = ReportConfig(episodes=500, rl_timesteps=300_000, rl_seeds=(0, 1, 2),
+                   rl_radii_mm=(18.0, 22.0, 27.0), sensitivity_episodes=300, eval_episodes=50)
+TINY = ReportConfig(radii_mm=(18.0,), episodes=4, rl_timesteps=256, sensitivity_episodes=3,
+                    process_noise=(0.0, 0.1), observation_noise_mm=(0.5,), epsilon_deg=(22.5,),
+                    m=(4,), eta_mm=(3.0,), control_period_s=(0.2,), grid_mm=2.0,
+                    eval_points=1, eval_episodes=2, example_search=4)
+
+
+@dataclass
+class RadiusSetup:
+    """Everything per radius: the library, the paper's graph policy, the two task sets."""
+
+    radius_mm: float
+    library: EnergyMapLibrary
+    graph_policy: GraphPlannerPolicy
+    reachable: TaskSet
+    unrestricted: TaskSet
+    agents: dict[str, Any] = field(default_factory=dict)
+
+
+def load_library(radius_mm: float, grid_mm: float = DEFAULT_GRID_SPACING * 1e3
+                 ) -> EnergyMapLibrary:
+    """The physical library (cached) for ``radius_mm`` on a ``grid_mm`` grid."""
+    if not (math.isfinite(radius_mm) and radius_mm > 0):
+        raise ValueError(f"--radius-mm must be a positive number of mm, got {radius_mm!r}")
+    lib, _ = EnergyMapLibrary.cached(HandParams.t42(), radius_mm * 1e-3,
+                                     grid_spacing=grid_mm * 1e-3)
+    return lib
+
+
+def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GRID_SPACING * 1e3,
+                 task_seed: int = 0) -> RadiusSetup:
+    """Library, paper graph policy (node step = max(2 mm, grid)) and the two task sets."""
+    lib = load_library(radius_mm, grid_mm)
+    policy = GraphPlannerPolicy.from_library(lib, node_step=max(0.002, lib.grid_spacing))
+    reach = make_task_set(lib, episodes, seed=task_seed, planner=policy.planner)
+    free = make_task_set(lib, episodes, seed=task_seed, reachable=False)
+    return RadiusSetup(radius_mm, lib, policy, reach, free)
+
+
+def baseline_agents(setup: RadiusSetup, *, seed: int = 0) -> dict[str, Any]:
+    """The non-learning agents: graph (paper), graph-flow, greedy, random."""
+    lib = setup.library
+    flow = GraphPlannerPolicy.from_library(lib, kind="flow", node_step=max(0.002,
+                                                                           lib.grid_spacing))
+    return {"graph": setup.graph_policy, "graph-flow": flow, "greedy": GreedyGradientPolicy(lib),
+            "random": RandomPolicy(lib.n_maps, seed=seed)}
+
+
+def rl_agents(
+    setup: RadiusSetup, models_root: str | Path, *, timesteps: int, seed: int = 0,
+    train_missing: bool = True, eval_points: int = 10, eval_episodes: int = 20,
+    progress_bar: bool = False,
+) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """DQN, DQN+HER and PPO for this radius: loaded from ``models_root`` when a model trained
+    with this budget and seed exists, else trained (``train_missing``). Returns the models and
+    their learning curves."""
+    from agents.rl import ALGOS, load_model, model_dir, train
+
+    models: dict[str, Any] = {}
+    curves: dict[str, dict[str, Any]] = {}
+    for algo in ALGOS:
+        d = model_dir(models_root, algo, setup.radius_mm, seed)
+        curve_file = d / "curve.json"
+        curve = json.loads(curve_file.read_text()) if curve_file.exists() else None
+        if curve is None or curve.get("timesteps_budget") != timesteps:
+            if not train_missing:
+                continue
+            curve = train(algo, setup.library, setup.graph_policy.planner, d,
+                          timesteps=timesteps, seed=seed, eval_points=eval_points,
+                          eval_episodes=eval_episodes, progress_bar=progress_bar).curve
+        models[algo] = load_model(algo, d / "model.zip")
+        curves[algo] = curve
+    return models, curves
+
+
+# ---------------------------------------------------------------------------- sensitivity
+def sensitivity(setup: RadiusSetup, config: ReportConfig) -> dict[str, list[dict[str, Any]]]:
+    """The graph policy on the first ``sensitivity_episodes`` reachable tasks while one knob
+    changes: process noise, observation noise, control period (env), ε (graph), m, η (planner;
+    η also the env's success radius). The task set stays fixed: reachability is always the
+    default graph's."""
+    lib = setup.library
+    n = min(config.sensitivity_episodes, len(setup.reachable))
+    tasks = dataclasses.replace(setup.reachable, starts=setup.reachable.starts[:n],
+                                goals=setup.reachable.goals[:n], seeds=setup.reachable.seeds[:n])
+    node = max(0.002, lib.grid_spacing)
+    out: dict[str, list[dict[str, Any]]] = {}
+
+    def run(policy: GraphPlannerPolicy, **env_kwargs: Any) -> dict[str, Any]:
+        m, _ = evaluate(policy, tasks, lib, name="graph", env_kwargs=env_kwargs)
+        return {k: v for k, v in m.row().items() if k != "agent"}
+
+    out["process_noise"] = [{"value": v, **run(setup.graph_policy, process_noise=v)}
+                            for v in config.process_noise]
+    out["observation_noise_mm"] = [
+        {"value": v, **run(setup.graph_policy, observation_noise=v * 1e-3)}
+        for v in config.observation_noise_mm]
+    out["control_period_s"] = [{"value": v, **run(setup.graph_policy, control_period=v)}
+                               for v in config.control_period_s]
+    out["epsilon_deg"] = [
+        {"value": v, **run(GraphPlannerPolicy.from_library(lib, node_step=node,
+                                                           epsilon=math.radians(v)))}
+        for v in config.epsilon_deg]
+    out["m"] = [{"value": v, **run(GraphPlannerPolicy(GraphPlanner(
+        setup.graph_policy.planner.graph, lib, m=v)))} for v in config.m]
+    out["eta_mm"] = [{"value": v, **run(GraphPlannerPolicy(GraphPlanner(
+        setup.graph_policy.planner.graph, lib, eta=v * 1e-3)), goal_tolerance=v * 1e-3)}
+        for v in config.eta_mm]
+    return out
+
+
+# ---------------------------------------------------------------------------- figures
+def plot_learning_curves(curves: dict[str, list[dict[str, Any]]], out: str | Path, *,
+                         reference: float | None = None, title: str = "") -> str:
+    """Success rate vs env steps per algorithm (mean over seeds, each seed thin), with the
+    graph policy's success rate as a dashed reference line."""
+    from experiments.drawing import plt, save
+
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    for k, (algo, runs) in enumerate(sorted(curves.items())):
+        color = f"C{k}"
+        for r in runs:
+            ax.plot(r["timesteps"], r["success_rate"], color=color, alpha=0.3, lw=0.8)
+        if runs and all(len(r["timesteps"]) == len(runs[0]["timesteps"]) for r in runs):
+            mean = np.mean([r["success_rate"] for r in runs], axis=0)
+            ax.plot(runs[0]["timesteps"], mean, color=color, lw=2,
+                    label=f"{algo} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+    if reference is not None:
+        ax.axhline(reference, color="k", ls="--", lw=1.2, label=f"graph planner ({reference:.2f})")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("success rate (reachable goals)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    return save(fig, str(out))
+
+
+def curved_paths(
+    setup: RadiusSetup, k: int = 2, min_edges: int = 5
+) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """Up to ``k`` (start, goal) pairs of the reachable task set whose planned path is the
+    least straight (path length / straight-line distance), for Fig. 7."""
+    scored = []
+    planner = setup.graph_policy.planner
+    for s, g in zip(setup.reachable.starts, setup.reachable.goals, strict=True):
+        plan = planner.plan(s, g)
+        if plan is None or plan.n_edges < min_edges:
+            continue
+        length = np.linalg.norm(np.diff(plan.positions, axis=0), axis=1).sum()
+        straight = np.linalg.norm(plan.positions[-1] - plan.positions[0])
+        scored.append((length / max(straight, 1e-12), s, g))
+    scored.sort(key=lambda t: -t[0])
+    return [(s, g) for _, s, g in scored[:k]]
+
+
+
+# ---------------------------------------------------------------------------- the report
+def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
+                 models_root: str | Path | None = None, progress_bar: bool = False) -> Path:
+    """Run everything in ``config`` and write ``report.md``, ``results.json`` and the figures
+    to ``out_dir``; returns the path of ``report.md``."""
+    from experiments.energy_figures import plot_energy_map
+    from experiments.graph_figures import plot_components, plot_path, plot_path_lengths
+    from experiments.trajectory import find_example, plot_trajectory
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    models = Path(models_root) if models_root is not None else out / "models"
+    t_start = time.perf_counter()
+    results: dict[str, Any] = {"config": dataclasses.asdict(config), "radii": {}}
+    md: list[str] = [
+        "# T42 caging: graph planner vs baselines vs RL", "",
+        "Generated by `t42 report` (experiments/report.py). Everything below is measured in "
+        "this run; the configuration is in `results.json`.", "",
+        "## Setup", "",
+        f"- Graph: node step 2 mm, ε = {math.degrees(DEFAULT_EPSILON):g}°, m = {DEFAULT_M}, "
+        f"η = {DEFAULT_ETA * 1e3:g} mm (env success radius {DEFAULT_GOAL_TOLERANCE * 1e3:g} mm).",
+        f"- Dynamics (defaults): {_flow_text(FlowParams())}.",
+        f"- Task sets per radius: {config.episodes} reachable (goal passes the paper's graph "
+        f"validity check) and {config.episodes} unrestricted (any caged goal), seed "
+        f"{config.task_seed}; identical for every agent, including the noise of each episode.",
+        f"- RL: DQN, DQN+HER, PPO at {config.rl_timesteps} env steps, seeds "
+        f"{list(config.rl_seeds)}, hyperparameters in `agents/rl.py` (HYPERPARAMS).", "",
+    ]
+    figures: list[tuple[str, str]] = []
+    for r in config.radii_mm:
+        setup = setup_radius(r, config.episodes, grid_mm=config.grid_mm,
+                             task_seed=config.task_seed)
+        lib = setup.library
+        tag = f"r{r:g}"
+        res: dict[str, Any] = {"graph": setup.graph_policy.planner.graph.statistics()}
+        res["graph"].pop("scc_sizes", None)
+        agents = baseline_agents(setup, seed=config.task_seed)
+        curves: dict[str, list[dict[str, Any]]] = {}
+        if r in config.rl_radii_mm:
+            for seed in config.rl_seeds:
+                models_s, curves_s = rl_agents(
+                    setup, models, timesteps=config.rl_timesteps, seed=seed,
+                    eval_points=config.eval_points, eval_episodes=config.eval_episodes,
+                    progress_bar=progress_bar)
+                for algo, model in models_s.items():
+                    agents[f"{algo}" if len(config.rl_seeds) == 1 else f"{algo}-s{seed}"] = model
+                for algo, c in curves_s.items():
+                    curves.setdefault(algo, []).append(c)
+        tables = {}
+        for name, tasks in (("reachable", setup.reachable), ("unrestricted", setup.unrestricted)):
+            tables[name] = [evaluate(a, tasks, lib, name=n)[0].row() for n, a in agents.items()]
+        res["comparison"] = tables
+        res["learning_curves"] = curves
+        md += [f"## R = {r:g} mm", "",
+               f"Graph: {res['graph']['n_nodes']} nodes, {res['graph']['n_edges']} edges, "
+               f"{res['graph']['n_scc']} strongly connected components, largest "
+               f"{res['graph']['largest_scc_fraction']:.3f} of V; "
+               f"{res['graph']['reachable_pair_fraction']:.3f} of ordered node pairs are "
+               "connected by a path.", ""]
+        for name in ("reachable", "unrestricted"):
+            md += [f"### {name.capitalize()} goals ({config.episodes} tasks)", "",
+                   format_table(tables[name], markdown=True), ""]
+        # Figures: Fig. 1 (18 mm only), 4, 6, 7 per radius; Fig. 5 and curves.
+        if r == config.radii_mm[0]:
+            figures.append(("Fig. 1: energy map a = (0.4, 0.4)",
+                            plot_energy_map(lib, (0.4, 0.4), str(out / f"fig1_{tag}.png"))))
+        graph = setup.graph_policy.planner.graph
+        figures.append((f"Fig. 4: strongly connected components, {r:g} mm",
+                        str(plot_components(graph, lib, out / f"fig4_{tag}.png"))))
+        figures.append((f"Fig. 6: summed shortest-path length, {r:g} mm",
+                        str(plot_path_lengths(graph, lib, out / f"fig6_{tag}.png"))))
+        for k, (s, g) in enumerate(curved_paths(setup)):
+            figures.append((f"Fig. 7: a non-straight shortest path, {r:g} mm",
+                            str(plot_path(graph, lib, s, g, out / f"fig7_{tag}_{k}.png",
+                                          planner=setup.graph_policy.planner))))
+        example = find_example(setup.graph_policy, setup.reachable, limit=config.example_search)
+        if example is not None:
+            figures.append((f"Fig. 5: executed trajectory with re-planning, {r:g} mm",
+                            plot_trajectory(example, lib, out / f"fig5_{tag}.png")))
+        if curves:
+            ref = next(row["success_rate"] for row in tables["reachable"]
+                       if row["agent"] == "graph")
+            figures.append((f"Learning curves, {r:g} mm", plot_learning_curves(
+                curves, out / f"learning_curves_{tag}.png", reference=ref,
+                title=f"R = {r:g} mm, {config.rl_timesteps} steps")))
+        from experiments.trajectory import plan_following
+
+        res["plan_following"] = plan_following(setup.graph_policy, setup.reachable,
+                                               limit=config.sensitivity_episodes)
+        dy = setup.reachable.goals[:, 1] - setup.reachable.starts[:, 1]
+        res["reachable_goals_toward_palm"] = float(np.mean(dy < 0))
+        if r == config.radii_mm[0]:
+            sens = sensitivity(setup, config)
+            res["sensitivity"] = sens
+            md += [f"### Sensitivity of the graph policy ({r:g} mm, reachable goals, "
+                   f"{min(config.sensitivity_episodes, config.episodes)} tasks)", ""]
+            md += _sensitivity_tables(sens)
+        results["radii"][f"{r:g}"] = res
+    md += ["## Figures", ""]
+    md += [f"![{cap}]({Path(p).name})\n\n*{cap}*\n" for cap, p in figures]
+    md += ["## How to read the numbers", "", *_reading(results), ""]
+    results["seconds"] = time.perf_counter() - t_start
+    (out / "results.json").write_text(json.dumps(results, indent=1, default=_json_default))
+    report = out / "report.md"
+    report.write_text("\n".join(md) + "\n")
+    return report
+
+
+def _flow_text(p: FlowParams) -> str:
+    return (f"control period {p.control_period:g} s, v_max {p.max_speed:g} m/s "
+            f"({p.max_speed * p.control_period * 1e3:g} mm per action), friction "
+            f"{p.friction_force:g} N, process noise {DEFAULT_PROCESS_NOISE:g}·travel, observation "
+            f"noise {DEFAULT_OBSERVATION_NOISE * 1e3:g} mm")
+
+
+def _sensitivity_tables(sens: dict[str, list[dict[str, Any]]]) -> list[str]:
+    lines: list[str] = []
+    for knob, rows in sens.items():
+        lines += [f"**{knob}**", "", "| value | success | 95% CI | drop | no path | timeout "
+                  "| steps |", "|---|---|---|---|---|---|---|"]
+        for row in rows:
+            ci = row["success_ci95"]
+            steps = "–" if row["mean_steps"] is None else f"{row['mean_steps']:.1f}"
+            lines.append(f"| {row['value']:g} | {row['success_rate']:.3f} | [{ci[0]:.2f}, "
+                         f"{ci[1]:.2f}] | {row['drop_rate']:.3f} | {row['no_path_rate']:.3f} | "
+                         f"{row['timeout_rate']:.3f} | {steps} |")
+        lines.append("")
+    return lines
+
+
+def _reading(results: dict[str, Any]) -> list[str]:
+    """Sentences computed from the results: which agent wins, how the graph policy fails, and
+    the measurements that explain it."""
+    lines: list[str] = []
+    for r, res in results["radii"].items():
+        rows = res["comparison"]["reachable"]
+        by = {x["agent"]: x for x in rows}
+        best = max(rows, key=lambda x: x["success_rate"])
+        g = by["graph"]
+        pf = res.get("plan_following", {})
+        lines.append(
+            f"- **{r} mm, reachable goals**: best **{best['agent']}** "
+            f"({best['success_rate']:.3f}); the paper's graph policy {g['success_rate']:.3f} "
+            f"(95% CI {g['success_ci95'][0]:.2f}–{g['success_ci95'][1]:.2f}), failing by "
+            f"no path {g['no_path_rate']:.3f}, drop {g['drop_rate']:.3f}, timeout "
+            f"{g['timeout_rate']:.3f}. The graph has {res['graph']['n_scc']} SCCs over "
+            f"{res['graph']['n_nodes']} nodes (largest {res['graph']['largest_scc_fraction']:.3f}"
+            f" of V): its edges run one way, so a node off the planned path rarely leads back. "
+            f"{res['reachable_goals_toward_palm']:.2f} of the reachable goals lie closer to the "
+            "palm than their start.")
+        if pf.get("actions"):
+            lines.append(
+                f"  Without any noise, {pf['landing_on_planned_path']:.2f} of the graph policy's "
+                f"{pf['actions']} actions land on a node of the path planned before them: one "
+                f"action moves the object {pf['travel_per_action_mm_mean']:.1f} mm on average "
+                f"(one edge is {pf['edge_length_mm']:.0f}–{pf['edge_length_mm'] * 2**0.5:.1f} "
+                f"mm) and the landing is {pf['deviation_from_path_mm_median']:.1f} mm (median) "
+                "from the path's nodes. The graph assumes an action moves the object one edge "
+                "along γ at the node; the dynamics integrate the flow for a whole control period "
+                "at the continuous position.")
+        sens = res.get("sensitivity", {})
+        if sens.get("control_period_s"):
+            cps = ", ".join(f"T = {row['value']:g} s: {row['success_rate']:.3f}"
+                            for row in sens["control_period_s"])
+            lines.append(f"  Shorter control periods (less travel per action) change the graph "
+                         f"policy's success to {cps} (same tasks, same map library: only how "
+                         "far one action carries the object changes).")
+        for algo in ("dqn", "dqn-her", "ppo"):
+            if algo in by:
+                lines.append(f"  {algo}: {by[algo]['success_rate']:.3f} (random "
+                             f"{by['random']['success_rate']:.3f}, greedy "
+                             f"{by['greedy']['success_rate']:.3f}) at "
+                             f"{results['config']['rl_timesteps']} training steps.")
+    lines.append(
+        "- `graph-flow` plans on edges made of the env's own noise-free one-period flow "
+        "(EnergyGradientGraph.from_flow) and executes the edge's action, so plan and execution "
+        "agree up to noise and off-node starts. `greedy` has no failure mode of its own: it "
+        "keeps pushing toward the goal until it reaches it, drops the object or times out.")
+    return lines
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.integer | np.floating | np.bool_):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Sequence):
+        return list(obj)
+    return str(obj)

@@ -1,0 +1,54 @@
+"""`t42 report` on a tiny configuration, and the `t42 compare` / `t42 plot trajectory` CLI."""
+
+from __future__ import annotations
+
+import json
+import re
+
+from experiments.cli import main
+from experiments.report import TINY, rl_agents, setup_radius, write_report
+
+
+def test_tiny_report_has_every_table_and_figure(tmp_path):
+    report = write_report(tmp_path / "rep", TINY)
+    text = report.read_text()
+    results = json.loads((tmp_path / "rep" / "results.json").read_text())
+    res = results["radii"]["18"]
+    agents = [row["agent"] for row in res["comparison"]["reachable"]]
+    assert agents == ["graph", "graph-flow", "greedy", "random", "dqn", "dqn-her", "ppo"]
+    for table in ("reachable", "unrestricted"):
+        assert len(res["comparison"][table]) == len(agents)
+        for row in res["comparison"][table]:
+            assert 0.0 <= row["success_rate"] <= 1.0
+            assert f"| {row['agent']} |" in text
+    assert set(res["sensitivity"]) == {"process_noise", "observation_noise_mm",
+                                       "control_period_s", "epsilon_deg", "m", "eta_mm"}
+    assert set(res["learning_curves"]) == {"dqn", "dqn-her", "ppo"}
+    for line in text.splitlines():
+        if line.startswith("!["):
+            name = re.search(r"\]\(([^()]+\.png)\)$", line).group(1)
+            assert (tmp_path / "rep" / name).stat().st_size > 1000, name
+    for fig in ("Fig. 1", "Fig. 4", "Fig. 6", "Learning curves"):
+        assert fig in text
+    # The trained models are found again (same budget and seed): nothing is retrained.
+    setup = setup_radius(18.0, 2, grid_mm=TINY.grid_mm)
+    models, curves = rl_agents(setup, tmp_path / "rep" / "models",
+                               timesteps=TINY.rl_timesteps, train_missing=False)
+    assert set(models) == {"dqn", "dqn-her", "ppo"}
+    assert curves["dqn"] == res["learning_curves"]["dqn"][0]
+    missing, _ = rl_agents(setup, tmp_path / "rep" / "models",
+                           timesteps=TINY.rl_timesteps + 1, train_missing=False)
+    assert missing == {}
+
+
+def test_compare_json_and_errors(tmp_path, capsys):
+    assert main(["compare", "--radius-mm", "18", "--grid-mm", "2", "--episodes", "3",
+                 "--no-rl", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["task_set"] == "reachable" and out["episodes"] == 3
+    assert [r["agent"] for r in out["rows"]] == ["graph", "graph-flow", "greedy", "random"]
+    for row in out["rows"]:
+        assert {"agent", "success_rate", "mean_steps", "drop_rate", "decision_ms"} <= set(row)
+    assert main(["train", "sac", "--grid-mm", "2", "--models", str(tmp_path)]) == 2
+    assert "algorithm must be one of" in capsys.readouterr().err
+    assert main(["compare", "--radius-mm", "-3", "--no-rl"]) == 2
