@@ -1,6 +1,9 @@
 """``t42 demo``: the main job on its embedded default (simulation, no hardware).
 
-Builds (or loads) the 18 mm energy-map library and writes the paper's Fig. 1 into ``out/``.
+Builds (or loads) the energy-map libraries and writes the quick version of ``t42 report`` into
+``out/``: every figure of the paper (Figs. 1, 4, 5, 6, 7), the comparison of the graph planner
+with the baselines and the RL agents for 18, 22 and 27 mm, and the sensitivity tables — a few
+minutes on two cores. ``t42 report --big`` is the full-size run.
 """
 
 from __future__ import annotations
@@ -9,33 +12,19 @@ import argparse
 import json
 from pathlib import Path
 
-from t42_env import EnergyMapLibrary, HandParams
-
 
 def _demo(args: argparse.Namespace) -> int:
-    from experiments.energy_figures import plot_energy_map
+    from experiments.report import QUICK, write_report
 
-    out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
-    lib, hit = EnergyMapLibrary.cached(
-        HandParams.t42(), args.radius_mm / 1000.0, progress=not args.no_progress
-    )
-    fig1 = plot_energy_map(lib, (0.4, 0.4), str(out / "fig1_energy_map.png"))
-    summary = {
-        "radius_m": lib.object_radius,
-        "n_maps": lib.n_maps,
-        "grid_shape": [int(lib.xs.size), int(lib.ys.size)],
-        "cache_hit": hit,
-        "build_seconds": round(lib.build_seconds, 3),
-        "figures": [fig1],
-    }
-    print(json.dumps(summary, indent=1))
+    report = write_report(Path(args.output), QUICK, progress_bar=not args.no_progress)
+    figures = sorted(str(p) for p in report.parent.glob("*.png"))
+    print(json.dumps({"report": str(report), "results": str(report.parent / "results.json"),
+                      "figures": figures}, indent=1))
     return 0
 
 
 def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="the main job: library + figures for the 18 mm object")
-    p.add_argument("--radius-mm", type=float, default=18.0, help="object radius (mm)")
-    p.add_argument("-o", "--output", default="out", help="directory for the figures")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p = sub.add_parser("demo", help="the main job: the quick report (all figures and tables)")
+    p.add_argument("-o", "--output", default="out", help="directory for the report and figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_demo)
