@@ -36,7 +36,7 @@ import warnings
 import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -58,9 +58,9 @@ except ImportError:  # pragma: no cover - exercised only on machines without num
         return lambda f: f
 
 
-@dataclass(frozen=True)
-class Observation:
-    """One observation of the object.
+class Observation(NamedTuple):
+    """One observation of the object (immutable; a named tuple because the simulator makes
+    one per step and a frozen dataclass costs several times more to construct).
 
     ``position``: object centre in the hand frame, m, shape (2,), as observed (noisy).
     ``caged``: the object is still held (simulation: the caged test; hardware: tracked inside the
@@ -305,55 +305,62 @@ def _midpoint(grad, caged, m, x, y, h, geo, mobility, vmax, friction, vx, vy):
 
 
 @njit(cache=True)
-def _flow_kernel(grad, caged, wall, geo, phys, n_sub, pos, actions, noise, out, held):
-    """Integrate each object; ``phys`` = (dt, μ, v_max, f, process noise)."""
+def _flow_object(grad, caged, wall, geo, phys, n_sub, m, xs, ys, z0, z1):
+    """Integrate one object from (xs, ys) under map m for one control period; (z0, z1) are its
+    standard-normal process-noise draws. ``phys`` = (dt, μ, v_max, f, process noise).
+    Returns (x, y, still held)."""
     dt, mobility, vmax, friction, sigma = phys[0], phys[1], phys[2], phys[3], phys[4]
     palm = geo[6]
+    x = xs
+    y = ys
+    ok = _held(caged, m, x, y, geo)
+    if not ok:
+        return x, y, ok
+    for _ in range(n_sub):
+        vx, vy = _velocity(grad, caged, m, x, y, geo, mobility, vmax, friction)
+        if vx == 0.0 and vy == 0.0:
+            break  # the field is static: an object at rest stays at rest
+        h = dt
+        if vy < 0.0 and y > palm and y + dt * vy < palm:
+            # It lands on the palm within this sub-step: fly straight to the contact
+            # (an event, not an overshoot clipped back), then go on along the palm.
+            tau = (y - palm) / -vy
+            x += tau * vx
+            y = palm
+            ok = _held(caged, m, x, y, geo)
+            if not ok:
+                break
+            h = dt - tau
+            vx, vy = _velocity(grad, caged, m, x, y, geo, mobility, vmax, friction)
+            if vx == 0.0 and vy == 0.0:
+                break
+        xn, yn, ok = _midpoint(grad, caged, m, x, y, h, geo, mobility, vmax, friction, vx, vy)
+        if not ok and _walled(wall, xn, yn, geo):
+            # Pressed against the palm or an open finger: not an escape. The wall's
+            # reaction cancels the push into it; the object slides along it or stays.
+            ok = True
+            xn, yn = _slide(caged, wall, m, x, y, h, geo, vx, vy)
+            if xn == x and yn == y:
+                break
+        x, y = xn, yn
+        if not ok:
+            break
+    if ok and sigma > 0.0:
+        travel = math.hypot(x - xs, y - ys)
+        xn = x + sigma * travel * z0
+        yn = max(y + sigma * travel * z1, palm)
+        if not _walled(wall, xn, yn, geo):  # noise does not push through a wall
+            x, y = xn, yn
+            ok = _held(caged, m, x, y, geo)
+    return x, y, ok
+
+
+@njit(cache=True)
+def _flow_kernel(grad, caged, wall, geo, phys, n_sub, pos, actions, noise, out, held):
+    """:func:`_flow_object` for each of N objects."""
     for k in range(pos.shape[0]):
-        m = actions[k]
-        xs = pos[k, 0]
-        ys = pos[k, 1]
-        x = xs
-        y = ys
-        ok = _held(caged, m, x, y, geo)
-        if ok:
-            for _ in range(n_sub):
-                vx, vy = _velocity(grad, caged, m, x, y, geo, mobility, vmax, friction)
-                if vx == 0.0 and vy == 0.0:
-                    break  # the field is static: an object at rest stays at rest
-                h = dt
-                if vy < 0.0 and y > palm and y + dt * vy < palm:
-                    # It lands on the palm within this sub-step: fly straight to the contact
-                    # (an event, not an overshoot clipped back), then go on along the palm.
-                    tau = (y - palm) / -vy
-                    x += tau * vx
-                    y = palm
-                    ok = _held(caged, m, x, y, geo)
-                    if not ok:
-                        break
-                    h = dt - tau
-                    vx, vy = _velocity(grad, caged, m, x, y, geo, mobility, vmax, friction)
-                    if vx == 0.0 and vy == 0.0:
-                        break
-                xn, yn, ok = _midpoint(grad, caged, m, x, y, h, geo, mobility, vmax, friction,
-                                       vx, vy)
-                if not ok and _walled(wall, xn, yn, geo):
-                    # Pressed against the palm or an open finger: not an escape. The wall's
-                    # reaction cancels the push into it; the object slides along it or stays.
-                    ok = True
-                    xn, yn = _slide(caged, wall, m, x, y, h, geo, vx, vy)
-                    if xn == x and yn == y:
-                        break
-                x, y = xn, yn
-                if not ok:
-                    break
-            if ok and sigma > 0.0:
-                travel = math.hypot(x - xs, y - ys)
-                xn = x + sigma * travel * noise[k, 0]
-                yn = max(y + sigma * travel * noise[k, 1], palm)
-                if not _walled(wall, xn, yn, geo):  # noise does not push through a wall
-                    x, y = xn, yn
-                    ok = _held(caged, m, x, y, geo)
+        x, y, ok = _flow_object(grad, caged, wall, geo, phys, n_sub, actions[k], pos[k, 0],
+                                pos[k, 1], noise[k, 0], noise[k, 1])
         out[k, 0] = x
         out[k, 1] = y
         held[k] = ok
@@ -479,16 +486,20 @@ class NormalStream:
             self.rngs[index] = rng
             self.pointer[index] = self.block
 
+    def take_one(self, k: int) -> NDArray[np.float64]:
+        """The next row (2,) of generator ``k`` (the single env's case: the same state machine
+        as :meth:`take`, without index arrays)."""
+        i = int(self.pointer[k])
+        if i >= self.block:
+            self.buffer[k] = self.rngs[k].standard_normal((self.block, 2))
+            i = 0
+        self.pointer[k] = i + 1
+        return self.buffer[k, i]
+
     def take(self, index: NDArray[np.int64]) -> NDArray[np.float64]:
         """One row (len(index), 2) for each listed generator."""
-        if index.size == 1:  # the single env's case, without fancy indexing (same state machine)
-            k = int(index[0])
-            if self.pointer[k] >= self.block:
-                self.buffer[k] = self.rngs[k].standard_normal((self.block, 2))
-                self.pointer[k] = 0
-            row = self.buffer[k, self.pointer[k]]
-            self.pointer[k] += 1
-            return row[None]
+        if index.size == 1:
+            return self.take_one(int(index[0]))[None]
         stale = index[self.pointer[index] >= self.block]
         for k in stale.tolist():
             self.buffer[k] = self.rngs[k].standard_normal((self.block, 2))
@@ -512,9 +523,14 @@ class EnergyFlowDynamics:
         self.caged = False
         self.action = -1
         self._stream: NormalStream | None = None
-        self._index = np.zeros(1, dtype=np.int64)
         self._plan = FlowPlan.build(library, params, params.process_noise)
-        self._act = np.zeros(1, dtype=np.int64)
+        t = self._plan.table
+        self._kernel_args = (t.grad, t.caged, t.wall, t.geometry, self._plan.phys,
+                             self._plan.n_substeps)
+        self._n_maps = library.n_maps
+        # Observation clip bounds and noise level as floats: the single object's hot path.
+        (self._x0, self._x1), (self._y0, self._y1) = library.bounds
+        self._sigma_obs = float(params.observation_noise)
         self._last: Observation | None = None
         self._time = 0.0
 
@@ -542,25 +558,28 @@ class EnergyFlowDynamics:
         """Command map ``action`` for one control period (a dropped object stays dropped)."""
         if self._stream is None:
             raise RuntimeError("call reset() before apply()")
-        n_maps = self._plan.table.caged.shape[0]
-        if not (isinstance(action, int | np.integer) and 0 <= action < n_maps):
+        if not ((type(action) is int or isinstance(action, np.integer))
+                and 0 <= action < self._n_maps):
             raise ValueError(f"action must be an integer in [0, {self.library.n_maps}), "
                              f"got {action!r}")
-        z = self._stream.take(self._index)
+        z0, z1 = self._stream.take_one(0).tolist()
         self.action = int(action)
         if self.caged:
-            self._act[0] = self.action
-            out, held = self._plan.run(self.position[None], self._act, z)
-            self.position = out[0]
-            self.caged = bool(held[0])
+            px, py = self.position.tolist()
+            x, y, held = _flow_object(*self._kernel_args, self.action, px, py, z0, z1)
+            self.position = np.array([x, y])
+            self.caged = bool(held)
         self._time += self.params.control_period
         return self._observe()
 
     def _observe(self) -> Observation:
         assert self._stream is not None
-        z = self._stream.take(self._index)
-        obs = observe_positions(self.library, self.position[None], z, self.params)[0]
-        self._last = Observation(position=obs, caged=self.caged, valid=True,
+        zx, zy = self._stream.take_one(0).tolist()
+        px, py = self.position.tolist()
+        # observe_positions for one object, in floats (the same operations, the same numbers).
+        x = min(max(px + self._sigma_obs * zx, self._x0), self._x1)
+        y = min(max(py + self._sigma_obs * zy, self._y0), self._y1)
+        self._last = Observation(position=np.array([x, y]), caged=self.caged, valid=True,
                                  timestamp=self._time)
         return self._last
 

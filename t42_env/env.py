@@ -371,6 +371,7 @@ class T42CagingEnv(gym.Env[dict[str, NDArray[np.float32]], np.int64]):
         self.dynamics: Dynamics = make_dynamics(backend, self.library, self.params,
                                                 **backend_kwargs)
         self.action_space = spaces.Discrete(self.library.n_maps)
+        self._n_actions = int(self.library.n_maps)
         self.observation_space = goal_observation_space(self.library)
         self._goal = np.zeros(2)
         self._goal32 = np.zeros(2, dtype=np.float32)
@@ -409,8 +410,8 @@ class T42CagingEnv(gym.Env[dict[str, NDArray[np.float32]], np.int64]):
         """Apply actuation pair ``action`` for one control period."""
         if isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu":
             action = action.item()
-        if (isinstance(action, bool) or not isinstance(action, int | np.integer)
-                or not 0 <= action < self.action_space.n):
+        if (not (type(action) is int or isinstance(action, np.integer))
+                or not 0 <= action < self._n_actions):
             raise ValueError(f"action must be an integer in the action space "
                              f"Discrete({self.action_space.n}), i.e. 0…{self.action_space.n - 1}, "
                              f"got {action!r}")
@@ -456,20 +457,25 @@ class T42CagingEnv(gym.Env[dict[str, NDArray[np.float32]], np.int64]):
         g = self._goal32
         self._obs = p
         obs = {"observation": p, "achieved_goal": p.copy(), "desired_goal": g.copy()}
-        dist = goal_distance(p, g)
+        # goal_distance and reward_from_distance for one env, in floats: the same operations
+        # (float64 difference of the float32 positions, hypot), hence the same numbers.
+        (px, py), (gx, gy) = p.tolist(), g.tolist()
+        dist = float(np.hypot(px - gx, py - gy))
         dropped = not caged
         info = {
             "is_success": bool(caged and dist <= self.goal_tolerance),
             "dropped": dropped,
-            "distance": float(dist),
+            "distance": dist,
             "actuation": self.library.actuations[self._action].copy(),
             "action": self._action,
             "valid": bool(valid),
         }
-        # The same chain compute_reward(p, g, info) runs, without computing the distance twice.
-        reward = float(reward_from_distance(dist, dropped, reward_type=self.reward_type,
-                                            goal_tolerance=self.goal_tolerance,
-                                            drop_penalty=self.drop_penalty))
+        drop = 1.0 if dropped else 0.0
+        if self.reward_type == "sparse":
+            goal_term = (1.0 if dist <= self.goal_tolerance else 0.0) * (1.0 - drop)
+        else:
+            goal_term = -dist / DENSE_DISTANCE_SCALE
+        reward = goal_term - self.drop_penalty * drop
         return obs, reward, info
 
 
