@@ -256,6 +256,16 @@ def make_eval_env(
     return gym.make(ENV_ID, library=library, max_episode_steps=max_episode_steps, **env_kwargs)
 
 
+def episode_end(info: Mapping[str, Any], terminated: bool, truncated: bool) -> str | None:
+    """How a step ended the episode: ``"success"``, ``"dropped"``, ``""`` for any other end
+    (truncation), or ``None`` while it goes on."""
+    if info["is_success"]:
+        return "success"
+    if info["dropped"]:
+        return "dropped"
+    return "" if terminated or truncated else None
+
+
 def run_episode(env: gym.Env, agent: Agent, start: ArrayLike, goal: ArrayLike,
                 seed: int) -> Episode:
     """Reset ``env`` to (start, goal) with ``seed`` and let ``agent`` act until the episode
@@ -286,13 +296,9 @@ def run_episode(env: gym.Env, agent: Agent, start: ArrayLike, goal: ArrayLike,
         obs, _, terminated, truncated, info = env.step(a)
         actions.append(a)
         positions.append(true_position())
-        if info["is_success"]:
-            status = "success"
-            break
-        if info["dropped"]:
-            status = "dropped"
-            break
-        if terminated or truncated:
+        ended = episode_end(info, terminated, truncated)
+        if ended is not None:
+            status = ended or status
             break
     return Episode(status=status, steps=len(actions), positions=np.asarray(positions),
                    actions=np.asarray(actions, dtype=np.int64),

@@ -354,7 +354,9 @@ class EnergyGradientGraph:
         n_comp, labels = csgraph.connected_components(
             self.adjacency, directed=True, connection="strong"
         )
-        comps = [np.flatnonzero(labels == c) for c in range(n_comp)]
+        # Group by label with one stable sort (members stay ascending), not one scan per label.
+        order = np.argsort(labels, kind="stable").astype(np.int64)
+        comps = np.split(order, np.cumsum(np.bincount(labels, minlength=n_comp))[:-1])
         comps.sort(key=lambda c: (-c.size, int(c[0])))
         return comps
 

@@ -102,23 +102,21 @@ class TqdmProgress(BaseCallback):
 
 _POLICY_KWARGS = {"features_extractor_class": ScaledDictExtractor, "net_arch": [128, 128]}
 
+_DQN = {
+    "policy": "MultiInputPolicy", "learning_rate": 5e-4, "buffer_size": 100_000,
+    "learning_starts": 256, "batch_size": 64, "gamma": 0.95, "train_freq": 4,
+    "gradient_steps": 1, "target_update_interval": 500, "exploration_fraction": 0.3,
+    "exploration_final_eps": 0.05, "policy_kwargs": _POLICY_KWARGS,
+}
+_SINGLE_ENV = {"n_envs": 1, "reward_type": "sparse", "max_episode_steps": 50}
+
 HYPERPARAMS: dict[str, dict[str, Any]] = {
-    "dqn": {
-        "env": {"n_envs": 1, "reward_type": "sparse", "max_episode_steps": 50},
-        "model": {
-            "policy": "MultiInputPolicy", "learning_rate": 5e-4, "buffer_size": 100_000,
-            "learning_starts": 256, "batch_size": 64, "gamma": 0.95, "train_freq": 4,
-            "gradient_steps": 1, "target_update_interval": 500, "exploration_fraction": 0.3,
-            "exploration_final_eps": 0.05, "policy_kwargs": _POLICY_KWARGS,
-        },
-    },
+    "dqn": {"env": _SINGLE_ENV, "model": _DQN},
+    # DQN+HER: the same DQN, with goal relabelling in the replay buffer.
     "dqn-her": {
-        "env": {"n_envs": 1, "reward_type": "sparse", "max_episode_steps": 50},
+        "env": _SINGLE_ENV,
         "model": {
-            "policy": "MultiInputPolicy", "learning_rate": 5e-4, "buffer_size": 100_000,
-            "learning_starts": 256, "batch_size": 64, "gamma": 0.95, "train_freq": 4,
-            "gradient_steps": 1, "target_update_interval": 500, "exploration_fraction": 0.3,
-            "exploration_final_eps": 0.05, "policy_kwargs": _POLICY_KWARGS,
+            **_DQN,
             "replay_buffer_class": HerReplayBuffer,
             # copy_info_dict: relabelled rewards must still see info["dropped"] (drop penalty).
             "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future",

@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.evaluation import TaskSet, make_eval_env
+from agents.evaluation import TaskSet, episode_end, make_eval_env
 from agents.planner import Plan
 from agents.policies import GraphPlannerPolicy
 from experiments.drawing import MM, draw_object, save, workspace_axes_mm
@@ -95,13 +95,9 @@ def record_trajectory(
             previous = plan.nodes
             obs, _, terminated, truncated, info = env.step(int(action))
             positions.append(np.array(dyn.position, dtype=float))
-            if info["is_success"]:
-                status = "success"
-                break
-            if info["dropped"]:
-                status = "dropped"
-                break
-            if terminated or truncated:
+            ended = episode_end(info, terminated, truncated)
+            if ended is not None:
+                status = ended or status
                 break
     finally:
         env.close()
