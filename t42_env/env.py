@@ -254,8 +254,59 @@ def resolve_library(
     return library
 
 
+class TaskConfig:
+    """The task settings both env classes share, validated once: the library, the flow
+    parameters, the reward, goals and rendering."""
+
+    metadata: ClassVar[dict[str, Any]]
+
+    def _configure(
+        self,
+        *,
+        object_radius: float,
+        library: EnergyMapLibrary | None,
+        hand: HandParams | None,
+        control_period: float,
+        mobility: float,
+        max_speed: float,
+        friction_force: float,
+        process_noise: float,
+        observation_noise: float,
+        goal_tolerance: float,
+        reward_type: RewardType,
+        drop_penalty: float,
+        goal_sampler: GoalSampler | None,
+        reachable_goal_fn: ReachableGoalFn | None,
+        require_reachable_goal: bool,
+        render_mode: str | None,
+        render_size: int,
+    ) -> None:
+        self.library = resolve_library(library, hand, object_radius)
+        validate_task_args(reward_type, goal_tolerance, drop_penalty, self.library)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of "
+                             f"{self.metadata['render_modes']}, got {render_mode!r}")
+        if not (isinstance(render_size, int) and 32 <= render_size <= 4096):
+            raise ValueError(f"render_size must be an int in [32, 4096] pixels, "
+                             f"got {render_size!r}")
+        self.params = FlowParams(
+            control_period=control_period, mobility=mobility, max_speed=max_speed,
+            friction_force=friction_force, process_noise=process_noise,
+            observation_noise=observation_noise,
+        )
+        self.reward_type: RewardType = reward_type
+        self.goal_tolerance = float(goal_tolerance)
+        self.drop_penalty = float(drop_penalty)
+        self.goal_sampler = goal_sampler
+        self.reachable_goal_fn = reachable_goal_fn
+        self.require_reachable_goal = bool(require_reachable_goal)
+        self.render_mode = render_mode
+        self.render_size = render_size
+        self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / control_period))}
+
+
 # ---------------------------------------------------------------------------- the env
-class T42CagingEnv(gym.Env[dict[str, NDArray[np.float32]], np.int64]):
+class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]):
     """Within-hand caging manipulation on a Yale OpenHand Model T42.
 
     ## Description
@@ -346,28 +397,15 @@ class T42CagingEnv(gym.Env[dict[str, NDArray[np.float32]], np.int64]):
         render_size: int = 320,
         **backend_kwargs: Any,
     ) -> None:
-        self.library = resolve_library(library, hand, object_radius)
-        validate_task_args(reward_type, goal_tolerance, drop_penalty, self.library)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of "
-                             f"{self.metadata['render_modes']}, got {render_mode!r}")
-        if not (isinstance(render_size, int) and 32 <= render_size <= 4096):
-            raise ValueError(f"render_size must be an int in [32, 4096] pixels, "
-                             f"got {render_size!r}")
-        self.params = FlowParams(
+        self._configure(
+            object_radius=object_radius, library=library, hand=hand,
             control_period=control_period, mobility=mobility, max_speed=max_speed,
             friction_force=friction_force, process_noise=process_noise,
-            observation_noise=observation_noise,
+            observation_noise=observation_noise, goal_tolerance=goal_tolerance,
+            reward_type=reward_type, drop_penalty=drop_penalty, goal_sampler=goal_sampler,
+            reachable_goal_fn=reachable_goal_fn, require_reachable_goal=require_reachable_goal,
+            render_mode=render_mode, render_size=render_size,
         )
-        self.reward_type: RewardType = reward_type
-        self.goal_tolerance = float(goal_tolerance)
-        self.drop_penalty = float(drop_penalty)
-        self.goal_sampler = goal_sampler
-        self.reachable_goal_fn = reachable_goal_fn
-        self.require_reachable_goal = bool(require_reachable_goal)
-        self.render_mode = render_mode
-        self.render_size = render_size
-        self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / control_period))}
         self.dynamics: Dynamics = make_dynamics(backend, self.library, self.params,
                                                 **backend_kwargs)
         self.action_space = spaces.Discrete(self.library.n_maps)

@@ -25,7 +25,6 @@ from t42_env.dynamics import (
     DEFAULT_MOBILITY,
     DEFAULT_OBSERVATION_NOISE,
     DEFAULT_PROCESS_NOISE,
-    FlowParams,
     FlowPlan,
     NormalStream,
     observe_positions,
@@ -38,20 +37,19 @@ from t42_env.env import (
     GoalSampler,
     ReachableGoalFn,
     RewardType,
+    TaskConfig,
     as_positions,
     goal_distance,
     goal_observation_space,
     goal_reward,
-    resolve_library,
     sample_task,
-    validate_task_args,
 )
 from t42_env.hand import HandParams
 from t42_env.maps import EnergyMapLibrary
 from t42_env.registration import DEFAULT_MAX_EPISODE_STEPS
 
 
-class T42CagingVectorEnv(VectorEnv):
+class T42CagingVectorEnv(TaskConfig, VectorEnv):
     """``num_envs`` simulated T42 caging tasks, batched (``gym.make_vec("T42Caging-v0", N)``).
 
     Arguments are those of :class:`t42_env.env.T42CagingEnv` (simulation only) plus
@@ -112,29 +110,19 @@ class T42CagingVectorEnv(VectorEnv):
         if mode == AutoresetMode.DISABLED:
             raise ValueError("autoreset_mode 'Disabled' is not supported; use NextStep or "
                              "SameStep")
-        self.library = resolve_library(library, hand, object_radius)
-        validate_task_args(reward_type, goal_tolerance, drop_penalty, self.library)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of "
-                             f"{self.metadata['render_modes']}, got {render_mode!r}")
-        self.params = FlowParams(
+        self._configure(
+            object_radius=object_radius, library=library, hand=hand,
             control_period=control_period, mobility=mobility, max_speed=max_speed,
             friction_force=friction_force, process_noise=process_noise,
-            observation_noise=observation_noise,
+            observation_noise=observation_noise, goal_tolerance=goal_tolerance,
+            reward_type=reward_type, drop_penalty=drop_penalty, goal_sampler=goal_sampler,
+            reachable_goal_fn=reachable_goal_fn, require_reachable_goal=require_reachable_goal,
+            render_mode=render_mode, render_size=render_size,
         )
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps)
         self.autoreset_mode = mode
-        self.metadata = {**self.metadata, "autoreset_mode": mode,
-                         "render_fps": max(1, round(1.0 / control_period))}
-        self.reward_type: RewardType = reward_type
-        self.goal_tolerance = float(goal_tolerance)
-        self.drop_penalty = float(drop_penalty)
-        self.goal_sampler = goal_sampler
-        self.reachable_goal_fn = reachable_goal_fn
-        self.require_reachable_goal = bool(require_reachable_goal)
-        self.render_mode = render_mode
-        self.render_size = render_size
+        self.metadata = {**self.metadata, "autoreset_mode": mode}
 
         self.single_action_space = spaces.Discrete(self.library.n_maps)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
