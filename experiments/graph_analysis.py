@@ -45,8 +45,7 @@ def load_library(radius_mm: float, hand: HandParams | None = None) -> EnergyMapL
 
 def _take_up(hand: HandParams) -> float:
     """Spool angle (rad) that takes up the tendon of a finger at both joint limits."""
-    return (hand.proximal_pulley_radius * (hand.proximal_max_angle - hand.proximal_open_angle)
-            + hand.distal_pulley_radius * hand.distal_max_angle) / hand.spool_radius
+    return float(hand.tendon_angle(hand.proximal_max_angle, hand.distal_max_angle))
 
 
 def _brief(graph: EnergyGradientGraph) -> dict[str, object]:
@@ -176,10 +175,10 @@ def analyse(*, full: bool = False) -> dict[str, object]:
     variants = {
         "servo_spring_actuators": {"actuator_model": "servo_spring"},
         "no_joint_springs": {"joint_springs": False},
-        # b is the least certain geometric estimate (HandParams docstring): narrower bases put
-        # the proximal links under the object, the only contact whose normal pushes it outward.
-        "base_half_separation_30mm": {"base_half_separation": 0.030},
-        "base_half_separation_35mm": {"base_half_separation": 0.035},
+        # What the recordings changed: fingers that never lean outward, and the first estimate
+        # of the base joints (100 mm apart) on top of that (HandParams.t42_parallel_estimate).
+        "no_outward_lean": {"proximal_min_angle": 0.0},
+        "parallel_estimate": {"proximal_min_angle": 0.0, "base_half_separation": 0.050},
         # Diagnostic, not a proposed value: the paper's "linear springs around their commanded
         # setpoints" with a torque limit so high (1 kN·m) that the servo never saturates.
         "servo_spring_never_saturating": {"actuator_model": "servo_spring",

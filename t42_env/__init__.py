@@ -12,6 +12,7 @@ from t42_env.actions import (
 )
 from t42_env.hand import HandParams
 from t42_env.maps import EnergyMapLibrary
+from t42_env.recordings import load_recordings as load_recordings
 from t42_env.registration import ENV_ID, register_envs
 
 register_envs()

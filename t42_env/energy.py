@@ -3,13 +3,16 @@
 For an object (disk of radius R) at p and an actuation pair a, each finger settles in the
 configuration q of least energy among the configurations it can actually reach (DESIGN §4.2):
 
-    E_finger(q) = ½k1(q1 − q1_open)² + ½k2·q2²  +  U(θ_A − θ(q)),   θ(q) = (r1·Δq1 + r2·q2)/r_s
+    E_finger(q) = ½k1(q1 − q1_rest)² + ½k2(q2 − q2_rest)²  +  U(θ_A − θ(q)),
+    θ(q) = (r1·(q1 − q1_t0) + r2·(q2 − q2_t0))/r_s
 
 with U the back-driven actuator's energy (paper Eq. 1–3: U(Δ) = τ·max(Δ, 0)) and θ(q) the spool
-angle that an inextensible tendon takes up. The links are capsules that never penetrate the
-object, and a finger closes *from open*: admissible configurations are those connected to the
-open one in the finger's free configuration space with the object present — never a finger that
-has passed through the object.
+angle that an inextensible tendon takes up (zero at the tendon-zero configuration q_t0). The
+links are capsules that never penetrate the object, and a finger gets around the object *from
+open*: admissible configurations are those connected to the open one (the proximal joint at its
+outward limit, the distal link straight) in the finger's free configuration space with the
+object present — never a finger that has passed through the object. The outward limit may lie
+past parallel (q1 < 0): the object can push a finger open against its spring.
 
 The fingers touch only the object, so the hand's energy is the sum of two finger energies, each
 depending on its own actuator: 10 + 10 finger solves give all 100 maps, and the right finger is
@@ -18,8 +21,9 @@ the mirror image of the left one. Only the caged test couples the fingers.
 How a finger is solved, for all object positions at once. For a fixed proximal angle q1 the
 links that collide with a disk form one interval of q2, so the free q2 of that "column" is at
 most two intervals: ``L = [q2_min, l_hi]`` (the distal link short of the object) and
-``U = [u_lo, q2_max]`` (past it). Sweeping columns from q1_open gives which intervals are
-connected to the open configuration — a flood fill that is one-dimensional per column. Within a
+``U = [u_lo, q2_max]`` (past it). Sweeping columns from q1_min gives which intervals are
+connected to the open configuration (column 0 at q1_min) — a flood fill that is
+one-dimensional per column. Within a
 column the energy is convex in q2 and minimised in closed form; across columns it is sampled
 (the columns end exactly where the straight finger first touches the object) and refined by a
 golden-section search.
@@ -45,7 +49,8 @@ from t42_env.hand import LEFT, RIGHT, HandParams, finger_points
 Array = NDArray[np.float64]
 
 N_COLUMNS_APPROACH = 96
-"""Columns (q1 samples) between q1_open and the straight finger's first contact."""
+"""Columns (q1 samples) between the outward limit q1_min and the straight finger's first
+contact."""
 N_COLUMNS_BEYOND = 48
 """Columns between that first contact and the q1 joint limit (only distal bending gets there)."""
 GOLDEN_ITERATIONS = 18
@@ -136,24 +141,27 @@ def _column_intervals(hand: HandParams, rho: float, p: Array, q1: Array) -> tupl
 def _best_q2(hand: HandParams, q1: Array, theta_a: Array) -> Array:
     """q2 minimising the finger energy at fixed q1 with no contact (convex in q2, closed form).
 
-    With α = θ_A − r1·Δq1/r_s and β = r2/r_s the energy is ½k2q2² + U(α − βq2); its derivative is
-    monotone, so the minimiser is min(βτ/k2, max(q_quad, q_sat)) (servo spring: q_quad solves the
-    unsaturated balance, q_sat is where the servo saturates) or min(βτ/k2, α/β) when
-    torque-limited. Not yet clipped to the joint range.
+    With β = r2/r_s and α = θ_A − r1·(q1 − q1_t0)/r_s + β·q2_t0 (so that the back-drive is
+    α − βq2) the energy is ½k2(q2 − q2_rest)² + U(α − βq2); its derivative is monotone, so the
+    minimiser is min(q2_rest + βτ/k2, max(q_quad, q_sat)) (servo spring: q_quad solves the
+    unsaturated balance, q_sat is where the servo saturates) or min(q2_rest + βτ/k2, α/β) when
+    torque-limited — and q2_rest itself where the tendon is slack there (α ≤ β·q2_rest). Not yet
+    clipped to the joint range.
     """
     beta = hand.distal_pulley_radius / hand.spool_radius
-    alpha = theta_a - hand.proximal_pulley_radius * (q1 - hand.proximal_open_angle) / (
+    alpha = theta_a - hand.proximal_pulley_radius * (q1 - hand.proximal_tendon_zero) / (
         hand.spool_radius
-    )
+    ) + beta * hand.distal_tendon_zero
     k2 = hand.distal_spring if hand.joint_springs else 0.0
+    rest = hand.distal_rest_angle
     tau = hand.actuator_torque
-    q_torque = beta * tau / k2 if k2 > 0 else np.inf
+    q_torque = rest + beta * tau / k2 if k2 > 0 else np.inf
     if hand.actuator_model == "torque_limited":
-        return np.minimum(q_torque, alpha / beta)
+        return np.maximum(rest, np.minimum(q_torque, alpha / beta))
     k = hand.servo_stiffness
-    q_quad = beta * k * alpha / (k2 + beta * beta * k)
+    q_quad = (k2 * rest + beta * k * alpha) / (k2 + beta * beta * k)
     q_sat = (alpha - tau / k) / beta
-    return np.minimum(q_torque, np.maximum(q_quad, q_sat))
+    return np.maximum(rest, np.minimum(q_torque, np.maximum(q_quad, q_sat)))
 
 
 def _finger_energy(hand: HandParams, q1: Array, q2: Array, theta_a: Array) -> Array:
@@ -228,7 +236,7 @@ def _solve_canonical(
     Returns q (A, n, 2), energy (A, n) and feasible (n,).
     """
     rho = radius + hand.link_half_thickness
-    q1o, q1m, q2m = hand.proximal_open_angle, hand.proximal_max_angle, hand.distal_max_angle
+    q1o, q1m, q2m = hand.proximal_min_angle, hand.proximal_max_angle, hand.distal_max_angle
     base = np.array([-hand.base_half_separation, 0.0])
     d_base = p - base
     dist_base = np.linalg.norm(d_base, axis=-1)
@@ -247,7 +255,7 @@ def _solve_canonical(
         axis=1,
     )  # (n, N)
     l_hi, u_lo = _column_intervals(hand, rho, p[:, None, :], cols)
-    # The open configuration (q1_open, 0) is free where feasible; it lies in U only when the
+    # The open configuration (q1_min, 0) is free where feasible; it lies in U only when the
     # object blocks the distal link's backward range entirely below 0.
     start_u = feasible & (u_lo[:, 0] <= 0.0) & (l_hi[:, 0] < 0.0)
     start_l = feasible & ~start_u
@@ -356,26 +364,45 @@ def finger_clearance(hand: HandParams, side: int, radius: float, xy: Array, q: A
 
 
 # ---------------------------------------------------------------------------- caged test
-def _seal(hand: HandParams, q_left: Array, q_right: Array) -> tuple[Array, Array]:
-    """Closest approach of the two fingers: (gap between link axes, m; loop polygon (..., 6, 2)).
+def _seal(
+    hand: HandParams, q_left: Array, q_right: Array, clearance: float | None = None
+) -> tuple[Array, Array]:
+    """Where the two fingers close the loop: (gap between link axes, m; loop polygon (..., 6, 2)).
 
-    The loop runs base_L, (joint_L), seal point on L, seal point on R, (joint_R), base_R, where
-    the seal points are the closest points of the two fingers; a joint is replaced by its seal
-    point when the seal lies on the proximal link.
+    The four link pairs (left link k // 2 against right link k % 2; 0 proximal, 1 distal) are
+    candidate seals at their closest points, except the two base joints themselves: they are
+    joined by the palm, so fingers that meet only there close nothing (with b < R + h the bases'
+    inflated capsules always overlap). With ``clearance`` (the object's 2(R + h)), the seal is
+    the pair farthest out along the fingers among those closer than it — the loop that holds
+    the most — else, and without ``clearance``, the closest pair. The loop runs base_L,
+    (joint_L), seal point on L, seal point on R, (joint_R), base_R; a joint is replaced by its
+    seal point when the seal lies on the proximal link.
     """
     lb, lj, lt = finger_points(hand, LEFT, q_left[..., 0], q_left[..., 1])
     rb, rj, rt = finger_points(hand, RIGHT, q_right[..., 0], q_right[..., 1])
-    # Pair k: left link k // 2 (0 proximal, 1 distal) against right link k % 2.
     links_l = ((lb, lj), (lj, lt))
     links_r = ((rb, rj), (rj, rt))
     pairs = [segment_segment_closest(*links_l[k // 2], *links_r[k % 2]) for k in range(4)]
     gaps = np.stack([d for d, _, _ in pairs])
-    k = np.argmin(np.where(np.isnan(gaps), np.inf, gaps), axis=0)
+    s_all = np.stack([p[1] for p in pairs])
+    t_all = np.stack([p[2] for p in pairs])
+    invalid = np.isnan(gaps).any(axis=0)
+    at_bases = np.zeros_like(gaps, dtype=bool)
+    at_bases[0] = (s_all[0] <= _TOL) & (t_all[0] <= _TOL)
+    candidate = np.where(at_bases | np.isnan(gaps), np.inf, gaps)
+    k = np.argmin(candidate, axis=0)
+    if clearance is not None:
+        # How far out along both fingers each seal lies: link index + parameter, summed.
+        reach = (np.arange(4) // 2 + np.arange(4) % 2)[(slice(None),) + (None,) * k.ndim]
+        reach = reach + s_all + t_all
+        sealing = candidate < clearance
+        outer = np.argmax(np.where(sealing, reach, -np.inf), axis=0)
+        k = np.where(sealing.any(axis=0), outer, k)
     pick = np.arange(4)[(slice(None),) + (None,) * k.ndim] == k  # (4, ...) one-hot
-    gap = np.sum(np.where(pick, gaps, 0.0), axis=0)
-    gap = np.where(np.isnan(gaps).any(axis=0), np.nan, gap)
-    s = np.sum(np.where(pick, np.stack([p[1] for p in pairs]), 0.0), axis=0)[..., None]
-    t = np.sum(np.where(pick, np.stack([p[2] for p in pairs]), 0.0), axis=0)[..., None]
+    gap = np.sum(np.where(pick, candidate, 0.0), axis=0)
+    gap = np.where(invalid, np.nan, gap)
+    s = np.sum(np.where(pick, s_all, 0.0), axis=0)[..., None]
+    t = np.sum(np.where(pick, t_all, 0.0), axis=0)[..., None]
     l_distal = (k >= 2)[..., None]
     r_distal = (k % 2 == 1)[..., None]
     la, lz = np.where(l_distal, lj, lb), np.where(l_distal, lt, lj)
@@ -390,8 +417,8 @@ def _seal(hand: HandParams, q_left: Array, q_right: Array) -> tuple[Array, Array
 
 
 def finger_gap(hand: HandParams, q_left: ArrayLike, q_right: ArrayLike) -> Array:
-    """Closest distance (m) between the two fingers' link axes; the object of radius R can pass
-    between them iff it is ≥ 2(R + h)."""
+    """Closest distance (m) between the two fingers' link axes, away from the base joints (which
+    the palm joins anyway); the object of radius R can pass between them iff it is ≥ 2(R + h)."""
     return _seal(hand, np.asarray(q_left, float), np.asarray(q_right, float))[0]
 
 
@@ -406,8 +433,9 @@ def caged(
     Agrees with the flood fill :func:`t42_env.reference.caged_flood_fill`.
     """
     p = np.asarray(xy, dtype=float)
-    gap, polygon = _seal(hand, np.asarray(q_left, float), np.asarray(q_right, float))
-    sealed = gap < 2.0 * (radius + hand.link_half_thickness)
+    clearance = 2.0 * (radius + hand.link_half_thickness)
+    gap, polygon = _seal(hand, np.asarray(q_left, float), np.asarray(q_right, float), clearance)
+    sealed = gap < clearance
     inside = point_in_polygon(np.broadcast_to(p, (*polygon.shape[:-2], 2)), polygon)
     return sealed & inside & np.isfinite(gap)
 

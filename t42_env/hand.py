@@ -36,16 +36,18 @@ class HandParams:
     """
 
     proximal_length: float = 0.0625
-    """L1, m. Gazebo T42 model (avishais/gazebo_adaptive_hand_simulator URDF: 0.062551 m)."""
+    """L1, m. Gazebo T42 model (avishais/gazebo_adaptive_hand_simulator URDF: 0.062551 m). The
+    real recordings agree: the left distal marker circles a point 62.6 mm along the proximal
+    link (``t42 identify``)."""
     distal_length: float = 0.048
     """L2 joint to tip, m. Distal mesh of the same model (≈47.96 mm ahead of the joint)."""
     link_half_thickness: float = 0.010
     """h, m. Proximal link is 20.25 mm thick, distal ≈23 mm in the meshes; *estimate* 10 mm."""
-    base_half_separation: float = 0.050
-    """b, m. *Estimate*: the URDF's 26 mm is marked unsure there and leaves only 32 mm between the
-    open capsules, too little for the paper's 27 mm object. Since the fingers only close inward,
-    a caged centre satisfies |x| < b − h − R; 50 mm leaves the 18 mm object ±22 mm of travel and
-    the 27 mm one ±13 mm (the paper moves objects "from the left to right side")."""
+    base_half_separation: float = 0.026
+    """b, m. *Identified* (``t42 identify``): half the distance between the centres of the circles
+    the proximal markers move on, 25.3–26.4 mm over the four recording sessions; the Gazebo T42
+    URDF's 26 mm agrees. The object does not fit between parallel fingers: it rests on fingers
+    that lean outward (``proximal_min_angle``)."""
     proximal_pulley_radius: float = 0.00635
     """r1, m. *Estimate* from the GRAB Model O kinematics code."""
     distal_pulley_radius: float = 0.008
@@ -73,21 +75,40 @@ class HandParams:
     joint_springs: bool = True
     """Include ½k1Δq1² + ½k2q2². ``False`` gives the pure Eq. 3 form, where the finger's
     configuration on the contact frontier is not unique."""
-    proximal_open_angle: float = 0.0
-    """q1 of the open finger, rad (fingers parallel). *Estimate*."""
+    proximal_min_angle: float = math.radians(-62.0)
+    """Outward limit of q1, rad: how far the object can push the finger open (negative = the
+    proximal link leans outward, past parallel). *Identified*: the most splayed proximal angle in
+    the real recordings (``t42 identify``: −62° on the right finger of the cyl35 test paths; the
+    left finger reaches −58°). The joint may open further; this is the range the data support."""
     proximal_max_angle: float = math.radians(90.0)
-    """Upper joint limit of q1, rad. *Estimate*."""
-    distal_max_angle: float = math.radians(90.0)
-    """Upper joint limit of q2, rad. *Estimate*."""
+    """Upper (closing) joint limit of q1, rad. *Estimate* (the recordings reach +42°)."""
+    proximal_rest_angle: float = 0.0
+    """q1 at which the proximal spring is relaxed, rad. *Estimate*: fingers parallel."""
+    proximal_tendon_zero: float = 0.0
+    """q1 of the configuration (with q2 = ``distal_tendon_zero``) at which the tendon is just taut
+    at a = 0, rad. *Estimate*: the rest configuration."""
     distal_min_angle: float = 0.0
-    """Lower joint limit of q2, rad: 0 is a hard stop at the straight finger. A negative value
-    lets the object bend the distal link backward against its spring (a compliant or flexure
-    joint): a model variant, not a measured T42 property."""
+    """Lower joint limit of q2, rad: 0 is a hard stop at the straight finger (the recordings show
+    no distal angle below ≈ 0). A negative value lets the object bend the distal link backward
+    against its spring: a model variant, not a measured T42 property."""
+    distal_max_angle: float = math.radians(90.0)
+    """Upper joint limit of q2, rad. *Estimate* (the recordings reach ≈ 87°)."""
+    distal_rest_angle: float = 0.0
+    """q2 at which the distal spring is relaxed, rad. *Estimate*: straight finger."""
+    distal_tendon_zero: float = 0.0
+    """q2 of the tendon's zero configuration (see ``proximal_tendon_zero``), rad. *Estimate*."""
 
     @classmethod
     def t42(cls) -> HandParams:
-        """The Model T42 defaults (see each field for its source)."""
+        """The Model T42 as identified on the real recordings (see each field for its source)."""
         return cls()
+
+    @classmethod
+    def t42_parallel_estimate(cls) -> HandParams:
+        """The first, pre-data estimate: base joints 100 mm apart and fingers that never open
+        past parallel (outward limit = spring rest = tendon zero = 0). Kept so reports can show
+        what the identified hand changes; it is not the real T42."""
+        return cls(base_half_separation=0.050, proximal_min_angle=0.0)
 
     def replace(self, **changes: object) -> HandParams:
         """A copy with some fields changed (validated)."""
@@ -119,12 +140,27 @@ class HandParams:
                 "HandParams.actuator_model must be 'torque_limited' or 'servo_spring', "
                 f"got {self.actuator_model!r}"
             )
-        if not self.proximal_open_angle < self.proximal_max_angle <= math.pi / 2 + 1e-9:
-            raise ValueError("need proximal_open_angle < proximal_max_angle ≤ π/2")
+        angles = ("proximal_min_angle", "proximal_max_angle", "proximal_rest_angle",
+                  "proximal_tendon_zero", "distal_min_angle", "distal_max_angle",
+                  "distal_rest_angle", "distal_tendon_zero")
+        for name in angles:
+            value = getattr(self, name)
+            if not np.isfinite(value):
+                raise ValueError(f"HandParams.{name} must be a finite angle (rad), got {value}")
+        q1_lo, q1_hi = self.proximal_min_angle, self.proximal_max_angle
+        if not -math.pi / 2 < q1_lo < q1_hi <= math.pi / 2 + 1e-9:
+            raise ValueError("need −π/2 < proximal_min_angle < proximal_max_angle ≤ π/2, got "
+                             f"{self.proximal_min_angle}, {self.proximal_max_angle} rad")
         if not 0 < self.distal_max_angle <= math.pi / 2 + 1e-9:
             raise ValueError("need 0 < distal_max_angle ≤ π/2")
         if not -math.pi / 2 < self.distal_min_angle <= 0.0:
             raise ValueError("need −π/2 < distal_min_angle ≤ 0")
+        for joint in ("proximal", "distal"):
+            lo, hi = getattr(self, f"{joint}_min_angle"), getattr(self, f"{joint}_max_angle")
+            for name in (f"{joint}_rest_angle", f"{joint}_tendon_zero"):
+                if not lo - 1e-12 <= getattr(self, name) <= hi + 1e-12:
+                    raise ValueError(f"HandParams.{name} must lie within the joint's range "
+                                     f"[{lo:.4f}, {hi:.4f}] rad, got {getattr(self, name)}")
 
     # ------------------------------------------------------------------ derived quantities
     @property
@@ -132,9 +168,27 @@ class HandParams:
         """L1 + L2, m."""
         return self.proximal_length + self.distal_length
 
+    @property
+    def rest_configuration(self) -> NDArray[np.float64]:
+        """(q1, q2) at which both joint springs are relaxed, rad."""
+        return np.array([self.proximal_rest_angle, self.distal_rest_angle])
+
+    @property
+    def open_configuration(self) -> NDArray[np.float64]:
+        """(q1, q2) of the finger opened as far as it goes: the proximal joint at its outward
+        limit, the distal joint straight (or at its lower limit if that is above 0), rad. An
+        object is admissible where the finger can get around it from here."""
+        return np.array([self.proximal_min_angle, max(self.distal_min_angle, 0.0)])
+
     def max_object_radius(self) -> float:
-        """Largest object radius (m) that fits between the two open fingers."""
-        return self.base_half_separation - self.link_half_thickness
+        """Largest object radius (m) that fits between the two fingers opened as far as they go
+        (straight, at the outward limit): half the widest gap between their link axes, less h.
+
+        With fingers leaning outward the widest gap is at the fingertips; an object that rests
+        on the splayed fingers is valid, one wider than that gap fits nowhere.
+        """
+        lean = max(0.0, -math.sin(self.proximal_min_angle))
+        return self.base_half_separation + self.finger_length * lean - self.link_half_thickness
 
     def actuator_angle(self, actuation: ArrayLike) -> NDArray[np.float64]:
         """Commanded spool angle θ_A (rad) for normalized actuation a ∈ [0, 1] (0 = open)."""
@@ -142,17 +196,20 @@ class HandParams:
 
     def tendon_angle(self, q1: ArrayLike, q2: ArrayLike) -> NDArray[np.float64]:
         """Spool angle θ(q) (rad) that takes up the tendon for joint angles q (inextensible)."""
-        dq1 = np.asarray(q1, dtype=float) - self.proximal_open_angle
-        return (self.proximal_pulley_radius * dq1 + self.distal_pulley_radius * np.asarray(q2)) / (
+        dq1 = np.asarray(q1, dtype=float) - self.proximal_tendon_zero
+        dq2 = np.asarray(q2, dtype=float) - self.distal_tendon_zero
+        return (self.proximal_pulley_radius * dq1 + self.distal_pulley_radius * dq2) / (
             self.spool_radius
         )
 
     def spring_energy(self, q1: ArrayLike, q2: ArrayLike) -> NDArray[np.float64]:
-        """Joint spring energy ½k1(q1 − q1_open)² + ½k2 q2², J (zero without joint springs)."""
+        """Joint spring energy ½k1(q1 − q1_rest)² + ½k2(q2 − q2_rest)², J (zero without joint
+        springs)."""
         if not self.joint_springs:
             return np.zeros(np.broadcast(np.asarray(q1), np.asarray(q2)).shape)
-        dq1 = np.asarray(q1, dtype=float) - self.proximal_open_angle
-        return 0.5 * self.proximal_spring * dq1**2 + 0.5 * self.distal_spring * np.asarray(q2) ** 2
+        dq1 = np.asarray(q1, dtype=float) - self.proximal_rest_angle
+        dq2 = np.asarray(q2, dtype=float) - self.distal_rest_angle
+        return 0.5 * self.proximal_spring * dq1**2 + 0.5 * self.distal_spring * dq2**2
 
     def actuator_energy(self, backdrive: ArrayLike) -> NDArray[np.float64]:
         """Energy stored by a back-driven actuator, J, for back-drive Δθ = θ_A − θ(q) (rad)."""
@@ -167,29 +224,30 @@ class HandParams:
     def free_finger_configuration(self, actuation: ArrayLike) -> NDArray[np.float64]:
         """Closed-form equilibrium (q1, q2) of a finger touching nothing, rad, shape (..., 2).
 
-        Tendon vs springs: with tendon force λ (N) each joint settles where k_i·Δq_i = λ·r_i, so
-        Δq_i = λ·r_i/k_i. The inextensible tendon caps the closure at θ(q) = θ_A, which gives
-        λ_t = θ_A·r_s / Σ r_i²/k_i; the actuator caps λ at what it holds: τ/r_s when
-        torque-limited, K·Δθ/r_s (Δθ = θ_A − θ(q)) for the servo spring. The result ignores the
-        joint limits: it is the true equilibrium only while it lies inside them.
+        Tendon vs springs: with tendon force λ (N) each joint settles where
+        k_i·(q_i − q_i,rest) = λ·r_i, so Δq_i = λ·r_i/k_i from the rest configuration. The
+        inextensible tendon caps the closure at θ(q) = θ_A: λ_t = (θ_A − θ_rest)·r_s / Σ r_i²/k_i
+        with θ_rest = θ(q_rest), and 0 while θ_A ≤ θ_rest (slack tendon); the actuator caps λ at
+        what it holds: τ/r_s when torque-limited, K·Δθ/r_s (Δθ = θ_A − θ(q)) for the servo
+        spring. The result ignores the joint limits: it is the true equilibrium only while it
+        lies inside them.
         """
         if not self.joint_springs:
             raise ValueError("the free-finger configuration is not unique without joint springs")
-        theta_a = self.actuator_angle(actuation)
+        rest = self.rest_configuration
+        excess = self.actuator_angle(actuation) - self.tendon_angle(rest[0], rest[1])
         r = np.array([self.proximal_pulley_radius, self.distal_pulley_radius])
         compliance = r / np.array([self.proximal_spring, self.distal_spring])  # m/(N·m)·rad
         s = float(np.sum(r * compliance))  # Σ r_i²/k_i, m²/(N·m)
         rs = self.spool_radius
-        lam_tendon = theta_a * rs / s
         if self.actuator_model == "torque_limited":
-            lam = np.minimum(lam_tendon, self.actuator_torque / rs)
+            lam = excess * rs / s
         else:
-            # λ·r_s = K·(θ_A − λ·s/r_s) → λ = K·θ_A / (r_s + K·s/r_s), saturating at τ/r_s.
+            # λ·r_s = K·(θ_A − θ_rest − λ·s/r_s) → λ = K·(θ_A − θ_rest) / (r_s + K·s/r_s).
             k = self.servo_stiffness
-            lam = np.minimum(k * theta_a / (rs + k * s / rs), self.actuator_torque / rs)
-        dq = lam[..., None] * compliance
-        return np.stack([dq[..., 0] + self.proximal_open_angle, dq[..., 1]], axis=-1)
-
+            lam = k * excess / (rs + k * s / rs)
+        lam = np.clip(lam, 0.0, self.actuator_torque / rs)
+        return rest + lam[..., None] * compliance
 
 def finger_points(
     hand: HandParams, side: int, q1: ArrayLike, q2: ArrayLike

@@ -33,8 +33,11 @@ def caged_flood_fill(
     """Flood-fill caged test for one object position ``xy`` (2,) and finger configurations (2,).
 
     ``cell`` is the raster spacing, m. The centre's free space is y ≥ R and distance ≥ R + h from
-    every link segment; the object is caged iff its component never touches the raster border
-    (which lies beyond the fingers' reach).
+    every link segment (less one cell, so that an object wedged between two links — touching
+    both, as splayed fingers hold it — keeps its own raster cell; only gaps within a cell of
+    the object's size change topology, and those are ambiguous on a raster anyway); the object
+    is caged iff its component never touches the raster border (which lies beyond the fingers'
+    reach).
     """
     p = np.asarray(xy, dtype=float)
     rho = radius + hand.link_half_thickness
@@ -49,7 +52,7 @@ def caged_flood_fill(
     pts = np.stack([X, Y], axis=-1)
     free = np.ones(X.shape, dtype=bool)
     for a, b in segs:
-        free &= point_segment_distance(pts, a, b) >= rho
+        free &= point_segment_distance(pts, a, b) >= rho - cell
     labels, _ = ndimage.label(free)
     # The object touches a link, so its own cell may be blocked: use the nearest free cell.
     i = int(np.clip(np.rint((p[0] - xs[0]) / cell), 0, xs.size - 1))
@@ -90,7 +93,7 @@ def finger_energy_bruteforce(
     ``step`` rad, for the object at ``xy`` (2,) and actuator value ``actuation`` ∈ [0, 1]."""
     p = np.asarray(xy, dtype=float)
     rho = radius + hand.link_half_thickness
-    q1 = np.arange(hand.proximal_open_angle, hand.proximal_max_angle + step / 2, step)
+    q1 = np.arange(hand.proximal_min_angle, hand.proximal_max_angle + step / 2, step)
     # Integer multiples of the step, so that q2 = 0 (the open finger) is a grid value.
     q2 = np.arange(np.ceil(hand.distal_min_angle / step), hand.distal_max_angle / step + 0.5) * step
     open_j = int(np.argmin(np.abs(q2)))

@@ -83,9 +83,9 @@ def finger_configuration(
 
 def _free_configuration(hand: HandParams, actuation: NDArray) -> list[NDArray[np.float64]]:
     if not hand.joint_springs:
-        return [np.array([hand.proximal_open_angle, 0.0])] * 2
+        return [hand.rest_configuration] * 2
     q = hand.free_finger_configuration(actuation)  # (2 fingers, 2 joints)
-    lo = np.array([hand.proximal_open_angle, 0.0])
+    lo = np.array([hand.proximal_min_angle, hand.distal_min_angle])
     hi = np.array([hand.proximal_max_angle, hand.distal_max_angle])
     return [np.clip(q[0], lo, hi), np.clip(q[1], lo, hi)]
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from env_fixtures import STIFFNESS, bowl_centres, bowl_library, real_library, uniform_library
 
-from t42_env import EnergyMapLibrary
+from t42_env import EnergyMapLibrary, HandParams
 from t42_env import dynamics as dyn
 from t42_env.dynamics import (
     BACKENDS,
@@ -157,20 +157,46 @@ def test_physical_flow_is_mirror_symmetric():
     np.testing.assert_allclose(out_m[agree & caged] * [-1, 1], out[agree & caged], atol=1e-9)
 
 
-def test_physical_flow_ends_on_the_palm():
-    """The T42 cannot push the object away from the palm (paper, Sec. IV-A): repeating a
-    symmetric closing action brings every kept object down to the palm wall y = R."""
-    lib = real_library()
-    nodes = np.argwhere(lib.caged[44])
+def _flow_to_rest(lib: EnergyMapLibrary, l: int, steps: int = 60):
+    """Every node caged under map l, flowed (no noise) for ``steps`` control periods."""
+    nodes = np.argwhere(lib.caged[l])
     p = np.stack([lib.xs[nodes[:, 0]], lib.ys[nodes[:, 1]]], axis=-1)
     alive = np.ones(len(p), dtype=bool)
     quiet = FlowParams(process_noise=0.0)
-    for _ in range(40):
-        new, held = flow_step(lib, p, np.full(len(p), 44), quiet)
+    for _ in range(steps):
+        new, held = flow_step(lib, p, np.full(len(p), l), quiet)
         alive &= held
         p = np.where(alive[:, None], new, p)
-    assert alive.mean() > 0.5
-    np.testing.assert_allclose(p[alive, 1], max(lib.object_radius, lib.ys[0]), atol=1e-12)
+    return p[alive], alive.mean()
+
+
+def test_symmetric_closing_holds_the_object_on_the_centre_line():
+    """Under a symmetric actuation (a, a) every kept object flows to one rest point on the
+    centre line, above the palm (the fingers lean outward under it and push it up), and
+    closing harder holds it no farther from the palm (DESIGN §4.3)."""
+    lib = real_library()
+    heights = []
+    for l in (0, 11, 22, 99):  # (0.1, 0.1), (0.2, 0.2), (0.3, 0.3), (1, 1)
+        rest, kept = _flow_to_rest(lib, l)
+        assert kept > 0.9
+        np.testing.assert_allclose(rest[:, 0], 0.0, atol=lib.grid_spacing)
+        assert np.ptp(rest[:, 1]) <= lib.grid_spacing
+        heights.append(float(np.median(rest[:, 1])))
+    assert heights[0] > lib.object_radius + 0.01  # off the palm
+    assert all(np.diff(heights) <= 1e-9)
+    assert heights[0] > heights[-1]
+
+
+def test_outward_leaning_fingers_push_the_object_away_from_the_palm():
+    """The recordings' fingers lean outward and push the object up (γ_y > 0); fingers that
+    never open past parallel cannot (a link's inner normal then never points away from the
+    palm): the preset of the first estimate keeps its largest upward push below 1 N."""
+    lib = real_library()
+    up = np.nanmax(lib.gradient[:, 1][lib.caged])
+    assert up > 20.0
+    parallel = EnergyMapLibrary.build(HandParams.t42_parallel_estimate(), 0.018,
+                                      grid_spacing=0.002)
+    assert np.nanmax(parallel.gradient[:, 1][parallel.caged]) < 1.0
 
 
 def test_object_pushed_out_of_the_cage_is_dropped():

@@ -59,10 +59,12 @@ def test_energy_non_negative(lib18_coarse: EnergyMapLibrary):
     assert np.nanmin(e) >= 0.0
 
 
-def test_zero_gradient_where_no_finger_touches(lib18_coarse: EnergyMapLibrary):
+def test_zero_gradient_where_no_finger_touches():
     """Where neither finger touches the object at a node and its four neighbours, M is the two
-    free fingers' energy, a constant: γ = 0 exactly."""
-    lib = lib18_coarse
+    free fingers' energy, a constant: γ = 0 exactly. On the parallel-finger preset, whose
+    fingers close a loop around a free object; the T42's base joints are too close for that
+    (a closing finger crosses the centre line before its tip meets the other finger's)."""
+    lib = EnergyMapLibrary.build(HandParams.t42_parallel_estimate(), R18, grid_spacing=0.002)
     hand, r = lib.hand, lib.object_radius
     X, Y = np.meshgrid(lib.xs, lib.ys, indexing="ij")
     xy = np.stack([X, Y], axis=-1)[None]
@@ -154,9 +156,14 @@ def test_caged_agrees_with_flood_fill(hand: HandParams, rng):
 
 
 def test_caged_false_when_fingers_open(hand: HandParams):
-    """Open fingers leave a 2(b − h) gap: nothing of radius R < b − h is caged."""
-    q_open = np.array([hand.proximal_open_angle, 0.0])
-    assert not caged(hand, R18, [0.0, 0.05], q_open, q_open)
+    """Fingers opened to their outward limit close no loop: nothing is caged between them, and
+    neither is it where the base joints' inflated capsules meet (the palm joins them anyway)."""
+    q_open = hand.open_configuration
+    for y in (0.02, 0.05, 0.09):
+        assert not caged(hand, R18, [0.0, y], q_open, q_open)
+    q_parallel = hand.rest_configuration
+    assert finger_gap(hand, q_parallel, q_parallel) == pytest.approx(2 * hand.base_half_separation)
+    assert not caged(hand, 0.005, [0.0, 0.05], q_parallel, q_parallel)
 
 
 def test_library_gradient_matches_fine_finite_differences(lib18_coarse: EnergyMapLibrary, rng):

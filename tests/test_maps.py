@@ -71,10 +71,10 @@ def test_errors_name_what_is_allowed(lib18_coarse: EnergyMapLibrary, hand: HandP
         lib.gamma(100, [0.0, 0.05])
     with pytest.raises(ValueError, match="trailing dimension"):
         lib.is_caged(0, [0.0, 0.05, 0.1])
-    with pytest.raises(ValueError, match="fit between the open fingers"):
+    with pytest.raises(ValueError, match="fit between the fingers"):
         EnergyMapLibrary.build(hand, 0.0)
-    with pytest.raises(ValueError, match="fit between the open fingers"):
-        EnergyMapLibrary.build(hand, 0.045)
+    with pytest.raises(ValueError, match="fit between the fingers"):
+        EnergyMapLibrary.build(hand, hand.max_object_radius() + 1e-3)
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         EnergyMapLibrary.build(hand, 0.018, actuation_values=[0.5, 1.5])
     with pytest.raises(ValueError, match="grid_spacing"):
