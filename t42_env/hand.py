@@ -221,6 +221,15 @@ class HandParams:
         d_sat = tau / k
         return np.where(d <= d_sat, 0.5 * k * d**2, tau * d - 0.5 * tau * d_sat)
 
+    def backdrive(self, torque: ArrayLike) -> NDArray[np.float64]:
+        """Back-drive Δθ (rad) of a servo holding ``torque`` (N·m) at its spool: torque/K for
+        the servo spring (below its limit τ), 0 for the torque-limited servo, which gives way
+        only at τ."""
+        t = np.clip(np.asarray(torque, dtype=float), 0.0, self.actuator_torque)
+        if self.actuator_model == "torque_limited":
+            return np.zeros_like(t)
+        return t / self.servo_stiffness
+
     def free_finger_configuration(self, actuation: ArrayLike) -> NDArray[np.float64]:
         """Closed-form equilibrium (q1, q2) of a finger touching nothing, rad, shape (..., 2).
 

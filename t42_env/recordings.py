@@ -102,6 +102,17 @@ ACTUATION_PER_STEP = FINGER_MOVE_OFFSET / 100.0 * MOVE_GRIPPER_RATE_HZ / RECORDE
 """Normalized actuator change per recorder step per unit action: 0.065/100 per
 ``MoveGripper`` call × 2.5 calls/s ÷ 10 recorder steps/s = 1.625·10⁻⁴."""
 
+RECORDED_ACTUATOR_TRAVEL = 0.95 * 2.0 * np.pi
+"""Spool rotation (rad) per unit of normalized actuator position on the recording rig: its
+openhand ``Model_T42`` maps a ∈ [0, 1] to encoder ``max_encoder·(0.05 + 0.95·a)`` (motorMin
+0.05, motorMax 1.0), one encoder revolution being 2π of the XM servo's shaft."""
+
+TORQUE_PER_LOAD_COUNT = 2.69e-3 * 4.1 / 2.3
+"""N·m of servo torque per recorded load count. *Estimate*: on X-series servos the rig's
+openhand ``read_load`` returns Present Current (2.69 mA per count, XM430 control table), and the
+XM430-W350 datasheet gives 4.1 N·m stall torque at 2.3 A (12 V); torque ∝ current, no-load
+current neglected."""
+
 DEFAULT_JOINT_DISTANCE = 0.0625
 """m: distance from the base joint to the distal joint along the proximal link (a pooled
 circle fit of the left distal marker in the proximal link's frame puts the distal joint at

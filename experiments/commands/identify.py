@@ -1,0 +1,174 @@
+"""``t42 identify`` (fit the hand to the real recordings) and ``t42 fidelity`` (score it on the
+held-out ones), plus ``t42 plot fidelity``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+HANDS = ("t42", "parallel")
+"""Named hands: the identified T42 and the pre-data parallel-finger estimate."""
+
+
+def _hand(name: str):  # -> HandParams
+    from t42_env import HandParams
+
+    return HandParams.t42() if name == "t42" else HandParams.t42_parallel_estimate()
+
+
+def _recordings(args: argparse.Namespace):  # -> (train, held_out)
+    from t42_env.fidelity import usable
+    from t42_env.recordings import DEFAULT_HELD_OUT, load_recordings, split_recordings
+
+    recs = load_recordings(args.data)
+    held = args.held_out if args.held_out else DEFAULT_HELD_OUT
+    train, test = split_recordings(recs, held)
+    return usable(train), usable(test)
+
+
+def _writable(path: str | None) -> Path | None:
+    """Fail before the work, not after it, if ``path`` cannot be written."""
+    if path is None:
+        return None
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with open(p, "a"):
+        pass
+    return p
+
+
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from tqdm.auto import tqdm
+
+    from t42_env.identification import identify
+
+    out = _writable(args.output)
+    train, _ = _recordings(args)
+    progress = None if args.no_progress else (
+        lambda it: tqdm(it, desc="compliance candidates", unit="hand"))
+    result = identify(train, compliance=not args.no_compliance, progress=progress)
+    text = json.dumps(result.report, indent=1)
+    if out is not None:
+        out.write_text(text + "\n")
+    if args.json:
+        print(text)
+    else:
+        geo, tr = result.report["geometry"], result.report["transmission"]
+        print(f"identified on {len(train)} recordings"
+              + (f" → {out}" if out is not None else ""))
+        sessions = ", ".join(f"{v * 1e3:.2f}"
+                             for v in geo["base_half_separation_by_session_m"].values())
+        print(f"  base half-separation b = {geo['base_half_separation_m'] * 1e3:.2f} mm "
+              f"(sessions: {sessions})")
+        print(f"  proximal outward limit = {math.degrees(geo['proximal_min_angle_rad']):.1f}°")
+        for name, t in tr.items():
+            print(f"  {name}: r1/r_s = {t['proximal_pulley_over_spool']:.3f}, "
+                  f"r2/r_s = {t['distal_pulley_over_spool']:.3f}, "
+                  f"rms {t['residual_rms_rad']:.3f} rad over {t['n_rows']} rows")
+        if "compliance" in result.report:
+            print(f"  compliance: {result.report['compliance']['best']}")
+    return 0
+
+
+def fidelity_report(args: argparse.Namespace) -> dict[str, object]:
+    """Scores of each asked-for hand on the held-out recordings, and its graphs' structure."""
+    from agents.graph import EnergyGradientGraph
+    from t42_env import EnergyMapLibrary
+    from t42_env.fidelity import score
+
+    _, held = _recordings(args)
+    hands = HANDS if args.hand == "both" else (args.hand,)
+    report: dict[str, object] = {"held_out": [r.name for r in held], "hands": {}}
+    for name in hands:
+        hand = _hand(name)
+        s = score(hand, held, every=args.every).as_dict()
+        graphs = {}
+        for r_mm in args.radii_mm:
+            lib, _ = EnergyMapLibrary.cached(hand, r_mm * 1e-3, progress=False)
+            g = EnergyGradientGraph.from_library(lib)
+            sizes = sorted((len(c) for c in g.strongly_connected_components()), reverse=True)
+            second = sizes[1] if len(sizes) > 1 else 0
+            graphs[f"{r_mm:g}"] = {
+                "nodes": g.n_nodes, "edges": g.n_edges, "largest_scc": sizes[0] if sizes else 0,
+                "largest_scc_share": sizes[0] / g.n_nodes if g.n_nodes else 0.0,
+                "next_scc": second, "ratio_to_next": sizes[0] / second if second else None,
+                "top_sccs": sizes[:5],
+            }
+        report["hands"][name] = {"scores": s, "graphs": graphs}
+    return report
+
+
+def _cmd_fidelity(args: argparse.Namespace) -> int:
+    out = _writable(args.output)
+    report = fidelity_report(args)
+    if out is not None:
+        out.write_text(json.dumps(report, indent=1) + "\n")
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    print(f"held out: {', '.join(report['held_out'])}")
+    for name, r in report["hands"].items():
+        s = r["scores"]
+        ae = s["motion"].get("action_effect", {}).get("all", {})
+        fl = s["motion"].get("flow", {}).get("all", {})
+        print(f"{name}: caged {s['caged_share']:.3f} of {s['n_positions']} positions; finger "
+              f"angles median {s['finger_angle_median_all_deg']:.1f}°; direction x/y: "
+              f"action effect {ae.get('x')}/{ae.get('y')}, flow {fl.get('x')}/{fl.get('y')}")
+        for r_mm, g in r["graphs"].items():
+            print(f"   {r_mm} mm graph: {g['nodes']} nodes, largest SCC {g['largest_scc']} "
+                  f"({g['largest_scc_share']:.2f}), next {g['next_scc']}")
+    return 0
+
+
+def _cmd_plot_fidelity(args: argparse.Namespace) -> int:
+    from experiments.fidelity_figure import plot_fidelity
+
+    out = _writable(args.output)
+    train, held = _recordings(args)
+    reference = None if args.hand == "parallel" else _hand("parallel")
+    print(plot_fidelity(_hand(args.hand), train + held, out, radius=args.radius_mm * 1e-3,
+                        reference=reference))
+    return 0
+
+
+def _data_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", default=None,
+                   help="directory of the recordings (default: $T42_DATA_DIR or "
+                        "../shared/data/t42-real next to the repository)")
+    p.add_argument("--held-out", nargs="+", default=None, metavar="NAME",
+                   help="recordings kept out of the fit and scored (file stems; default: "
+                        "t42_env.recordings.DEFAULT_HELD_OUT)")
+
+
+def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("identify", help="fit the hand model to the real recordings (JSON)")
+    _data_options(p)
+    p.add_argument("-o", "--output", default="out/identification.json",
+                   help="where to write the report (JSON)")
+    p.add_argument("--no-compliance", action="store_true",
+                   help="skip the (minutes-long) spring search: geometry and transmission only")
+    p.add_argument("--json", action="store_true", help="print the whole report")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_identify)
+
+    p = sub.add_parser("fidelity", help="how well the model predicts the held-out recordings")
+    _data_options(p)
+    p.add_argument("--hand", choices=(*HANDS, "both"), default="both",
+                   help="the identified T42, the pre-data parallel estimate, or both (default)")
+    p.add_argument("--radii-mm", type=float, nargs="+", default=[18.0, 22.0, 27.0],
+                   help="object radii whose gradient graphs are analysed (mm)")
+    p.add_argument("--every", type=int, default=1, help="score every k-th row (1)")
+    p.add_argument("-o", "--output", default=None, help="also write the report here (JSON)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=_cmd_fidelity)
+
+    p = plot_sub.add_parser("fidelity", help="real positions over the model's caged workspace "
+                                             "and its largest SCCs")
+    _data_options(p)
+    p.add_argument("--hand", choices=HANDS, default="t42")
+    p.add_argument("--radius-mm", type=float, default=17.5,
+                   help="object radius of the drawn workspace, mm (cyl35: 17.5)")
+    p.add_argument("-o", "--output", default="out/fidelity.png")
+    p.set_defaults(func=_cmd_plot_fidelity)

@@ -1,0 +1,259 @@
+"""How well the energy model predicts what the real T42 did: scores on recorded runs.
+
+Every score compares the model, given what the recording knows at a step (the object's position,
+the commanded actuation), with what the real hand did:
+
+- **caged**: the share of real object positions the model cages, under the actuation the hand
+  held (and, looser, under any of the 100 maps of the library);
+- **finger angles**: the median error of the model's equilibrium joint angles at the real
+  position and actuation;
+- **direction of motion**: over windows where the object clearly moved under one constant
+  action, the share whose x and y direction the model gets right, per action class. Two
+  predictions are scored: *flow*, the direction of the model's net force γ at the new actuation
+  (what the environment would do from that state), and *action effect*, the direction of the
+  change of γ that the action's actuation change causes (what a planner choosing between actions
+  relies on).
+
+The recordings do not contain the servos' absolute positions, only the commanded increments
+(:data:`t42_env.recordings.ACTUATION_PER_STEP`, in the rig's units: converted by
+:func:`command_scale`). The absolute actuation of each recording is
+calibrated once, per finger, from its first :data:`CALIBRATION_ROWS` rows with a taut tendon: the
+command a for which the model's tendon take-up θ(q)/travel matches the observed joint angles
+(the same inextensible-tendon relation the energy model uses). Two numbers per recording; every
+later step is predicted from the command alone.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from t42_env.finger_fields import FingerField
+from t42_env.hand import LEFT, RIGHT, HandParams
+from t42_env.recordings import (
+    ACTUATION_PER_STEP,
+    RECORDED_ACTUATOR_TRAVEL,
+    TORQUE_PER_LOAD_COUNT,
+    Recording,
+)
+
+Array = NDArray[np.float64]
+
+CALIBRATION_ROWS = 50
+"""Rows (5 s at 10 Hz) at the start of a recording that calibrate its absolute actuation."""
+TAUT_LOAD = 30.0
+"""Servo load (raw counts, closing positive) above which a finger's tendon counts as taut: the
+open-command median load in the recordings is 14–20, the closing one 92–116."""
+MOTION_WINDOW = 30
+"""Rows (3 s) per direction-of-motion window: y moves slowly (a 1 s window sees clear y motion
+in under 30 windows of the training runs), and 3 s still spans one action of a test path."""
+ACTION_LAG = 6
+"""Rows before a window that must carry the window's action too: loads respond 4–6 recorder
+rows after an action switch (the actor moves every 4th row), so motion right after a switch
+still belongs to the previous action."""
+CLEAR_MOTION = 1.0e-3
+"""m: a window's displacement component counts as clear motion above 1 mm (the tracker's
+≈ 0.2 mm per-frame noise gives ≈ 0.3 mm on a difference of two frames)."""
+
+TARGETS: dict[str, float] = {
+    "caged_share": 0.95,
+    "finger_angle_median_deg": 5.0,
+    "direction_x": 0.85,
+    "direction_y": 0.75,
+}
+"""The fidelity targets of issue 9: real positions caged, median finger-angle error, and the
+share of clearly moving steps whose x / y direction the model predicts."""
+
+
+def actuation_estimate(
+    hand: HandParams, rec: Recording, *, rows: int = CALIBRATION_ROWS, taut: float = TAUT_LOAD
+) -> Array:
+    """(N, 2) absolute actuation (left, right) of a recording: calibrated offset + commands.
+
+    The offset of each finger is the median, over the first ``rows`` rows whose load exceeds
+    ``taut`` (all of the first rows if none does), of (θ(q_observed) + back-drive)/travel − the
+    commanded change so far; the back-drive is what the model's servo gives way under the
+    recorded load (:meth:`HandParams.backdrive`, :data:`TORQUE_PER_LOAD_COUNT`).
+    """
+    out = np.empty((rec.n_steps, 2))
+    change = rec.actuation_change * command_scale(hand)
+    for k, q in enumerate((rec.q_left, rec.q_right)):
+        servo = hand.backdrive(np.maximum(rec.loads[:, k], 0.0) * TORQUE_PER_LOAD_COUNT)
+        take_up = (hand.tendon_angle(q[:, 0], q[:, 1]) + servo) / hand.actuator_travel
+        first = np.arange(rec.n_steps) < rows
+        use = first & (rec.loads[:, k] > taut)
+        if not use.any():
+            use = first
+        offset = float(np.median(take_up[use] - change[use, k]))
+        out[:, k] = offset + change[:, k]
+    return out
+
+
+def command_scale(hand: HandParams) -> float:
+    """The model's actuation per unit of the recording rig's normalized command: both are
+    spool rotation over their travel, so a_model = a_rig · travel_rig / travel_model."""
+    return RECORDED_ACTUATOR_TRAVEL / hand.actuator_travel
+
+
+@dataclass(frozen=True)
+class MotionWindows:
+    """Clean windows of constant action: start rows ``i0`` (K,) into a recording, the action
+    (K, 2) (left, right), the displacement (K, 2) m and the actuation at start and end (K, 2)."""
+
+    i0: NDArray[np.int64]
+    action: Array
+    displacement: Array
+    actuation_start: Array
+    actuation_end: Array
+    position: Array
+
+
+def motion_windows(
+    rec: Recording,
+    actuation: Array,
+    *,
+    window: int = MOTION_WINDOW,
+    lag: int = ACTION_LAG,
+    scale: float = 1.0,
+) -> MotionWindows:
+    """Non-overlapping ``window``-row windows with no dropped row, one non-zero action held
+    over the window and the ``lag`` rows before it. ``actuation`` (N, 2) is the model's
+    actuation of every row and ``scale`` the model's actuation per unit of recorded command
+    (:func:`command_scale`)."""
+    span = window + lag
+    starts, _ = rec.transitions(span)
+    keep: list[int] = []
+    for s in starts.tolist():
+        if keep and s < keep[-1] + window:
+            continue  # windows do not overlap (their lags may)
+        acts = rec.actions[s : s + span]
+        if np.all(acts == acts[-1]) and np.any(acts[-1] != 0):
+            keep.append(s)
+    s0 = np.asarray(keep, dtype=np.int64) + lag  # the window proper starts after the lag
+    s1 = s0 + window
+    act = rec.actions[s0] if s0.size else np.zeros((0, 2))
+    return MotionWindows(
+        i0=s0,
+        action=act,
+        displacement=rec.object_xy[s1] - rec.object_xy[s0] if s0.size else np.zeros((0, 2)),
+        actuation_start=actuation[s0] if s0.size else np.zeros((0, 2)),
+        actuation_end=(actuation[s0] + window * ACTUATION_PER_STEP * scale * act) if s0.size
+        else np.zeros((0, 2)),
+        position=rec.object_xy[s0] if s0.size else np.zeros((0, 2)),
+    )
+
+
+def _share(hits: NDArray[np.bool_]) -> float | None:
+    return float(np.mean(hits)) if hits.size else None
+
+
+@dataclass
+class FidelityScores:
+    """Scores of one model on a set of recordings (see the module docstring)."""
+
+    n_positions: int
+    caged_share: float
+    finger_angle_median_deg: dict[str, float]
+    finger_angle_median_all_deg: float
+    motion: dict[str, dict[str, object]] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, object]:
+        """A JSON-ready dict."""
+        return {
+            "n_positions": self.n_positions,
+            "caged_share": self.caged_share,
+            "finger_angle_median_deg": self.finger_angle_median_deg,
+            "finger_angle_median_all_deg": self.finger_angle_median_all_deg,
+            "motion": self.motion,
+        }
+
+
+def _direction_table(
+    actions: Array, disp: Array, predicted: Array, *, clear: float
+) -> dict[str, object]:
+    """Shares of windows whose x / y direction ``predicted`` gets right, overall and per action
+    class, counting a component only where it moved clearly (|Δ| > ``clear``)."""
+    table: dict[str, object] = {}
+    classes = [("all", np.ones(len(actions), dtype=bool))]
+    for c in np.unique(actions, axis=0) if len(actions) else []:
+        classes.append((f"({c[0]:+g}, {c[1]:+g})", np.all(actions == c, axis=1)))
+    for name, m in classes:
+        row: dict[str, object] = {}
+        for ax, label in ((0, "x"), (1, "y")):
+            use = m & (np.abs(disp[:, ax]) > clear) & np.isfinite(predicted[:, ax])
+            hits = np.sign(predicted[use, ax]) == np.sign(disp[use, ax])
+            row[label] = _share(hits)
+            row[f"n_{label}"] = int(use.sum())
+        table[name] = row
+    return table
+
+
+def score(
+    hand: HandParams,
+    recordings: Iterable[Recording],
+    *,
+    fields: dict[float, FingerField] | None = None,
+    grid_spacing: float = 0.002,
+    every: int = 1,
+) -> FidelityScores:
+    """All scores of ``hand`` on ``recordings`` (each with the object radius in its name).
+
+    ``fields`` caches the :class:`FingerField` per object radius (built here if missing, on a
+    ``grid_spacing`` m grid); ``every`` subsamples the rows scored for caging and angles.
+    """
+    fields = {} if fields is None else fields
+    caged_hits: list[Array] = []
+    errors: list[Array] = []
+    w_act: list[Array] = []
+    w_disp: list[Array] = []
+    w_flow: list[Array] = []
+    w_effect: list[Array] = []
+    for rec in recordings:
+        radius = rec.object_radius
+        if radius not in fields:
+            fields[radius] = FingerField.build(hand, radius, grid_spacing=grid_spacing)
+        ff = fields[radius]
+        act = actuation_estimate(hand, rec)
+        rows = np.arange(0, rec.n_steps, max(1, every))
+        p = rec.object_xy[rows]
+        a = act[rows]
+        caged_hits.append(ff.is_caged(p, a))
+        q_model = np.stack([ff.finger_configuration(LEFT, p, a[:, 0]),
+                            ff.finger_configuration(RIGHT, p, a[:, 1])], axis=1)
+        q_real = rec.q[rows]
+        errors.append(np.abs(q_model - q_real))
+        win = motion_windows(rec, act, scale=command_scale(hand))
+        if win.i0.size:
+            g_end = ff.hand_force(win.position, win.actuation_end)
+            g_start = ff.hand_force(win.position, win.actuation_start)
+            w_act.append(win.action)
+            w_disp.append(win.displacement)
+            w_flow.append(g_end)
+            w_effect.append(g_end - g_start)
+    hits = np.concatenate(caged_hits) if caged_hits else np.zeros(0, bool)
+    err = np.concatenate(errors) if errors else np.zeros((0, 2, 2))
+    names = ("left_q1", "left_q2", "right_q1", "right_q2")
+    med = {n: float(np.degrees(np.nanmedian(err[:, k // 2, k % 2]))) if len(err) else float("nan")
+           for k, n in enumerate(names)}
+    motion: dict[str, dict[str, object]] = {}
+    if w_act:
+        acts, disp = np.concatenate(w_act), np.concatenate(w_disp)
+        motion["flow"] = _direction_table(acts, disp, np.concatenate(w_flow), clear=CLEAR_MOTION)
+        motion["action_effect"] = _direction_table(acts, disp, np.concatenate(w_effect),
+                                                   clear=CLEAR_MOTION)
+    return FidelityScores(
+        n_positions=int(hits.size),
+        caged_share=float(hits.mean()) if hits.size else float("nan"),
+        finger_angle_median_deg=med,
+        finger_angle_median_all_deg=float(np.degrees(np.nanmedian(err))) if len(err)
+        else float("nan"),
+        motion=motion,
+    )
+
+
+def usable(recordings: Sequence[Recording], *, min_rows: int = 100) -> list[Recording]:
+    """Recordings long enough to score (at least ``min_rows`` kept rows)."""
+    return [r for r in recordings if r.n_steps >= min_rows]

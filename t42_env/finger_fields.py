@@ -1,0 +1,148 @@
+"""One finger's energy, force and configuration over the workspace, for a fine range of commands.
+
+The hand's energy is the sum of two finger energies, each depending on its own actuator only
+(:mod:`t42_env.energy`): M_(aL, aR)(p) = E_L(p; aL) + E_R(p; aR). A :class:`FingerField` holds the
+left finger's E, γ = −∇E and equilibrium configuration q on a grid of object positions × a grid
+of actuator values; the right finger is its mirror image (E_R(x, y; a) = E_L(−x, y; a), same
+joint angles). Interpolated (bilinear in position, linear in the command) it answers what the
+100-map library cannot: the force and the finger configuration at *any* actuation pair, such
+as the ones a real servo passes through, or the ones the recorded hand held.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from t42_env.energy import caged, finger_equilibrium
+from t42_env.hand import LEFT, RIGHT, HandParams
+from t42_env.maps import DEFAULT_GRID_SPACING, energy_gradient, workspace_axes
+
+Array = NDArray[np.float64]
+
+DEFAULT_FIELD_ACTUATIONS: tuple[float, ...] = tuple(round(0.02 * k, 10) for k in range(36))
+"""Actuator values 0, 0.02, …, 0.70 (a finger is fully closed or back-driven well before 0.7
+with the identified transmission, so the range covers every distinct physical state)."""
+
+
+@dataclass(frozen=True, eq=False)
+class FingerField:
+    """The left finger's fields on ``xs`` × ``ys`` (m) for actuator values ``values`` (A,).
+
+    ``energy`` (A, nx, ny) J and ``q`` (A, nx, ny, 2) rad, NaN where the object cannot be placed
+    (it overlaps the palm or the open finger); ``gradient`` (A, 2, nx, ny) γ = −∇E, N.
+    """
+
+    hand: HandParams
+    object_radius: float
+    xs: Array
+    ys: Array
+    values: Array
+    energy: Array
+    gradient: Array
+    q: Array
+
+    @classmethod
+    def build(
+        cls,
+        hand: HandParams,
+        object_radius: float,
+        *,
+        grid_spacing: float = DEFAULT_GRID_SPACING,
+        values: ArrayLike = DEFAULT_FIELD_ACTUATIONS,
+    ) -> FingerField:
+        """Solve the left finger on the library's workspace grid for every value (m, [0, 1])."""
+        v = np.asarray(values, dtype=float)
+        if v.ndim != 1 or v.size < 2 or np.any(np.diff(v) <= 0):
+            raise ValueError(f"values must be a strictly increasing 1-D sequence of ≥ 2 "
+                             f"actuator values, got {values!r}")
+        xs, ys = workspace_axes(hand, object_radius, grid_spacing)
+        X, Y = np.meshgrid(xs, ys, indexing="ij")
+        p = np.stack([X.ravel(), Y.ravel()], axis=-1)
+        eq = finger_equilibrium(hand, LEFT, object_radius, p, v)
+        shape = (v.size, xs.size, ys.size)
+        energy = eq.energy.reshape(shape)
+        return cls(
+            hand=hand,
+            object_radius=float(object_radius),
+            xs=xs,
+            ys=ys,
+            values=v,
+            energy=energy,
+            gradient=energy_gradient(energy, xs, ys),
+            q=eq.q.reshape(*shape, 2),
+        )
+
+    # ------------------------------------------------------------------ interpolation
+    def _weights(self, side: int, xy: Array, a: Array) -> tuple[tuple[Array, ...], Array]:
+        """Indices (k, i, j) of the lower corner and the 8 trilinear weights (..., 2, 2, 2)
+        [dk, di, dj] for finger ``side`` at positions xy (..., 2) and commands a (...)."""
+        p = np.asarray(xy, dtype=float)
+        x = p[..., 0] if side == LEFT else -p[..., 0]
+        h = self.xs[1] - self.xs[0]
+        fx = (x - self.xs[0]) / h
+        fy = (p[..., 1] - self.ys[0]) / (self.ys[1] - self.ys[0])
+        av = np.asarray(a, dtype=float)
+        kf = np.interp(av, self.values, np.arange(self.values.size))
+        i0 = np.clip(np.floor(fx).astype(int), 0, self.xs.size - 2)
+        j0 = np.clip(np.floor(fy).astype(int), 0, self.ys.size - 2)
+        k0 = np.clip(np.floor(kf).astype(int), 0, self.values.size - 2)
+        tx = np.clip(fx - i0, 0.0, 1.0)[..., None, None, None]
+        ty = np.clip(fy - j0, 0.0, 1.0)[..., None, None, None]
+        tk = np.clip(kf - k0, 0.0, 1.0)[..., None, None, None]
+        d = np.array([0.0, 1.0])
+        w = ((1 - tk) + (2 * tk - 1) * d[:, None, None]) * ((1 - tx) + (2 * tx - 1) * d[:, None])
+        w = w * ((1 - ty) + (2 * ty - 1) * d)
+        return (k0, i0, j0), w
+
+    def _blend(self, field: Array, side: int, xy: Array, a: Array) -> Array:
+        """Trilinear interpolation of ``field`` (A, nx, ny, ...) skipping NaN corners."""
+        (k0, i0, j0), w = self._weights(side, xy, a)
+        dk = np.array([0, 1])[:, None, None]
+        di = np.array([0, 1])[:, None]
+        dj = np.array([0, 1])
+        corners = field[k0[..., None, None, None] + dk, i0[..., None, None, None] + di,
+                        j0[..., None, None, None] + dj]  # (..., 2, 2, 2, *rest)
+        extra = corners.ndim - w.ndim
+        wl = w.reshape(*w.shape, *([1] * extra))
+        ok = np.isfinite(corners)
+        wl = np.where(ok, wl, 0.0)
+        total = np.sum(wl * np.where(ok, corners, 0.0), axis=(-3 - extra, -2 - extra, -1 - extra))
+        wsum = np.sum(wl, axis=(-3 - extra, -2 - extra, -1 - extra))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(wsum > 1e-12, total / wsum, np.nan)
+
+    def finger_energy(self, side: int, xy: ArrayLike, a: ArrayLike) -> Array:
+        """Energy (J) of finger ``side`` at object positions xy (..., 2) m, commands a (...)."""
+        return self._blend(self.energy, side, np.asarray(xy, float), np.asarray(a, float))
+
+    def finger_force(self, side: int, xy: ArrayLike, a: ArrayLike) -> Array:
+        """γ (..., 2), N, that finger ``side`` pushes the object with."""
+        g = np.moveaxis(self.gradient, 1, -1)  # (A, nx, ny, 2)
+        out = self._blend(g, side, np.asarray(xy, float), np.asarray(a, float))
+        if side == RIGHT:
+            out = out * np.array([-1.0, 1.0])
+        return out
+
+    def finger_configuration(self, side: int, xy: ArrayLike, a: ArrayLike) -> Array:
+        """Equilibrium (q1, q2) (..., 2), rad, of finger ``side`` (mirror: same joint angles)."""
+        return self._blend(self.q, side, np.asarray(xy, float), np.asarray(a, float))
+
+    def hand_force(self, xy: ArrayLike, actuation: ArrayLike) -> Array:
+        """γ (..., 2), N, of the whole hand at positions xy (..., 2) and pairs (..., 2)."""
+        act = np.asarray(actuation, dtype=float)
+        return (self.finger_force(LEFT, xy, act[..., 0])
+                + self.finger_force(RIGHT, xy, act[..., 1]))
+
+    def is_caged(self, xy: ArrayLike, actuation: ArrayLike) -> NDArray[np.bool_]:
+        """Whether the object at xy (..., 2) is caged by the hand holding pairs (..., 2)."""
+        p = np.asarray(xy, dtype=float)
+        act = np.asarray(actuation, dtype=float)
+        ql = self.finger_configuration(LEFT, p, act[..., 0])
+        qr = self.finger_configuration(RIGHT, p, act[..., 1])
+        ok = np.isfinite(ql).all(-1) & np.isfinite(qr).all(-1)
+        out = np.zeros(ok.shape, dtype=bool)
+        out[ok] = caged(self.hand, self.object_radius, p[ok], ql[ok], qr[ok])
+        return out

@@ -1,0 +1,270 @@
+"""Identify the T42's model parameters on real recordings (``t42 identify``).
+
+Three fits, each on the quantities that determine it (the recordings: ``t42_env.recordings``):
+
+1. **Geometry from marker kinematics.** The base half-separation b is the mean over sessions of
+   the proximal-marker circle fits (the hand frame); the proximal length is checked by fitting
+   the left distal marker's circle in the proximal link's frame (its centre is the distal
+   joint); the proximal joint's outward limit is the most splayed angle the recordings show.
+2. **Transmission from the commanded increments.** An inextensible tendon on a position
+   servo takes up what the servo winds in: travel·a = (r1·q1 + r2·q2)/r_s + c + back-drive.
+   Regressing the commanded spool change on the observed joint angles (and the load, for the
+   servo's compliance) over taut-tendon rows, with one intercept per recording (the absolute
+   servo position is not recorded), gives r1/r_s, r2/r_s and the back-drive per load count,
+   hence the servo stiffness K (with the load-to-torque estimate
+   :data:`t42_env.recordings.TORQUE_PER_LOAD_COUNT`).
+3. **Compliance by the model's predictions.** The joint springs' stiffness ratio and rest
+   angles cannot be read off the markers (the contact forces are unknown); they are chosen on a
+   grid by how well the energy model then predicts the training runs: the caged share, the
+   finger angles and the direction of motion, each against its fidelity target
+   (:func:`compliance_objective`, :mod:`t42_env.fidelity`).
+
+The result is a :class:`HandParams` plus a JSON-ready report with every fit's residuals. What
+the recordings cannot determine (absolute spring stiffness vs. the servo torque, the tendon's
+zero) stays an estimate, and the report says so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from t42_env.fidelity import TARGETS, TAUT_LOAD, score
+from t42_env.finger_fields import FingerField
+from t42_env.hand import HandParams
+from t42_env.recordings import (
+    RECORDED_ACTUATOR_TRAVEL,
+    TORQUE_PER_LOAD_COUNT,
+    Recording,
+    fit_circle,
+    frames_by_session,
+)
+
+Array = NDArray[np.float64]
+
+ANGLE_PERCENTILE = 0.1
+"""Percentile (and 100 − it) taken as a joint's observed extreme: robust to single tracker
+glitches (the right distal marker jumps by tens of degrees in up to 3 % of manual-run rows)."""
+
+COMPLIANCE_GRID: dict[str, tuple[float, ...]] = {
+    "spring_ratio": (2.75, 6.0, 12.0, 24.0),
+    "distal_rest_deg": (0.0, 10.0, 20.0),
+    "proximal_rest_deg": (0.0, -10.0),
+}
+"""The compliance candidates: k2/k1 (k1 kept at its estimate), q2_rest and q1_rest (deg)."""
+
+
+@dataclass(frozen=True)
+class Identification:
+    """The identified hand and the report of every fit (JSON-ready)."""
+
+    hand: HandParams
+    report: dict[str, object]
+
+
+# ---------------------------------------------------------------------------- geometry
+def _distal_marker_in_proximal_frame(rec: Recording, side: int) -> Array:
+    """(N, 2) m: the distal marker of finger ``side`` (0 left, 1 right) in its proximal link's
+    frame (origin at the base joint, +y along the link, +x toward the hand's centre line)."""
+    b = rec.frame.base_half_separation
+    mirror = np.array([1.0, 1.0]) if side == 0 else np.array([-1.0, 1.0])
+    base = np.array([-b, 0.0])
+    prox = rec.markers[:, side] * mirror - base
+    dist = rec.markers[:, 2 + side] * mirror - base
+    u = prox / np.linalg.norm(prox, axis=1, keepdims=True)
+    return np.column_stack([dist[:, 0] * u[:, 1] - dist[:, 1] * u[:, 0],
+                            dist[:, 0] * u[:, 0] + dist[:, 1] * u[:, 1]])
+
+
+def fit_geometry(recordings: Sequence[Recording]) -> dict[str, object]:
+    """Geometry from marker kinematics (see the module docstring), SI units."""
+    frames = frames_by_session(recordings)
+    b = np.array([f.base_half_separation for f in frames.values()])
+    report: dict[str, object] = {
+        "base_half_separation_m": float(b.mean()),
+        "base_half_separation_by_session_m": {k: float(f.base_half_separation)
+                                              for k, f in frames.items()},
+        "proximal_marker_residual_rms_m": {k: f.residual_rms.tolist() for k, f in frames.items()},
+    }
+    for side, name in ((0, "left"), (1, "right")):
+        pts = np.concatenate([_distal_marker_in_proximal_frame(r, side) for r in recordings])
+        fit = fit_circle(pts)
+        if fit is not None:
+            report[f"distal_joint_{name}"] = {
+                "along_link_m": float(fit.centre[1]), "lateral_m": float(fit.centre[0]),
+                "marker_radius_m": fit.radius, "residual_rms_m": fit.residual_rms,
+            }
+    q = np.concatenate([r.q for r in recordings])  # (N, 2 fingers, 2 joints)
+    lo, hi = ANGLE_PERCENTILE, 100.0 - ANGLE_PERCENTILE
+    report["observed_angles_rad"] = {
+        f"{finger}_{joint}": [float(np.percentile(q[:, i, j], lo)),
+                              float(np.percentile(q[:, i, j], hi))]
+        for i, finger in enumerate(("left", "right")) for j, joint in enumerate(("q1", "q2"))
+    }
+    report["proximal_min_angle_rad"] = float(min(np.percentile(q[:, 0, 0], lo),
+                                                 np.percentile(q[:, 1, 0], lo)))
+    return report
+
+
+# ---------------------------------------------------------------------------- transmission
+def fit_transmission(
+    recordings: Sequence[Recording], hand: HandParams, *, taut: float = TAUT_LOAD
+) -> dict[str, object]:
+    """Pulley-to-spool ratios r_i/r_s and the servo's compliance per load count, per finger.
+
+    Least squares of travel·Δa (rad of spool, from the commanded increments) on
+    [q1, q2, load, one intercept per recording] over rows whose load exceeds ``taut``.
+    """
+    out: dict[str, object] = {}
+    for k, name in ((0, "left"), (1, "right")):
+        rows_x, rows_y, rec_id = [], [], []
+        for n, rec in enumerate(recordings):
+            q = rec.q_left if k == 0 else rec.q_right
+            use = rec.loads[:, k] > taut
+            if use.sum() < 20:
+                continue
+            rows_x.append(np.column_stack([q[use], rec.loads[use, k]]))
+            rows_y.append(hand.actuator_travel * rec.actuation_change[use, k])
+            rec_id.append(np.full(int(use.sum()), n))
+        if not rows_x:
+            continue
+        x, y, ids = np.concatenate(rows_x), np.concatenate(rows_y), np.concatenate(rec_id)
+        _, inv = np.unique(ids, return_inverse=True)
+        dummies = np.zeros((len(y), inv.max() + 1))
+        dummies[np.arange(len(y)), inv] = 1.0
+        design = np.column_stack([x, dummies])
+        coef, *_ = np.linalg.lstsq(design, y, rcond=None)
+        res = y - design @ coef
+        out[name] = {
+            "proximal_pulley_over_spool": float(coef[0]),
+            "distal_pulley_over_spool": float(coef[1]),
+            "backdrive_rad_per_load_count": float(coef[2]),
+            "residual_rms_rad": float(np.sqrt(np.mean(res**2))),
+            "n_rows": len(y),
+            "n_recordings": int(inv.max() + 1),
+        }
+    return out
+
+
+# ---------------------------------------------------------------------------- compliance
+def with_compliance(hand: HandParams, spring_ratio: float, distal_rest_deg: float,
+                    proximal_rest_deg: float) -> HandParams:
+    """``hand`` with k2 = ratio·k1 and the springs' rest angles (deg). The tendon's zero follows
+    the distal rest angle (a = 0 stays "just taut at the open finger"), and the command's
+    travel stays "a = 1 takes the tendon up to both joint limits" (:func:`full_range_travel`)."""
+    h = hand.replace(distal_spring=hand.proximal_spring * spring_ratio,
+                     distal_rest_angle=math.radians(distal_rest_deg),
+                     distal_tendon_zero=math.radians(distal_rest_deg),
+                     proximal_rest_angle=math.radians(proximal_rest_deg))
+    return h.replace(actuator_travel=full_range_travel(h))
+
+
+def full_range_travel(hand: HandParams) -> float:
+    """Spool rotation (rad) that takes the tendon from its zero to both joint limits: the
+    command travel for which a ∈ [0, 1] spans the finger from just taut at the open finger to
+    fully closed, as the hardware layer calibrates it (``hardware.servos``: a = 0 tendon taut,
+    a = 1 closed)."""
+    return float(hand.tendon_angle(hand.proximal_max_angle, hand.distal_max_angle))
+
+
+def compliance_candidates(hand: HandParams) -> list[tuple[dict[str, float], HandParams]]:
+    """Every hand of :data:`COMPLIANCE_GRID` around ``hand`` (k1 fixed; see
+    :func:`with_compliance`)."""
+    grid = COMPLIANCE_GRID
+    out = []
+    for ratio, q2r, q1r in itertools.product(grid["spring_ratio"], grid["distal_rest_deg"],
+                                             grid["proximal_rest_deg"]):
+        change = {"spring_ratio": ratio, "distal_rest_deg": q2r, "proximal_rest_deg": q1r}
+        out.append((change, with_compliance(hand, ratio, q2r, q1r)))
+    return out
+
+
+def compliance_objective(scores: dict[str, object]) -> float:
+    """Higher is better, at most 1: the mean, over the fidelity targets of
+    :data:`t42_env.fidelity.TARGETS`, of how much of each target the scores reach (a share over
+    its target, capped at 1; for the finger angles, the target error over the error). Both
+    direction predictions count, x and y each. A hand meeting every target scores 1."""
+    motion = scores["motion"] if isinstance(scores["motion"], dict) else {}
+    reached = [min(1.0, float(scores["caged_share"]) / TARGETS["caged_share"]),
+               min(1.0, TARGETS["finger_angle_median_deg"]
+                   / max(float(scores["finger_angle_median_all_deg"]), 1e-9))]
+    for pred in ("action_effect", "flow"):
+        row = motion.get(pred, {}).get("all", {})
+        for axis in ("x", "y"):
+            reached.append(min(1.0, (row.get(axis) or 0.0) / TARGETS[f"direction_{axis}"]))
+    return float(np.mean(reached))
+
+
+def fit_compliance(
+    recordings: Sequence[Recording],
+    hand: HandParams,
+    *,
+    grid_spacing: float = 0.002,
+    every: int = 5,
+    progress: Callable[[Iterable], Iterable] | None = None,
+) -> dict[str, object]:
+    """Score every candidate of :func:`compliance_candidates` on ``recordings`` and pick the
+    best by :func:`compliance_objective`. Returns the table and the choice."""
+    cands = compliance_candidates(hand)
+    it = progress(cands) if progress is not None else cands
+    table = []
+    for change, h in it:
+        fields: dict[float, FingerField] = {}
+        s = score(h, recordings, fields=fields, grid_spacing=grid_spacing, every=every).as_dict()
+        table.append({**change, "objective": compliance_objective(s), "scores": s})
+    best = max(range(len(table)), key=lambda i: table[i]["objective"])
+    return {"candidates": table, "best": {k: table[best][k] for k in COMPLIANCE_GRID},
+            "best_index": best}
+
+
+# ---------------------------------------------------------------------------- all of it
+def identify(
+    recordings: Sequence[Recording],
+    *,
+    base: HandParams | None = None,
+    compliance: bool = True,
+    progress: Callable[[Iterable], Iterable] | None = None,
+) -> Identification:
+    """Fit geometry, transmission and (optionally) compliance on ``recordings``; the other
+    fields of ``base`` (default :meth:`HandParams.t42_parallel_estimate`, the pre-data
+    estimate, so nothing identified leaks in) are kept."""
+    base = base if base is not None else HandParams.t42_parallel_estimate()
+    geometry = fit_geometry(recordings)
+    q1_min = float(geometry["proximal_min_angle_rad"])
+    # The transmission is fitted in the recording rig's command units (its code says them).
+    hand = base.replace(base_half_separation=float(geometry["base_half_separation_m"]),
+                        proximal_min_angle=q1_min, proximal_tendon_zero=q1_min,
+                        actuator_travel=RECORDED_ACTUATOR_TRAVEL)
+    transmission = fit_transmission(recordings, hand)
+    # The left finger's distal marker is clean; the right one's noise (≈ ±10°) biases its
+    # regression (errors in the regressor attenuate r2 and inflate r1), so the left is used.
+    left = transmission.get("left")
+    if left is not None:
+        rs = hand.spool_radius
+        change: dict[str, object] = {
+            "proximal_pulley_radius": left["proximal_pulley_over_spool"] * rs,
+            "distal_pulley_radius": left["distal_pulley_over_spool"] * rs,
+        }
+        # The back-drive grows with the load: a compliant position servo, not a rigid one
+        # that gives way only at its torque limit (the paper's Eq. 1).
+        if left["backdrive_rad_per_load_count"] > 0:
+            change["actuator_model"] = "servo_spring"
+            change["servo_stiffness"] = TORQUE_PER_LOAD_COUNT / left["backdrive_rad_per_load_count"]
+        hand = hand.replace(**change)
+    hand = hand.replace(actuator_travel=full_range_travel(hand))
+    report: dict[str, object] = {"geometry": geometry, "transmission": transmission,
+                                 "recordings": [r.name for r in recordings]}
+    if compliance:
+        comp = fit_compliance(recordings, hand, progress=progress)
+        best = comp["best"]
+        hand = with_compliance(hand, best["spring_ratio"], best["distal_rest_deg"],
+                               best["proximal_rest_deg"])
+        report["compliance"] = comp
+    report["hand"] = dataclasses.asdict(hand)
+    return Identification(hand=hand, report=report)

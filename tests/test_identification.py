@@ -1,0 +1,193 @@
+"""Identification and fidelity: synthetic ground truth, the real recordings, and the identified
+defaults being what ``t42 identify`` finds."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from t42_env import HandParams
+from t42_env.fidelity import (
+    ACTION_LAG,
+    CALIBRATION_ROWS,
+    MOTION_WINDOW,
+    actuation_estimate,
+    motion_windows,
+    score,
+    usable,
+)
+from t42_env.finger_fields import FingerField
+from t42_env.hand import LEFT, RIGHT
+from t42_env.identification import fit_geometry, fit_transmission, identify
+from t42_env.recordings import (
+    ACTUATION_PER_STEP,
+    HandFrame,
+    Recording,
+    load_recordings,
+    split_recordings,
+)
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+def _frame(b: float = 0.026) -> HandFrame:
+    return HandFrame(origin=np.zeros(2), x_axis=np.array([1.0, 0.0]), base_half_separation=b,
+                     marker_radius=np.array([0.058, 0.058]), residual_rms=np.zeros(2), n_rows=0)
+
+
+def _recording(name: str, xy, q_left, q_right, loads, actions, *, radius: float = 0.0175,
+               b: float = 0.026) -> Recording:
+    """A recording made from known quantities (hand frame = camera frame)."""
+    n = len(xy)
+    actions = np.asarray(actions, dtype=float)
+    change = np.zeros((n, 2))
+    change[1:] = ACTUATION_PER_STEP * np.cumsum(actions[:-1], axis=0)
+    return Recording(
+        name=name, path=Path(name + ".npz"), session="synthetic", object_name="cyl35",
+        object_radius=radius, kind="test path", meta={}, object_xy=np.asarray(xy, float),
+        object_angle=np.zeros(n), q_left=np.asarray(q_left, float),
+        q_right=np.asarray(q_right, float), loads=np.asarray(loads, float), actions=actions,
+        actuation_change=change, row_index=np.arange(n), markers=np.zeros((n, 4, 2)),
+        frame=_frame(b), n_file_rows=n,
+    )
+
+
+def test_transmission_fit_recovers_known_pulleys(rng):
+    """travel·Δa = (r1·q1 + r2·q2)/r_s + c·load + offset: the regression recovers r1/r_s,
+    r2/r_s and c from taut rows, ignoring slack ones, with one offset per recording."""
+    hand = HandParams.t42()
+    c1, c2, c_load = 0.72, 0.67, 8e-4
+    recs = []
+    for k in range(3):
+        n = 400
+        actions = np.column_stack([rng.choice([-1.0, 1.0], n), rng.choice([-1.0, 1.0], n)])
+        change = np.zeros((n, 2))
+        change[1:] = ACTUATION_PER_STEP * np.cumsum(actions[:-1], axis=0)
+        q2 = rng.uniform(0.1, 1.2, (n, 2))
+        loads = rng.uniform(40.0, 200.0, (n, 2))
+        loads[:20] = 5.0  # slack rows: the tendon relation does not hold there
+        theta = hand.actuator_travel * change + 0.3 * k
+        q1 = (theta - c2 * q2 - c_load * loads) / c1
+        q1[:20] += 0.5
+        recs.append(_recording(f"r{k}", np.zeros((n, 2)), np.stack([q1[:, 0], q2[:, 0]], 1),
+                               np.stack([q1[:, 1], q2[:, 1]], 1), loads, actions))
+    fit = fit_transmission(recs, hand)
+    for side in ("left", "right"):
+        assert fit[side]["proximal_pulley_over_spool"] == pytest.approx(c1, rel=1e-6)
+        assert fit[side]["distal_pulley_over_spool"] == pytest.approx(c2, rel=1e-6)
+        assert fit[side]["backdrive_rad_per_load_count"] == pytest.approx(c_load, rel=1e-5)
+        assert fit[side]["residual_rms_rad"] < 1e-9
+        assert fit[side]["n_rows"] == 3 * 380
+
+
+def test_actuation_estimate_recovers_the_offset():
+    """The absolute command is calibrated from the first taut rows by the tendon relation."""
+    hand = HandParams.t42()
+    n = 200
+    actions = np.tile([[1.0, -1.0]], (n, 1))
+    true_offset = np.array([0.21, 0.17])
+    change = np.zeros((n, 2))
+    change[1:] = ACTUATION_PER_STEP * np.cumsum(actions[:-1], axis=0)
+    a = true_offset + change
+    # Joint angles whose tendon take-up is exactly travel·a (q2 fixed, q1 solved).
+    q2 = 0.3
+    take_up = a * hand.actuator_travel * hand.spool_radius
+    q1 = (take_up - hand.distal_pulley_radius * (q2 - hand.distal_tendon_zero)) / (
+        hand.proximal_pulley_radius) + hand.proximal_tendon_zero
+    rec = _recording("cal", np.zeros((n, 2)), np.stack([q1[:, 0], np.full(n, q2)], 1),
+                     np.stack([q1[:, 1], np.full(n, q2)], 1), np.full((n, 2), 100.0), actions)
+    est = actuation_estimate(hand, rec)
+    np.testing.assert_allclose(est, a, atol=1e-12)
+
+
+def test_motion_windows_hold_one_action_after_the_lag():
+    n = 200
+    actions = np.zeros((n, 2))
+    actions[10:100] = [1.0, -1.0]
+    actions[100:200] = [-1.0, 1.0]
+    xy = np.column_stack([np.linspace(0, 0.02, n), np.full(n, 0.07)])
+    rec = _recording("w", xy, np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)), actions)
+    win = motion_windows(rec, np.zeros((n, 2)))
+    assert win.i0.size > 0
+    for s, act in zip(win.i0, win.action, strict=True):
+        seg = actions[s - ACTION_LAG : s + MOTION_WINDOW]
+        assert np.all(seg == act) and np.any(act != 0)
+    np.testing.assert_allclose(win.displacement[:, 0],
+                               xy[win.i0 + MOTION_WINDOW, 0] - xy[win.i0, 0])
+    np.testing.assert_allclose(win.actuation_end - win.actuation_start,
+                               MOTION_WINDOW * ACTUATION_PER_STEP * win.action)
+
+
+def test_model_made_recording_scores_perfectly():
+    """A recording whose fingers are exactly the model's equilibrium at the recorded object
+    positions and commands (taut tendons) is caged where the model cages it, and its finger
+    angles are predicted to within interpolation error."""
+    hand = HandParams.t42()
+    ff = FingerField.build(hand, 0.0175, grid_spacing=0.002)
+    n = 120
+    t = np.linspace(0.0, 1.0, n)
+    xy = np.column_stack([0.02 * np.sin(2 * np.pi * t), 0.07 + 0.005 * t])
+    actions = np.tile([[1.0, -1.0]], (n, 1))
+    change = np.zeros((n, 2))
+    change[1:] = ACTUATION_PER_STEP * np.cumsum(actions[:-1], axis=0)
+    a = np.array([0.25, 0.25]) + change
+    ql = ff.finger_configuration(LEFT, xy, a[:, 0])
+    qr = ff.finger_configuration(RIGHT, xy, a[:, 1])
+    assert np.all(np.isfinite(ql)) and np.all(np.isfinite(qr))
+    rec = _recording("model", xy, ql, qr, np.full((n, 2), 100.0), actions)
+    s = score(hand, [rec], fields={0.0175: ff})
+    assert s.caged_share == pytest.approx(float(ff.is_caged(xy, a).mean()))
+    assert s.finger_angle_median_all_deg < 0.5
+    assert n > CALIBRATION_ROWS
+
+
+# ---------------------------------------------------------------------------- real data
+@pytest.fixture(scope="module")
+def real_split():
+    train, held = split_recordings(load_recordings())
+    return usable(train), usable(held)
+
+
+def test_real_geometry(real_split):
+    """The recordings' hand: base joints 50–54 mm apart, the distal joint 62.5 mm along the
+    proximal link (the URDF's L1), fingers leaning outward past −50°."""
+    train, _ = real_split
+    geo = fit_geometry(train)
+    assert 0.025 < geo["base_half_separation_m"] < 0.027
+    assert geo["distal_joint_left"]["along_link_m"] == pytest.approx(0.0625, abs=0.002)
+    assert abs(geo["distal_joint_left"]["lateral_m"]) < 0.002
+    assert geo["proximal_min_angle_rad"] < math.radians(-50)
+
+
+def test_defaults_are_what_identify_finds(real_split):
+    """``HandParams.t42()`` carries the geometry and transmission that ``identify`` fits on the
+    default training split (rounded as written in hand.py), and the compliance recorded in the
+    committed report ``docs/identification.json``."""
+    train, _ = real_split
+    fitted = identify(train, compliance=False).hand
+    hand = HandParams.t42()
+    assert hand.base_half_separation == pytest.approx(fitted.base_half_separation, abs=5e-5)
+    assert hand.proximal_min_angle == pytest.approx(fitted.proximal_min_angle,
+                                                    abs=math.radians(0.5))
+    assert hand.proximal_tendon_zero == hand.proximal_min_angle
+    assert hand.proximal_pulley_radius == pytest.approx(fitted.proximal_pulley_radius, abs=5e-5)
+    assert hand.distal_pulley_radius == pytest.approx(fitted.distal_pulley_radius, abs=5e-5)
+    report = json.loads((DOCS / "identification.json").read_text())
+    best = report["compliance"]["best"]
+    assert hand.distal_spring == pytest.approx(hand.proximal_spring * best["spring_ratio"])
+    assert hand.distal_rest_angle == pytest.approx(math.radians(best["distal_rest_deg"]))
+    assert hand.proximal_rest_angle == pytest.approx(math.radians(best["proximal_rest_deg"]))
+
+
+def test_identified_hand_beats_the_parallel_estimate_on_held_out_runs(real_split):
+    """On the held-out recordings the identified hand cages far more real positions and
+    predicts the finger angles far better than the pre-data parallel-finger estimate."""
+    _, held = real_split
+    t42 = score(HandParams.t42(), held, every=10)
+    parallel = score(HandParams.t42_parallel_estimate(), held, every=10)
+    assert t42.caged_share > 0.9 > 0.6 > parallel.caged_share
+    assert t42.finger_angle_median_all_deg < 0.5 * parallel.finger_angle_median_all_deg
