@@ -142,26 +142,16 @@ def _best_q2(hand: HandParams, q1: Array, theta_a: Array) -> Array:
     """q2 minimising the finger energy at fixed q1 with no contact (convex in q2, closed form).
 
     With β = r2/r_s and α = θ_A − r1·(q1 − q1_t0)/r_s + β·q2_t0 (so that the back-drive is
-    α − βq2) the energy is ½k2(q2 − q2_rest)² + U(α − βq2); its derivative is monotone, so the
-    minimiser is min(q2_rest + βτ/k2, max(q_quad, q_sat)) (servo spring: q_quad solves the
-    unsaturated balance, q_sat is where the servo saturates) or min(q2_rest + βτ/k2, α/β) when
-    torque-limited — and q2_rest itself where the tendon is slack there (α ≤ β·q2_rest). Not yet
-    clipped to the joint range.
+    α − βq2) the energy is ½k2(q2 − q2_rest)² + U(α − βq2), minimised in closed form by the
+    actuator (:meth:`t42_env.actuators.Actuator.argmin_with_spring`). Not yet clipped to the
+    joint range.
     """
     beta = hand.distal_pulley_radius / hand.spool_radius
     alpha = theta_a - hand.proximal_pulley_radius * (q1 - hand.proximal_tendon_zero) / (
         hand.spool_radius
     ) + beta * hand.distal_tendon_zero
     k2 = hand.distal_spring if hand.joint_springs else 0.0
-    rest = hand.distal_rest_angle
-    tau = hand.actuator_torque
-    q_torque = rest + beta * tau / k2 if k2 > 0 else np.inf
-    if hand.actuator_model == "torque_limited":
-        return np.maximum(rest, np.minimum(q_torque, alpha / beta))
-    k = hand.servo_stiffness
-    q_quad = (k2 * rest + beta * k * alpha) / (k2 + beta * beta * k)
-    q_sat = (alpha - tau / k) / beta
-    return np.maximum(rest, np.minimum(q_torque, np.maximum(q_quad, q_sat)))
+    return hand.actuator.argmin_with_spring(alpha, beta, k2, hand.distal_rest_angle)
 
 
 def _finger_energy(hand: HandParams, q1: Array, q2: Array, theta_a: Array) -> Array:

@@ -17,15 +17,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from t42_env.actuators import Actuator, actuator_class
+
 LEFT: int = -1
 RIGHT: int = +1
-
-ActuatorModel = Literal["torque_limited", "servo_spring"]
 
 
 @dataclass(frozen=True)
@@ -65,10 +64,11 @@ class HandParams:
     actuator_travel: float = 0.75 * 2.0 * math.pi
     """Spool rotation from a = 0 to a = 1, rad. openhand_node Model_T42 command mapping uses a
     span of 0.75 of one encoder revolution."""
-    actuator_model: ActuatorModel = "torque_limited"
-    """``"torque_limited"``: E = τ·max(Δθ, 0), the paper's Eq. 1–3. ``"servo_spring"``: the
-    paper's text ("linear springs around their commanded setpoints"), E = ½·K·Δθ² saturating to
-    the linear form once K·Δθ reaches τ."""
+    actuator_model: str = "torque_limited"
+    """Name of the actuator model in :data:`t42_env.actuators.ACTUATOR_MODELS`, built from these
+    flat fields by :attr:`actuator`. ``"torque_limited"``: E = τ·max(Δθ, 0), the paper's
+    Eq. 1–3. ``"servo_spring"``: the paper's text ("linear springs around their commanded
+    setpoints"), E = ½·K·Δθ² saturating to the linear form once K·Δθ reaches τ."""
     servo_stiffness: float = 19.0
     """K, N·m/rad, used by ``"servo_spring"`` only. *Estimate*: XM430-W350 default position P gain
     (800/128 PWM per tick) reaches full PWM after ≈0.22 rad, at 4.1 N·m stall torque."""
@@ -135,11 +135,8 @@ class HandParams:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"HandParams.{name} must be ≥ 0 (N·m/rad), got {value}")
-        if self.actuator_model not in ("torque_limited", "servo_spring"):
-            raise ValueError(
-                "HandParams.actuator_model must be 'torque_limited' or 'servo_spring', "
-                f"got {self.actuator_model!r}"
-            )
+        # An unknown name fails with the registered names; the component checks its own fields.
+        _ = self.actuator
         angles = ("proximal_min_angle", "proximal_max_angle", "proximal_rest_angle",
                   "proximal_tendon_zero", "distal_min_angle", "distal_max_angle",
                   "distal_rest_angle", "distal_tendon_zero")
@@ -211,26 +208,25 @@ class HandParams:
         dq2 = np.asarray(q2, dtype=float) - self.distal_rest_angle
         return 0.5 * self.proximal_spring * dq1**2 + 0.5 * self.distal_spring * dq2**2
 
+    @property
+    def actuator(self) -> Actuator:
+        """The actuator component named by ``actuator_model``, built from the flat fields."""
+        return actuator_class(self.actuator_model).from_hand(self)
+
     def actuator_energy(self, backdrive: ArrayLike) -> NDArray[np.float64]:
         """Energy stored by a back-driven actuator, J, for back-drive Δθ = θ_A − θ(q) (rad)."""
-        d = np.maximum(np.asarray(backdrive, dtype=float), 0.0)
-        tau = self.actuator_torque
-        if self.actuator_model == "torque_limited":
-            return tau * d
-        k = self.servo_stiffness
-        d_sat = tau / k
-        return np.where(d <= d_sat, 0.5 * k * d**2, tau * d - 0.5 * tau * d_sat)
+        return self.actuator.energy(backdrive)
 
     def free_finger_configuration(self, actuation: ArrayLike) -> NDArray[np.float64]:
         """Closed-form equilibrium (q1, q2) of a finger touching nothing, rad, shape (..., 2).
 
         Tendon vs springs: with tendon force λ (N) each joint settles where
         k_i·(q_i − q_i,rest) = λ·r_i, so Δq_i = λ·r_i/k_i from the rest configuration. The
-        inextensible tendon caps the closure at θ(q) = θ_A: λ_t = (θ_A − θ_rest)·r_s / Σ r_i²/k_i
-        with θ_rest = θ(q_rest), and 0 while θ_A ≤ θ_rest (slack tendon); the actuator caps λ at
-        what it holds: τ/r_s when torque-limited, K·Δθ/r_s (Δθ = θ_A − θ(q)) for the servo
-        spring. The result ignores the joint limits: it is the true equilibrium only while it
-        lies inside them.
+        inextensible tendon caps the closure at θ(q) = θ_A, and λ = 0 while θ_A ≤ θ_rest =
+        θ(q_rest) (slack tendon); the actuator sets λ from the excess θ_A − θ_rest
+        (:meth:`t42_env.actuators.Actuator.free_tendon_force`: τ/r_s at most when torque-limited,
+        K·Δθ/r_s for the servo spring). The result ignores the joint limits: it is the true
+        equilibrium only while it lies inside them.
         """
         if not self.joint_springs:
             raise ValueError("the free-finger configuration is not unique without joint springs")
@@ -239,14 +235,7 @@ class HandParams:
         r = np.array([self.proximal_pulley_radius, self.distal_pulley_radius])
         compliance = r / np.array([self.proximal_spring, self.distal_spring])  # m/(N·m)·rad
         s = float(np.sum(r * compliance))  # Σ r_i²/k_i, m²/(N·m)
-        rs = self.spool_radius
-        if self.actuator_model == "torque_limited":
-            lam = excess * rs / s
-        else:
-            # λ·r_s = K·(θ_A − θ_rest − λ·s/r_s) → λ = K·(θ_A − θ_rest) / (r_s + K·s/r_s).
-            k = self.servo_stiffness
-            lam = k * excess / (rs + k * s / rs)
-        lam = np.clip(lam, 0.0, self.actuator_torque / rs)
+        lam = self.actuator.free_tendon_force(excess, self.spool_radius, s)
         return rest + lam[..., None] * compliance
 
 def finger_points(

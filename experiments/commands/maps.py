@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 from t42_env import EnergyMapLibrary, HandParams
+from t42_env.actuators import ACTUATOR_MODELS
 from t42_env.maps import DEFAULT_GRID_SPACING
 
 MM_PER_M = 1000.0
@@ -25,7 +26,7 @@ def add_library_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--actuator-model",
-        choices=("torque_limited", "servo_spring"),
+        choices=tuple(ACTUATOR_MODELS),
         default=HandParams.actuator_model,
         help="back-driven actuator energy (default: the paper's Eq. 1–3)",
     )
