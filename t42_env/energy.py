@@ -18,15 +18,19 @@ The fingers touch only the object, so the hand's energy is the sum of two finger
 depending on its own actuator: 10 + 10 finger solves give all 100 maps, and the right finger is
 the mirror image of the left one. Only the caged test couples the fingers.
 
+The object's geometry comes from its shape component (:mod:`t42_env.objects`; the public
+functions take a radius, meaning a :class:`~t42_env.objects.Disk`, or a shape), the actuator's
+energy from the hand's actuator component (:mod:`t42_env.actuators`): no function here branches
+on either.
+
 How a finger is solved, for all object positions at once. For a fixed proximal angle q1 the
-links that collide with a disk form one interval of q2, so the free q2 of that "column" is at
-most two intervals: ``L = [q2_min, l_hi]`` (the distal link short of the object) and
-``U = [u_lo, q2_max]`` (past it). Sweeping columns from q1_min gives which intervals are
-connected to the open configuration (column 0 at q1_min) — a flood fill that is
-one-dimensional per column. Within a
-column the energy is convex in q2 and minimised in closed form; across columns it is sampled
-(the columns end exactly where the straight finger first touches the object) and refined by a
-golden-section search.
+links that collide with a convex object (the shape's ``link_cone``) form one interval of q2, so
+the free q2 of that "column" is at most two intervals: ``L = [q2_min, l_hi]`` (the distal link
+short of the object) and ``U = [u_lo, q2_max]`` (past it). Sweeping columns from q1_min gives
+which intervals are connected to the open configuration (column 0 at q1_min) — a flood fill
+that is one-dimensional per column. Within a column the energy is convex in q2 and minimised in
+closed form; across columns it is sampled (the columns end exactly where the straight finger
+first touches the object) and refined by a golden-section search.
 """
 
 from __future__ import annotations
@@ -36,15 +40,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from t42_env.geometry import (
-    angle_from_y,
-    contact_half_width,
-    point_in_polygon,
-    point_segment_distance,
-    segment_segment_closest,
-    wrap_angle,
-)
+from t42_env.geometry import point_in_polygon, segment_segment_closest, wrap_angle
 from t42_env.hand import LEFT, RIGHT, HandParams, finger_points
+from t42_env.objects import ObjectShape, as_object
 
 Array = NDArray[np.float64]
 
@@ -107,7 +105,9 @@ def _canonical(side: int, xy: Array) -> Array:
     raise ValueError(f"side must be -1 (left) or +1 (right), got {side}")
 
 
-def _column_intervals(hand: HandParams, rho: float, p: Array, q1: Array) -> tuple[Array, Array]:
+def _column_intervals(
+    hand: HandParams, obj: ObjectShape, p: Array, q1: Array
+) -> tuple[Array, Array]:
     """Free q2 intervals of the left finger at proximal angle(s) q1 for an object at p.
 
     ``p`` (..., 2) broadcasts against ``q1`` (...). Returns (l_hi, u_lo): the free set is
@@ -115,17 +115,14 @@ def _column_intervals(hand: HandParams, rho: float, p: Array, q1: Array) -> tupl
     where the proximal link itself collides is empty.
     """
     q2min, q2max = hand.distal_min_angle, hand.distal_max_angle
+    h = hand.link_half_thickness
     base = np.array([-hand.base_half_separation, 0.0])
-    d_base = p - base
-    dist_base = np.linalg.norm(d_base, axis=-1)
-    prox_hw = contact_half_width(dist_base, hand.proximal_length, rho)
-    prox_hit = np.abs(wrap_angle(q1 - angle_from_y(d_base))) < prox_hw - _TOL  # NaN → False
+    prox_centre, prox_hw = obj.link_cone(p - base, hand.proximal_length, h)
+    prox_hit = np.abs(wrap_angle(q1 - prox_centre)) < prox_hw - _TOL  # NaN → False
 
     joint = base + hand.proximal_length * np.stack([np.sin(q1), np.cos(q1)], axis=-1)
-    d_joint = p - joint
-    dist_joint = np.linalg.norm(d_joint, axis=-1)
-    hw = contact_half_width(dist_joint, hand.distal_length, rho)
-    centre = wrap_angle(angle_from_y(d_joint) - q1)
+    dist_centre, hw = obj.link_cone(p - joint, hand.distal_length, h)
+    centre = wrap_angle(dist_centre - q1)  # relative to the proximal link: a q2
     lo, hi = centre - hw, centre + hw
     no_blob = np.isnan(hw) | (hi <= q2min) | (lo >= q2max)
     l_hi = np.where(
@@ -194,7 +191,8 @@ def _reachable(
 
     Columns (…, N) are ordered in q1. Neighbouring L intervals always overlap (both contain
     q2_min), neighbouring U intervals too (both contain q2_max); L and U of neighbours overlap iff
-    l_hi ≥ u_lo. Forward, backward and forward sweeps settle a single disk obstacle.
+    l_hi ≥ u_lo. Forward, backward and forward sweeps settle a single disk obstacle (a new
+    shape's solution should be checked against the flood fill of :mod:`t42_env.reference`).
     """
     valid_l = l_hi >= q2min
     valid_u = u_lo <= q2max
@@ -219,23 +217,19 @@ def _reachable(
 
 
 def _solve_canonical(
-    hand: HandParams, radius: float, p: Array, theta_a: Array
+    hand: HandParams, obj: ObjectShape, p: Array, theta_a: Array
 ) -> tuple[Array, Array, NDArray[np.bool_]]:
     """Left-finger equilibrium for positions p (n, 2) and spool commands theta_a (A,).
 
     Returns q (A, n, 2), energy (A, n) and feasible (n,).
     """
-    rho = radius + hand.link_half_thickness
     q1o, q1m, q2m = hand.proximal_min_angle, hand.proximal_max_angle, hand.distal_max_angle
     base = np.array([-hand.base_half_separation, 0.0])
-    d_base = p - base
-    dist_base = np.linalg.norm(d_base, axis=-1)
-    phi = angle_from_y(d_base)
     # The straight finger (q2 = 0) is one segment of length L1 + L2: its first contact ends the
     # approach, and the open finger must not overlap the object at all.
-    hw = contact_half_width(dist_base, hand.finger_length, rho)
+    phi, hw = obj.link_cone(p - base, hand.finger_length, hand.link_half_thickness)
     open_hits = np.abs(wrap_angle(q1o - phi)) < hw - _TOL
-    feasible = (p[:, 1] >= radius - _TOL) & ~open_hits
+    feasible = (p[:, 1] >= obj.palm_height - _TOL) & ~open_hits
     ahead = ~np.isnan(hw) & (q1o <= phi - hw + _TOL)
     q1_end = np.where(ahead, np.clip(phi - hw, q1o, q1m), q1m)
     u1 = np.linspace(0.0, 1.0, N_COLUMNS_APPROACH)
@@ -244,7 +238,7 @@ def _solve_canonical(
         [q1o + (q1_end - q1o)[:, None] * u1, q1_end[:, None] + (q1m - q1_end)[:, None] * u2],
         axis=1,
     )  # (n, N)
-    l_hi, u_lo = _column_intervals(hand, rho, p[:, None, :], cols)
+    l_hi, u_lo = _column_intervals(hand, obj, p[:, None, :], cols)
     # The open configuration (q1_min, 0) is free where feasible; it lies in U only when the
     # object blocks the distal link's backward range entirely below 0.
     start_u = feasible & (u_lo[:, 0] <= 0.0) & (l_hi[:, 0] < 0.0)
@@ -277,7 +271,7 @@ def _solve_canonical(
     p_b = np.broadcast_to(p[None], (*k.shape, 2))
 
     def evaluate(q1: Array) -> tuple[Array, Array]:
-        l_hi, u_lo = _column_intervals(hand, rho, p_b, q1)
+        l_hi, u_lo = _column_intervals(hand, obj, p_b, q1)
         e, q2, _ = _column_energy(hand, q1, l_hi, u_lo, ~best_u, best_u, theta)
         return e, q2
 
@@ -310,22 +304,21 @@ def _solve_canonical(
 def finger_equilibrium(
     hand: HandParams,
     side: int,
-    radius: float,
+    radius: float | ObjectShape,
     xy: ArrayLike,
     actuation: ArrayLike,
     *,
     progress: bool = False,
 ) -> FingerEquilibrium:
     """Equilibrium of finger ``side`` for object positions ``xy`` (n, 2), m, and actuator
-    values ``actuation`` (A,) in [0, 1]."""
+    values ``actuation`` (A,) in [0, 1]; ``radius`` is the disk's radius (m) or a shape."""
     p = np.atleast_2d(np.asarray(xy, dtype=float))
     if p.shape[-1] != 2 or p.ndim != 2:
         raise ValueError(f"xy must have shape (n, 2), got {np.shape(xy)}")
     a = np.atleast_1d(np.asarray(actuation, dtype=float))
     if np.any(~np.isfinite(a)) or a.min() < 0 or a.max() > 1:
         raise ValueError(f"actuation values must lie in [0, 1], got {a.tolist()}")
-    if not (np.isfinite(radius) and radius > 0):
-        raise ValueError(f"object radius must be a positive number of metres, got {radius!r}")
+    obj = as_object(radius)
     canon = _canonical(side, p)
     theta_a = hand.actuator_angle(a)
     qs, es, fs = [], [], []
@@ -335,22 +328,28 @@ def finger_equilibrium(
 
         chunks = tqdm(chunks, desc=f"{'left' if side == LEFT else 'right'} finger", unit="chunk")
     for start in chunks:
-        q, e, f = _solve_canonical(hand, radius, canon[start : start + CHUNK], theta_a)
+        q, e, f = _solve_canonical(hand, obj, canon[start : start + CHUNK], theta_a)
         qs.append(q)
         es.append(e)
         fs.append(f)
     q = np.concatenate(qs, axis=1)
     energy = np.concatenate(es, axis=1)
     feasible = np.concatenate(fs)
-    touching = finger_clearance(hand, side, radius, p[None], q) <= 1e-6
+    touching = finger_clearance(hand, side, obj, p[None], q) <= 1e-6
     return FingerEquilibrium(q=q, energy=energy, touching=touching & feasible, feasible=feasible)
 
 
-def finger_clearance(hand: HandParams, side: int, radius: float, xy: Array, q: Array) -> Array:
-    """Gap (m) between the object's surface and finger ``side``'s capsules (negative: overlap)."""
+def finger_clearance(
+    hand: HandParams, side: int, radius: float | ObjectShape, xy: Array, q: Array
+) -> Array:
+    """Gap (m) between the object's surface and finger ``side``'s capsules (negative: overlap);
+    ``radius`` is the disk's radius (m) or a shape."""
+    obj = as_object(radius)
     base, joint, tip = finger_points(hand, side, q[..., 0], q[..., 1])
-    d = np.minimum(point_segment_distance(xy, base, joint), point_segment_distance(xy, joint, tip))
-    return d - radius - hand.link_half_thickness
+    h = hand.link_half_thickness
+    return np.minimum(
+        obj.capsule_clearance(xy, base, joint, h), obj.capsule_clearance(xy, joint, tip, h)
+    )
 
 
 # ---------------------------------------------------------------------------- caged test
@@ -413,17 +412,22 @@ def finger_gap(hand: HandParams, q_left: ArrayLike, q_right: ArrayLike) -> Array
 
 
 def caged(
-    hand: HandParams, radius: float, xy: ArrayLike, q_left: ArrayLike, q_right: ArrayLike
+    hand: HandParams,
+    radius: float | ObjectShape,
+    xy: ArrayLike,
+    q_left: ArrayLike,
+    q_right: ArrayLike,
 ) -> NDArray[np.bool_]:
     """Whether the object at ``xy`` is caged by the fingers fixed at ``q_left``/``q_right``.
 
-    All broadcast, (..., 2). The object's centre must stay ≥ R + h from every link and ≥ R above
-    the palm. It cannot escape iff the two fingers' inflated links overlap (gap < 2(R + h), so the
-    palm and the fingers close a loop) and the centre lies inside that loop (see :func:`_seal`).
-    Agrees with the flood fill :func:`t42_env.reference.caged_flood_fill`.
+    All broadcast, (..., 2); ``radius`` is the disk's radius (m) or a shape. The object must
+    overlap neither a link nor the palm. It cannot escape iff the gap between the two fingers'
+    link axes is below the object's passage width (2(R + h) for a disk: the palm and the fingers
+    close a loop) and its position lies inside that loop (see :func:`_seal`). Agrees with the
+    flood fill :func:`t42_env.reference.caged_flood_fill`.
     """
     p = np.asarray(xy, dtype=float)
-    clearance = 2.0 * (radius + hand.link_half_thickness)
+    clearance = as_object(radius).passage_width(hand.link_half_thickness)
     gap, polygon = _seal(hand, np.asarray(q_left, float), np.asarray(q_right, float), clearance)
     sealed = gap < clearance
     inside = point_in_polygon(np.broadcast_to(p, (*polygon.shape[:-2], 2)), polygon)
@@ -432,43 +436,47 @@ def caged(
 
 # ---------------------------------------------------------------------------- the whole hand
 def hand_equilibrium(
-    hand: HandParams, radius: float, xy: ArrayLike, actuation: ArrayLike
+    hand: HandParams, radius: float | ObjectShape, xy: ArrayLike, actuation: ArrayLike
 ) -> HandEquilibrium:
     """Equilibrium of both fingers, total energy (J) and caged flag for positions ``xy`` (n, 2)
-    and one actuation pair ``actuation`` = (a_left, a_right)."""
+    and one actuation pair ``actuation`` = (a_left, a_right); ``radius`` is the disk's radius
+    (m) or a shape."""
     a = np.asarray(actuation, dtype=float)
     if a.shape != (2,):
         raise ValueError(f"actuation must be a pair (a_left, a_right), got shape {a.shape}")
     p = np.atleast_2d(np.asarray(xy, dtype=float))
-    left = finger_equilibrium(hand, LEFT, radius, p, a[:1])
-    right = finger_equilibrium(hand, RIGHT, radius, p, a[1:])
+    obj = as_object(radius)
+    left = finger_equilibrium(hand, LEFT, obj, p, a[:1])
+    right = finger_equilibrium(hand, RIGHT, obj, p, a[1:])
     feasible = left.feasible & right.feasible
     ql, qr = left.q[0], right.q[0]
-    is_caged = caged(hand, radius, p, ql, qr) & feasible
+    is_caged = caged(hand, obj, p, ql, qr) & feasible
     energy = np.where(feasible, left.energy[0] + right.energy[0], np.nan)
     return HandEquilibrium(q_left=ql, q_right=qr, energy=energy, caged=is_caged, feasible=feasible)
 
 
 def compute_maps(
     hand: HandParams,
-    radius: float,
+    radius: float | ObjectShape,
     xs: Array,
     ys: Array,
     actuation_values: Array,
     *,
     progress: bool = False,
 ) -> MapsResult:
-    """All n² energy maps on the grid xs × ys (m) for the per-finger value set (n,).
+    """All n² energy maps on the grid xs × ys (m) for the per-finger value set (n,), for the
+    disk of ``radius`` (m) or a shape.
 
     Map l = n·i + j has the left actuator at values[i] and the right one at values[j]. The left
     finger is solved once per value; on a grid symmetric in x the right finger is its mirror image
     (M_(a,b)(x, y) = M_(b,a)(−x, y)), otherwise it is solved too.
     """
+    obj = as_object(radius)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
     p = np.stack([X.ravel(), Y.ravel()], axis=-1)
     nx, ny = X.shape
     v = np.asarray(actuation_values, dtype=float)
-    left = finger_equilibrium(hand, LEFT, radius, p, v, progress=progress)
+    left = finger_equilibrium(hand, LEFT, obj, p, v, progress=progress)
     if np.allclose(xs, -xs[::-1], atol=1e-12):
         # The right finger at (x, y) is the left finger at (−x, y), same joint angles.
         def mirrored(a: Array) -> Array:
@@ -481,14 +489,14 @@ def compute_maps(
             feasible=left.feasible.reshape(nx, ny)[::-1].ravel(),
         )
     else:
-        right = finger_equilibrium(hand, RIGHT, radius, p, v, progress=progress)
+        right = finger_equilibrium(hand, RIGHT, obj, p, v, progress=progress)
     n = v.size
     feasible = left.feasible & right.feasible
     # Only where the object can be at all; elsewhere nothing is caged.
     ok = np.flatnonzero(feasible)
     is_caged = np.zeros((n, n, p.shape[0]), dtype=bool)
     is_caged[:, :, ok] = caged(
-        hand, radius, p[ok][None, None], left.q[:, None][:, :, ok], right.q[None, :][:, :, ok]
+        hand, obj, p[ok][None, None], left.q[:, None][:, :, ok], right.q[None, :][:, :, ok]
     )
     energy = left.energy[:, None] + right.energy[None, :]
     energy = np.where(is_caged, energy, np.nan)

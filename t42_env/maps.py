@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from t42_env.actions import DEFAULT_ACTUATION_VALUES, actuation_pairs, validate_actuation_values
 from t42_env.hand import HandParams
+from t42_env.objects import Disk
 
 MODEL_VERSION = "t42-energy-2"
 """Bumped whenever the energy model changes its numbers, so old cache files are not reused."""
@@ -53,28 +54,26 @@ def workspace_axes(
     the fingers, which open at most to their outward limit q1_min (w = b for fingers that never
     open past parallel).
     It is symmetric about 0 so that the mirror of a grid point is a grid point; y spans
-    [R, L1 + L2] (the palm below, the fingertips' reach above).
+    [R, L1 + L2] (the palm below, R being the disk's ``palm_height``; the fingertips' reach
+    above).
     """
-    validate_radius(hand, object_radius)
+    disk = validate_radius(hand, object_radius)
     if not (np.isfinite(grid_spacing) and 1e-4 <= grid_spacing <= 0.01):
         raise ValueError(f"grid_spacing must be in [0.1 mm, 10 mm], got {grid_spacing} m")
     splay = max(0.0, -np.sin(hand.proximal_min_angle)) * hand.finger_length
     half = int(np.floor((hand.base_half_separation + splay) / grid_spacing + 1e-9))
     xs = np.arange(-half, half + 1) * grid_spacing
-    ny = int(np.floor((hand.finger_length - object_radius) / grid_spacing + 1e-9)) + 1
-    ys = object_radius + np.arange(ny) * grid_spacing
+    y0 = disk.palm_height
+    ny = int(np.floor((hand.finger_length - y0) / grid_spacing + 1e-9)) + 1
+    ys = y0 + np.arange(ny) * grid_spacing
     return xs, ys
 
 
-def validate_radius(hand: HandParams, object_radius: float) -> None:
-    """Raise ``ValueError`` unless 0 < R < :meth:`HandParams.max_object_radius` (the object
-    fits between the fingers opened as far as they go)."""
-    r_max = hand.max_object_radius()
-    if not (np.isfinite(object_radius) and 0.0 < object_radius < r_max):
-        raise ValueError(
-            f"object_radius must be in (0, {r_max:.4f}) m — it has to fit between the fingers "
-            f"opened to their outward limit — got {object_radius!r} m"
-        )
+def validate_radius(hand: HandParams, object_radius: float) -> Disk:
+    """The object of radius R (m) as a :class:`~t42_env.objects.Disk`; ``ValueError`` unless
+    0 < R < :meth:`HandParams.max_object_radius` (it fits between the fingers opened as far as
+    they go, :meth:`Disk.fitting <t42_env.objects.Disk.fitting>`)."""
+    return Disk.fitting(hand, object_radius)
 
 
 def energy_gradient(

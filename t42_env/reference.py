@@ -17,13 +17,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from t42_env.geometry import point_segment_distance
 from t42_env.hand import LEFT, RIGHT, HandParams, finger_points
+from t42_env.objects import ObjectShape, as_object
 
 
 def caged_flood_fill(
     hand: HandParams,
-    radius: float,
+    radius: float | ObjectShape,
     xy: ArrayLike,
     q_left: ArrayLike,
     q_right: ArrayLike,
@@ -32,27 +32,28 @@ def caged_flood_fill(
 ) -> bool:
     """Flood-fill caged test for one object position ``xy`` (2,) and finger configurations (2,).
 
-    ``cell`` is the raster spacing, m. The centre's free space is y ≥ R and distance ≥ R + h from
-    every link segment (less one cell, so that an object wedged between two links — touching
-    both, as splayed fingers hold it — keeps its own raster cell; only gaps within a cell of
-    the object's size change topology, and those are ambiguous on a raster anyway); the object
-    is caged iff its component never touches the raster border (which lies beyond the fingers'
-    reach).
+    ``radius`` is the disk's radius (m) or a shape; ``cell`` is the raster spacing, m. The
+    object's free space is y ≥ R (its palm height) and clearance ≥ 0 from every link capsule
+    (less one cell, so that an object wedged between two links — touching both, as splayed
+    fingers hold it — keeps its own raster cell; only gaps within a cell of the object's size
+    change topology, and those are ambiguous on a raster anyway); the object is caged iff its
+    component never touches the raster border (which lies beyond the fingers' reach).
     """
     p = np.asarray(xy, dtype=float)
-    rho = radius + hand.link_half_thickness
+    obj = as_object(radius)
+    h = hand.link_half_thickness
     segs = []
     for side, q in ((LEFT, np.asarray(q_left, float)), (RIGHT, np.asarray(q_right, float))):
         base, joint, tip = finger_points(hand, side, q[0], q[1])
         segs += [(base, joint), (joint, tip)]
-    reach = hand.finger_length + rho + 4 * cell
+    reach = hand.finger_length + (obj.bounding_radius + h) + 4 * cell
     xs = np.arange(-hand.base_half_separation - reach, hand.base_half_separation + reach, cell)
-    ys = np.arange(radius, reach + 4 * cell, cell)
+    ys = np.arange(obj.palm_height, reach + 4 * cell, cell)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
     pts = np.stack([X, Y], axis=-1)
     free = np.ones(X.shape, dtype=bool)
     for a, b in segs:
-        free &= point_segment_distance(pts, a, b) >= rho - cell
+        free &= obj.capsule_clearance(pts, a, b, h) >= -cell
     labels, _ = ndimage.label(free)
     # The object touches a link, so its own cell may be blocked: use the nearest free cell.
     i = int(np.clip(np.rint((p[0] - xs[0]) / cell), 0, xs.size - 1))
@@ -83,16 +84,18 @@ class BruteForceFinger:
 def finger_energy_bruteforce(
     hand: HandParams,
     side: int,
-    radius: float,
+    radius: float | ObjectShape,
     xy: ArrayLike,
     actuation: float,
     *,
     step: float = np.radians(0.25),
 ) -> BruteForceFinger:
     """Least energy of finger ``side`` over its admissible configurations, on a q-grid of
-    ``step`` rad, for the object at ``xy`` (2,) and actuator value ``actuation`` ∈ [0, 1]."""
+    ``step`` rad, for the object (a disk's radius, m, or a shape) at ``xy`` (2,) and actuator
+    value ``actuation`` ∈ [0, 1]."""
     p = np.asarray(xy, dtype=float)
-    rho = radius + hand.link_half_thickness
+    obj = as_object(radius)
+    h = hand.link_half_thickness
     q1 = np.arange(hand.proximal_min_angle, hand.proximal_max_angle + step / 2, step)
     # Integer multiples of the step, so that q2 = 0 (the open finger) is a grid value.
     q2 = np.arange(np.ceil(hand.distal_min_angle / step), hand.distal_max_angle / step + 0.5) * step
@@ -100,13 +103,13 @@ def finger_energy_bruteforce(
     Q1, Q2 = np.meshgrid(q1, q2, indexing="ij")
     base, joint, tip = finger_points(hand, side, Q1, Q2)
     clear = np.minimum(
-        point_segment_distance(p, base, joint), point_segment_distance(p, joint, tip)
+        obj.capsule_clearance(p, base, joint, h), obj.capsule_clearance(p, joint, tip, h)
     )
-    free = clear >= rho
+    free = clear >= 0.0
     theta_a = float(hand.actuator_angle(actuation))
     energy = hand.spring_energy(Q1, Q2) + hand.actuator_energy(theta_a - hand.tendon_angle(Q1, Q2))
     nan = np.array([np.nan, np.nan])
-    if not free[0, open_j] or p[1] < radius:
+    if not free[0, open_j] or p[1] < obj.palm_height:
         return BruteForceFinger(np.nan, nan, np.nan, nan, False)
     labels, _ = ndimage.label(free)
     admissible = labels == labels[0, open_j]
