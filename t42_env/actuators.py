@@ -46,6 +46,11 @@ class Actuator(ABC):
         """U(Δθ), J, for back-drive Δθ = θ_A − θ(q) (rad); 0 where Δθ ≤ 0."""
 
     @abstractmethod
+    def backdrive(self, torque: ArrayLike) -> Array:
+        """Back-drive Δθ (rad) of the servo while it holds ``torque`` (N·m) at its spool (the
+        inverse of dU/dΔθ below the torque limit)."""
+
+    @abstractmethod
     def free_tendon_force(
         self, excess: ArrayLike, spool_radius: float, compliance: float
     ) -> Array:
@@ -99,6 +104,10 @@ class TorqueLimitedServo(Actuator):
         """τ·max(Δθ, 0), J."""
         return self.torque * np.maximum(np.asarray(backdrive, dtype=float), 0.0)
 
+    def backdrive(self, torque: ArrayLike) -> Array:
+        """0: rigid until it gives way at τ."""
+        return np.zeros_like(np.asarray(torque, dtype=float))
+
     def free_tendon_force(
         self, excess: ArrayLike, spool_radius: float, compliance: float
     ) -> Array:
@@ -140,6 +149,10 @@ class ServoSpring(Actuator):
         d_sat = tau / k
         return np.where(d <= d_sat, 0.5 * k * d**2, tau * d - 0.5 * tau * d_sat)
 
+    def backdrive(self, torque: ArrayLike) -> Array:
+        """torque/K, the torque clipped to [0, τ] (beyond τ the servo slips: any Δθ ≥ τ/K)."""
+        return np.clip(np.asarray(torque, dtype=float), 0.0, self.torque) / self.stiffness
+
     def free_tendon_force(
         self, excess: ArrayLike, spool_radius: float, compliance: float
     ) -> Array:
@@ -162,8 +175,8 @@ class ServoSpring(Actuator):
 
 
 ACTUATOR_MODELS: dict[str, type[Actuator]] = {
-    "torque_limited": TorqueLimitedServo,
     "servo_spring": ServoSpring,
+    "torque_limited": TorqueLimitedServo,
 }
 """``HandParams.actuator_model`` name → actuator class (built by its ``from_hand``). The first
 entry is the default model."""

@@ -42,61 +42,80 @@ class HandParams:
     """L2 joint to tip, m. Distal mesh of the same model (≈47.96 mm ahead of the joint)."""
     link_half_thickness: float = 0.010
     """h, m. Proximal link is 20.25 mm thick, distal ≈23 mm in the meshes; *estimate* 10 mm."""
-    base_half_separation: float = 0.026
+    base_half_separation: float = 0.02592
     """b, m. *Identified* (``t42 identify``): half the distance between the centres of the circles
-    the proximal markers move on, 25.3–26.4 mm over the four recording sessions; the Gazebo T42
-    URDF's 26 mm agrees. The object does not fit between parallel fingers: it rests on fingers
-    that lean outward (``proximal_min_angle``)."""
-    proximal_pulley_radius: float = 0.00635
-    """r1, m. *Estimate* from the GRAB Model O kinematics code."""
-    distal_pulley_radius: float = 0.008
-    """r2, m. *Estimate* from the GRAB Model O kinematics code."""
+    the proximal markers move on, the mean of 25.3–26.4 mm over the four recording sessions;
+    the Gazebo T42 URDF's 26 mm agrees. The object does not fit between parallel fingers: it
+    rests on fingers that lean outward (``proximal_min_angle``)."""
+    proximal_pulley_radius: float = 0.007634
+    """r1, m. *Identified* (``t42 identify``): the tendon take-up per rad of q1, from regressing
+    the commanded spool rotation on the left finger's joint angles over taut-tendon rows
+    (r1/r_s = 0.727; rms residual 0.035 rad of spool over 13574 rows). The
+    first estimate (GRAB Model O code) was 6.35 mm."""
+    distal_pulley_radius: float = 0.007169
+    """r2, m. *Identified* with r1 (r2/r_s = 0.683). The first estimate was 8 mm. The right
+    finger's noisy distal marker biases its own fit (r1/r_s 1.03, r2/r_s 0.55)."""
     proximal_spring: float = 0.178
     """k1, N·m/rad. *Estimate*: GRAB Model O code value (units not stated there)."""
-    distal_spring: float = 0.49
-    """k2, N·m/rad. *Estimate*: GRAB Model O code value; the 1 : 2.75 ratio matches the
-    proximal-first closing of the T42."""
+    distal_spring: float = 1.068
+    """k2, N·m/rad. *Identified ratio* k2/k1 = 6 (``t42 identify``: the compliance candidate
+    whose energy model best predicts the training runs' caged positions, finger angles and
+    directions of motion); the absolute scale follows the k1 estimate. The first estimate was
+    0.49 (1 : 2.75, GRAB Model O code)."""
     spool_radius: float = 0.0105
     """r_s, m. T42 tendon spool CAD."""
     actuator_torque: float = 1.64
     """τ, N·m: torque the back-driven servo holds. *Estimate*: openhand_node caps the servo at 0.4
     of its maximum torque; 0.4 × 4.1 N·m (XM430-W350 stall torque at 12 V)."""
-    actuator_travel: float = 0.75 * 2.0 * math.pi
-    """Spool rotation from a = 0 to a = 1, rad. openhand_node Model_T42 command mapping uses a
-    span of 0.75 of one encoder revolution."""
-    actuator_model: str = "torque_limited"
+    actuator_travel: float = 2.750319
+    """Spool rotation from a = 0 to a = 1, rad. *Defined*: the tendon take-up from its zero to
+    both joint limits, so a ∈ [0, 1] spans the finger from just taut when fully open to fully
+    closed, as the hardware layer calibrates a (``hardware.servos``: a = 0 tendon taut, a = 1
+    closed). The recording rig's own mapping (0.95 rev per unit, its openhand Model_T42) only
+    converts its increments (:data:`t42_env.recordings.RECORDED_ACTUATOR_TRAVEL`). The first
+    estimate was 0.75 rev (grablab openhand_node)."""
+    actuator_model: str = "servo_spring"
     """Name of the actuator model in :data:`t42_env.actuators.ACTUATOR_MODELS`, built from these
     flat fields by :attr:`actuator`. ``"torque_limited"``: E = τ·max(Δθ, 0), the paper's
     Eq. 1–3. ``"servo_spring"``: the paper's text ("linear springs around their commanded
-    setpoints"), E = ½·K·Δθ² saturating to the linear form once K·Δθ reaches τ."""
-    servo_stiffness: float = 19.0
-    """K, N·m/rad, used by ``"servo_spring"`` only. *Estimate*: XM430-W350 default position P gain
-    (800/128 PWM per tick) reaches full PWM after ≈0.22 rad, at 4.1 N·m stall torque."""
+    setpoints"), E = ½·K·Δθ² saturating to the linear form once K·Δθ reaches τ. *Identified*:
+    the recorded back-drive grows with the servo load (``t42 identify``), a compliant servo,
+    not one rigid up to its torque limit."""
+    servo_stiffness: float = 6.1589
+    """K, N·m/rad, used by ``"servo_spring"`` only. *Identified*: the transmission fit's back-drive
+    of 7.79·10⁻⁴ rad of spool per load count with the load-to-torque estimate
+    :data:`t42_env.recordings.TORQUE_PER_LOAD_COUNT` (it includes the tendon's stretch). The
+    first estimate, 19 (XM430-W350 default P gain), was stiffer."""
     joint_springs: bool = True
     """Include ½k1Δq1² + ½k2q2². ``False`` gives the pure Eq. 3 form, where the finger's
     configuration on the contact frontier is not unique."""
-    proximal_min_angle: float = math.radians(-62.0)
+    proximal_min_angle: float = math.radians(-61.0)
     """Outward limit of q1, rad: how far the object can push the finger open (negative = the
     proximal link leans outward, past parallel). *Identified*: the most splayed proximal angle in
-    the real recordings (``t42 identify``: −62° on the right finger of the cyl35 test paths; the
-    left finger reaches −58°). The joint may open further; this is the range the data support."""
+    the real recordings (``t42 identify``: the 0.1th percentile over both fingers). The joint may
+    open further; this is the range the data support."""
     proximal_max_angle: float = math.radians(90.0)
     """Upper (closing) joint limit of q1, rad. *Estimate* (the recordings reach +42°)."""
-    proximal_rest_angle: float = 0.0
-    """q1 at which the proximal spring is relaxed, rad. *Estimate*: fingers parallel."""
-    proximal_tendon_zero: float = 0.0
+    proximal_rest_angle: float = math.radians(-10)
+    """q1 at which the proximal spring is relaxed, rad. *Identified* with k2/k1 (a grid of 0°,
+    −10°, −20°: the free finger leans slightly outward)."""
+    proximal_tendon_zero: float = math.radians(-61.0)
     """q1 of the configuration (with q2 = ``distal_tendon_zero``) at which the tendon is just taut
-    at a = 0, rad. *Estimate*: the rest configuration."""
+    at a = 0, rad. *Assumption*: the open finger (``proximal_min_angle``), so that every command
+    a > 0 keeps the finger from opening further; the recordings only give the take-up's changes,
+    not its zero."""
     distal_min_angle: float = 0.0
     """Lower joint limit of q2, rad: 0 is a hard stop at the straight finger (the recordings show
     no distal angle below ≈ 0). A negative value lets the object bend the distal link backward
     against its spring: a model variant, not a measured T42 property."""
     distal_max_angle: float = math.radians(90.0)
     """Upper joint limit of q2, rad. *Estimate* (the recordings reach ≈ 87°)."""
-    distal_rest_angle: float = 0.0
-    """q2 at which the distal spring is relaxed, rad. *Estimate*: straight finger."""
-    distal_tendon_zero: float = 0.0
-    """q2 of the tendon's zero configuration (see ``proximal_tendon_zero``), rad. *Estimate*."""
+    distal_rest_angle: float = math.radians(20)
+    """q2 at which the distal spring is relaxed, rad. *Identified* with k2/k1 (a grid of 10°, 20°,
+    30°; the recordings never show q2 below ≈ 10° on the clean left finger)."""
+    distal_tendon_zero: float = math.radians(20)
+    """q2 of the tendon's zero configuration (see ``proximal_tendon_zero``), rad. *Assumption*:
+    the distal rest angle."""
 
     @classmethod
     def t42(cls) -> HandParams:
@@ -108,7 +127,13 @@ class HandParams:
         """The first, pre-data estimate: base joints 100 mm apart and fingers that never open
         past parallel (outward limit = spring rest = tendon zero = 0). Kept so reports can show
         what the identified hand changes; it is not the real T42."""
-        return cls(base_half_separation=0.050, proximal_min_angle=0.0)
+        return cls(
+            base_half_separation=0.050, proximal_min_angle=0.0, proximal_tendon_zero=0.0,
+            proximal_rest_angle=0.0, distal_rest_angle=0.0, distal_tendon_zero=0.0,
+            proximal_pulley_radius=0.00635, distal_pulley_radius=0.008, distal_spring=0.49,
+            actuator_travel=0.75 * 2.0 * math.pi, actuator_model="torque_limited",
+            servo_stiffness=19.0,
+        )
 
     def replace(self, **changes: object) -> HandParams:
         """A copy with some fields changed (validated)."""
@@ -218,13 +243,9 @@ class HandParams:
         return self.actuator.energy(backdrive)
 
     def backdrive(self, torque: ArrayLike) -> NDArray[np.float64]:
-        """Back-drive Δθ (rad) of a servo holding ``torque`` (N·m) at its spool: torque/K for
-        the servo spring (below its limit τ), 0 for the torque-limited servo, which gives way
-        only at τ."""
-        t = np.clip(np.asarray(torque, dtype=float), 0.0, self.actuator_torque)
-        if self.actuator_model == "torque_limited":
-            return np.zeros_like(t)
-        return t / self.servo_stiffness
+        """Back-drive Δθ (rad) of the servo holding ``torque`` (N·m): see
+        :meth:`t42_env.actuators.Actuator.backdrive`."""
+        return self.actuator.backdrive(torque)
 
     def free_finger_configuration(self, actuation: ArrayLike) -> NDArray[np.float64]:
         """Closed-form equilibrium (q1, q2) of a finger touching nothing, rad, shape (..., 2).

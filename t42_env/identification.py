@@ -53,9 +53,9 @@ ANGLE_PERCENTILE = 0.1
 glitches (the right distal marker jumps by tens of degrees in up to 3 % of manual-run rows)."""
 
 COMPLIANCE_GRID: dict[str, tuple[float, ...]] = {
-    "spring_ratio": (2.75, 6.0, 12.0, 24.0),
-    "distal_rest_deg": (0.0, 10.0, 20.0),
-    "proximal_rest_deg": (0.0, -10.0),
+    "spring_ratio": (3.0, 6.0, 12.0),
+    "distal_rest_deg": (10.0, 20.0, 30.0),
+    "proximal_rest_deg": (0.0, -10.0, -20.0),
 }
 """The compliance candidates: k2/k1 (k1 kept at its estimate), q2_rest and q1_rest (deg)."""
 
@@ -185,20 +185,26 @@ def compliance_candidates(hand: HandParams) -> list[tuple[dict[str, float], Hand
     return out
 
 
-def compliance_objective(scores: dict[str, object]) -> float:
-    """Higher is better, at most 1: the mean, over the fidelity targets of
-    :data:`t42_env.fidelity.TARGETS`, of how much of each target the scores reach (a share over
-    its target, capped at 1; for the finger angles, the target error over the error). Both
-    direction predictions count, x and y each. A hand meeting every target scores 1."""
+def _target_ratios(scores: dict[str, object]) -> list[float]:
+    """How much of each fidelity target (:data:`t42_env.fidelity.TARGETS`) the scores reach: a
+    share over its target; for the finger angles, the target error over the error. Both
+    direction predictions count, x and y each."""
     motion = scores["motion"] if isinstance(scores["motion"], dict) else {}
-    reached = [min(1.0, float(scores["caged_share"]) / TARGETS["caged_share"]),
-               min(1.0, TARGETS["finger_angle_median_deg"]
-                   / max(float(scores["finger_angle_median_all_deg"]), 1e-9))]
+    ratios = [float(scores["caged_share"]) / TARGETS["caged_share"],
+              TARGETS["finger_angle_median_deg"]
+              / max(float(scores["finger_angle_median_all_deg"]), 1e-9)]
     for pred in ("action_effect", "flow"):
         row = motion.get(pred, {}).get("all", {})
         for axis in ("x", "y"):
-            reached.append(min(1.0, (row.get(axis) or 0.0) / TARGETS[f"direction_{axis}"]))
-    return float(np.mean(reached))
+            ratios.append((row.get(axis) or 0.0) / TARGETS[f"direction_{axis}"])
+    return ratios
+
+
+def compliance_objective(scores: dict[str, object]) -> tuple[float, float]:
+    """Higher is better: (the mean of the target ratios capped at 1 — 1 when every target is
+    met —, their uncapped mean — the margin, which breaks ties among hands meeting all)."""
+    ratios = np.array(_target_ratios(scores))
+    return float(np.mean(np.minimum(ratios, 1.0))), float(np.mean(ratios))
 
 
 def fit_compliance(
@@ -217,8 +223,8 @@ def fit_compliance(
     for change, h in it:
         fields: dict[float, FingerField] = {}
         s = score(h, recordings, fields=fields, grid_spacing=grid_spacing, every=every).as_dict()
-        table.append({**change, "objective": compliance_objective(s), "scores": s})
-    best = max(range(len(table)), key=lambda i: table[i]["objective"])
+        table.append({**change, "objective": list(compliance_objective(s)), "scores": s})
+    best = max(range(len(table)), key=lambda i: tuple(table[i]["objective"]))
     return {"candidates": table, "best": {k: table[best][k] for k in COMPLIANCE_GRID},
             "best_index": best}
 

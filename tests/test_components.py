@@ -32,6 +32,9 @@ class LinearSpring(Actuator):
     def energy(self, backdrive):
         return 0.5 * self.stiffness * np.maximum(np.asarray(backdrive, dtype=float), 0.0) ** 2
 
+    def backdrive(self, torque):
+        return np.maximum(np.asarray(torque, dtype=float), 0.0) / self.stiffness
+
     def free_tendon_force(self, excess, spool_radius, compliance):
         k, rs = self.stiffness, spool_radius
         return np.maximum(k * np.asarray(excess) / (rs + k * compliance / rs), 0.0)
@@ -147,7 +150,7 @@ def test_free_finger_closed_form_against_bruteforce(
 
 
 def test_unknown_actuator_name_lists_the_registered_ones():
-    with pytest.raises(ValueError, match="'torque_limited', 'servo_spring', got 'magic'"):
+    with pytest.raises(ValueError, match="'servo_spring', 'torque_limited', got 'magic'"):
         HandParams(actuator_model="magic")
     with pytest.raises(ValueError, match="torque must be a positive finite number"):
         TorqueLimitedServo(torque=0.0)
@@ -156,7 +159,10 @@ def test_unknown_actuator_name_lists_the_registered_ones():
 
 
 def test_hand_builds_its_actuator_from_the_flat_fields(hand: HandParams):
-    assert hand.actuator == TorqueLimitedServo(torque=hand.actuator_torque)
+    assert hand.actuator == ServoSpring(torque=hand.actuator_torque,
+                                        stiffness=hand.servo_stiffness)
+    parallel = HandParams.t42_parallel_estimate()
+    assert parallel.actuator == TorqueLimitedServo(torque=parallel.actuator_torque)
     servo = hand.replace(actuator_model="servo_spring", servo_stiffness=3.0)
     assert servo.actuator == ServoSpring(torque=hand.actuator_torque, stiffness=3.0)
     # Still flat and serialisable: the cache and library files rebuild HandParams from a dict.
@@ -164,11 +170,13 @@ def test_hand_builds_its_actuator_from_the_flat_fields(hand: HandParams):
     assert next(iter(ACTUATOR_MODELS)) == HandParams.actuator_model  # the default comes first
 
 
-def test_new_actuator_model_needs_no_edits_elsewhere(hand: HandParams, linear_spring_registered):
+def test_new_actuator_model_needs_no_edits_elsewhere(linear_spring_registered):
     """The toy model, registered by name, drives the solver, the free-finger closed form, the
     brute-force reference and the library unchanged — and its physics shows: below the servo
     spring's torque limit the two agree, above it the servo saturates (its finger stops) while
-    the spring without a limit keeps closing in proportion to the command."""
+    the spring without a limit keeps closing in proportion to the command. (On the parallel
+    preset, whose tendon zero is its rest: there the command is the tendon's excess.)"""
+    hand = HandParams.t42_parallel_estimate()
     toy = hand.replace(actuator_model=linear_spring_registered, servo_stiffness=0.5,
                        actuator_torque=0.05)
     servo = toy.replace(actuator_model="servo_spring")
@@ -276,3 +284,19 @@ def test_shape_and_radius_give_the_same_equilibrium(hand: HandParams, rng):
     by_shape = hand_equilibrium(hand, Disk(R18), pts, (0.3, 0.7))
     for field in ("q_left", "q_right", "energy", "caged", "feasible"):
         np.testing.assert_array_equal(getattr(by_radius, field), getattr(by_shape, field))
+
+
+@pytest.mark.parametrize("actuator", [ServoSpring(torque=1.64, stiffness=6.0), LinearSpring(2.0)])
+def test_backdrive_inverts_the_servo_torque(actuator):
+    """The back-drive at which the servo's energy slope dU/dΔθ equals a held torque T is
+    ``backdrive(T)`` (below any torque limit): the servo's compliance, as the recordings'
+    back-drive per load measures it."""
+    torques = np.linspace(0.05, 1.5, 12)
+    d = actuator.backdrive(torques)
+    h = 1e-7
+    slope = (actuator.energy(d + h) - actuator.energy(d - h)) / (2 * h)
+    np.testing.assert_allclose(slope, torques, rtol=1e-5)
+
+
+def test_torque_limited_servo_does_not_give_way_below_its_limit():
+    np.testing.assert_array_equal(TorqueLimitedServo(torque=1.64).backdrive([0.1, 1.0]), 0.0)

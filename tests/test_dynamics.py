@@ -176,7 +176,10 @@ def test_symmetric_closing_holds_the_object_on_the_centre_line():
     closing harder holds it no farther from the palm (DESIGN §4.3)."""
     lib = real_library()
     heights = []
-    for l in (0, 11, 22, 99):  # (0.1, 0.1), (0.2, 0.2), (0.3, 0.3), (1, 1)
+    # (0.4, 0.4), (0.5, 0.5), (0.6, 0.6), (1, 1): below ≈ 0.3 the T42's tendons are slack
+    # (taut only at the fully open finger at a = 0) and the fingers cage nothing.
+    assert not lib.caged[0].any()
+    for l in (33, 44, 55, 99):
         rest, kept = _flow_to_rest(lib, l)
         assert kept > 0.9
         np.testing.assert_allclose(rest[:, 0], 0.0, atol=lib.grid_spacing)

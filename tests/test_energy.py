@@ -13,6 +13,7 @@ from t42_env.energy import (
     finger_gap,
     hand_equilibrium,
 )
+from t42_env.geometry import point_segment_distance
 from t42_env.hand import LEFT, RIGHT, finger_points
 from t42_env.reference import caged_flood_fill, finger_energy_bruteforce
 
@@ -84,15 +85,21 @@ def test_zero_gradient_where_no_finger_touches():
 @pytest.mark.parametrize(
     "changes",
     [
-        {},  # tendon-limited: the finger takes up exactly θ_A
-        {"actuator_torque": 0.05},  # torque-limited: the springs balance τ·r_i/r_s first
+        # tendon-limited: the finger takes up exactly θ_A
+        {"actuator_model": "torque_limited"},
+        # torque-limited: the springs balance τ·r_i/r_s first
+        {"actuator_model": "torque_limited", "actuator_torque": 0.05},
         {"actuator_model": "servo_spring", "servo_stiffness": 0.5},  # soft servo spring
     ],
 )
 def test_free_finger_matches_closed_form(hand: HandParams, changes):
-    """A finger that touches nothing sits at the closed-form tendon-vs-springs equilibrium."""
+    """A finger that touches nothing sits at the closed-form tendon-vs-springs equilibrium
+    (commands above the slack of the T42's tendon: it is just taut at a = 0 with the finger
+    fully open, so the free finger rests until θ_A exceeds θ(q_rest))."""
     h = hand.replace(**changes)
-    values = np.array([0.03, 0.06, 0.1])
+    slack = float(h.tendon_angle(*h.rest_configuration) / h.actuator_travel)
+    values = np.array([0.3, 0.45, 0.6])
+    assert values.min() > slack
     expected = h.free_finger_configuration(values)
     assert np.all(expected[:, 0] < h.proximal_max_angle)
     assert np.all(expected[:, 1] < h.distal_max_angle)
@@ -103,13 +110,18 @@ def test_free_finger_matches_closed_form(hand: HandParams, changes):
 
 
 def test_closed_form_branches_differ(hand: HandParams):
-    """The three parametrisations above really exercise different branches."""
-    a = np.array([0.1])
-    q_tendon = hand.free_finger_configuration(a)
-    q_torque = hand.replace(actuator_torque=0.05).free_finger_configuration(a)
-    theta = hand.tendon_angle(*q_tendon[0])
-    assert theta == pytest.approx(hand.actuator_angle(0.1))
-    assert hand.tendon_angle(*q_torque[0]) < 0.5 * theta
+    """The three parametrisations above really exercise different branches: the rigid servo
+    takes up the whole command, the weak one less than half of the tendon's excess over its
+    rest take-up, the soft servo spring something in between."""
+    a = np.array([0.45])
+    rigid = hand.replace(actuator_model="torque_limited")
+    theta_rest = float(rigid.tendon_angle(*rigid.rest_configuration))
+    theta = rigid.tendon_angle(*rigid.free_finger_configuration(a)[0])
+    assert theta == pytest.approx(rigid.actuator_angle(0.45))
+    weak = rigid.replace(actuator_torque=0.05).free_finger_configuration(a)[0]
+    assert rigid.tendon_angle(*weak) - theta_rest < 0.5 * (theta - theta_rest)
+    soft = hand.replace(servo_stiffness=0.5).free_finger_configuration(a)[0]
+    assert theta_rest < hand.tendon_angle(*soft) < theta
 
 
 def test_no_admissible_configuration_beyond_the_object(hand: HandParams, rng):
@@ -161,7 +173,7 @@ def test_caged_false_when_fingers_open(hand: HandParams):
     q_open = hand.open_configuration
     for y in (0.02, 0.05, 0.09):
         assert not caged(hand, R18, [0.0, y], q_open, q_open)
-    q_parallel = hand.rest_configuration
+    q_parallel = np.array([0.0, 0.0])
     assert finger_gap(hand, q_parallel, q_parallel) == pytest.approx(2 * hand.base_half_separation)
     assert not caged(hand, 0.005, [0.0, 0.05], q_parallel, q_parallel)
 
@@ -270,23 +282,34 @@ def _contact_normals(hand: HandParams, side: int, xy, q):
 def test_gradient_is_the_frictionless_contact_force(lib18_coarse: EnergyMapLibrary):
     """Envelope theorem: with one finger touching, dM/dp = −λ·n, so γ points along the contact
     normal (from the link toward the object's centre). Checked where the left finger alone
-    touches and the normal varies by < 3° between a node and its four neighbours (the finite
-    differences do not straddle a change of contact)."""
+    touches, with one link, and where the finite differences straddle no change of regime: the
+    normal varies by < 3° between a node and its four neighbours, and the tendon is slack at
+    all five or at none (the energy has a kink where it goes taut)."""
     lib = lib18_coarse
     hand, r = lib.hand, lib.object_radius
     X, Y = np.meshgrid(lib.xs, lib.ys, indexing="ij")
     xy = np.stack([X, Y], axis=-1)[None]
+    # One contact point: the left finger touches with one link only (splayed fingers also
+    # cradle the object in the knee between both links — two normals, two forces).
+    base, joint, tip = finger_points(hand, LEFT, lib.q_left[..., 0], lib.q_left[..., 1])
+    rho = r + hand.link_half_thickness
+    gaps = [point_segment_distance(xy, a, b) - rho for a, b in ((base, joint), (joint, tip))]
+    one_link = ((gaps[0] < 1e-6) & (gaps[1] > 1e-4)) | ((gaps[1] < 1e-6) & (gaps[0] > 1e-4))
     only_left = (
         (finger_clearance(hand, LEFT, r, xy, lib.q_left) < 1e-6)
+        & one_link
         & (finger_clearance(hand, RIGHT, r, xy, lib.q_right) > 1e-4)
         & lib.caged
     )
     n = _contact_normals(hand, LEFT, xy, lib.q_left)
+    theta_a = hand.actuator_angle(lib.actuations[:, 0])[:, None, None]
+    slack = theta_a - hand.tendon_angle(lib.q_left[..., 0], lib.q_left[..., 1]) < -1e-9
     c = (slice(None), slice(1, -1), slice(1, -1))
     smooth = only_left[c].copy()
     for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
         nb = (slice(None), slice(1 + di, lib.xs.size - 1 + di), slice(1 + dj, lib.ys.size - 1 + dj))
         smooth &= only_left[nb] & (np.sum(n[nb] * n[c], axis=-1) > np.cos(np.radians(3.0)))
+        smooth &= slack[nb] == slack[c]
     g = lib.gradient.transpose(0, 2, 3, 1)[c][smooth]
     normal = n[c][smooth]
     assert g.shape[0] >= 100

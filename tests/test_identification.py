@@ -16,15 +16,17 @@ from t42_env.fidelity import (
     CALIBRATION_ROWS,
     MOTION_WINDOW,
     actuation_estimate,
+    command_scale,
     motion_windows,
     score,
     usable,
 )
 from t42_env.finger_fields import FingerField
 from t42_env.hand import LEFT, RIGHT
-from t42_env.identification import fit_geometry, fit_transmission, identify
+from t42_env.identification import fit_geometry, fit_transmission, full_range_travel, identify
 from t42_env.recordings import (
     ACTUATION_PER_STEP,
+    TORQUE_PER_LOAD_COUNT,
     HandFrame,
     Recording,
     load_recordings,
@@ -92,14 +94,18 @@ def test_actuation_estimate_recovers_the_offset():
     true_offset = np.array([0.21, 0.17])
     change = np.zeros((n, 2))
     change[1:] = ACTUATION_PER_STEP * np.cumsum(actions[:-1], axis=0)
-    a = true_offset + change
-    # Joint angles whose tendon take-up is exactly travel·a (q2 fixed, q1 solved).
+    a = true_offset + change * command_scale(hand)  # the rig's units → the model's
+    # Joint angles whose tendon take-up is travel·a less the servo's back-drive under the
+    # recorded load (q2 fixed, q1 solved).
+    loads = np.full((n, 2), 100.0)
     q2 = 0.3
-    take_up = a * hand.actuator_travel * hand.spool_radius
+    take_up = a * hand.actuator_travel - hand.backdrive(loads * TORQUE_PER_LOAD_COUNT)
+    take_up = take_up * hand.spool_radius
     q1 = (take_up - hand.distal_pulley_radius * (q2 - hand.distal_tendon_zero)) / (
         hand.proximal_pulley_radius) + hand.proximal_tendon_zero
     rec = _recording("cal", np.zeros((n, 2)), np.stack([q1[:, 0], np.full(n, q2)], 1),
-                     np.stack([q1[:, 1], np.full(n, q2)], 1), np.full((n, 2), 100.0), actions)
+                     np.stack([q1[:, 1], np.full(n, q2)], 1), loads, actions)
+    assert hand.backdrive(100 * TORQUE_PER_LOAD_COUNT) > 0.01  # the correction matters
     est = actuation_estimate(hand, rec)
     np.testing.assert_allclose(est, a, atol=1e-12)
 
@@ -123,24 +129,30 @@ def test_motion_windows_hold_one_action_after_the_lag():
 
 
 def test_model_made_recording_scores_perfectly():
-    """A recording whose fingers are exactly the model's equilibrium at the recorded object
-    positions and commands (taut tendons) is caged where the model cages it, and its finger
-    angles are predicted to within interpolation error."""
+    """A recording made by the model itself — fingers at its equilibrium for the recorded object
+    positions and commands, loads the torque its compliant servos hold — calibrates to the true
+    actuation, is caged where the model cages it, and has its finger angles predicted to within
+    interpolation error."""
     hand = HandParams.t42()
     ff = FingerField.build(hand, 0.0175, grid_spacing=0.002)
     n = 120
     t = np.linspace(0.0, 1.0, n)
-    xy = np.column_stack([0.02 * np.sin(2 * np.pi * t), 0.07 + 0.005 * t])
+    xy = np.column_stack([0.01 * np.sin(2 * np.pi * t), 0.07 + 0.005 * t])
     actions = np.tile([[1.0, -1.0]], (n, 1))
     change = np.zeros((n, 2))
     change[1:] = ACTUATION_PER_STEP * np.cumsum(actions[:-1], axis=0)
-    a = np.array([0.25, 0.25]) + change
-    ql = ff.finger_configuration(LEFT, xy, a[:, 0])
-    qr = ff.finger_configuration(RIGHT, xy, a[:, 1])
-    assert np.all(np.isfinite(ql)) and np.all(np.isfinite(qr))
-    rec = _recording("model", xy, ql, qr, np.full((n, 2), 100.0), actions)
+    a = np.array([0.34, 0.34]) + change * command_scale(hand)
+    q = [ff.finger_configuration(side, xy, a[:, k]) for k, side in enumerate((LEFT, RIGHT))]
+    assert all(np.all(np.isfinite(qk)) for qk in q)
+    backdrive = np.column_stack([a[:, k] * hand.actuator_travel - hand.tendon_angle(*q[k].T)
+                                 for k in range(2)])
+    torque = hand.servo_stiffness * np.maximum(backdrive, 0.0)
+    assert np.all(torque < hand.actuator_torque) and np.all(backdrive > 0.005)  # pressing
+    rec = _recording("model", xy, q[0], q[1], torque / TORQUE_PER_LOAD_COUNT, actions)
+    np.testing.assert_allclose(actuation_estimate(hand, rec), a, atol=2e-3)
     s = score(hand, [rec], fields={0.0175: ff})
     assert s.caged_share == pytest.approx(float(ff.is_caged(xy, a).mean()))
+    assert s.caged_share > 0.9
     assert s.finger_angle_median_all_deg < 0.5
     assert n > CALIBRATION_ROWS
 
@@ -176,6 +188,9 @@ def test_defaults_are_what_identify_finds(real_split):
     assert hand.proximal_tendon_zero == hand.proximal_min_angle
     assert hand.proximal_pulley_radius == pytest.approx(fitted.proximal_pulley_radius, abs=5e-5)
     assert hand.distal_pulley_radius == pytest.approx(fitted.distal_pulley_radius, abs=5e-5)
+    assert hand.actuator_model == fitted.actuator_model == "servo_spring"
+    assert hand.servo_stiffness == pytest.approx(fitted.servo_stiffness, rel=1e-3)
+    assert hand.actuator_travel == pytest.approx(full_range_travel(hand), abs=1e-3)
     report = json.loads((DOCS / "identification.json").read_text())
     best = report["compliance"]["best"]
     assert hand.distal_spring == pytest.approx(hand.proximal_spring * best["spring_ratio"])
