@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from hardware import control_table as ct
 from hardware.servos import HardwareError, ServoLimits, T42Servos
 from hardware.tracker import ArucoTracker, MarkerLayout
+from t42_env.files import atomic_write
 
 CALIBRATION_VERSION = 1
 
@@ -96,12 +97,12 @@ class Calibration:
             raise ValueError(f"calibration lacks field {exc.args[0]!r}") from exc
 
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write JSON atomically (temporary file, then rename)."""
+        """Write JSON atomically (:func:`t42_env.files.atomic_write`: a failed write leaves
+        nothing behind)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-        os.replace(tmp, path)
+        with atomic_write(path) as tmp:
+            tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
         return path
 
     @classmethod

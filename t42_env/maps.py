@@ -8,10 +8,13 @@ on disk, keyed by a hash of every parameter that changes the result.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
+import numbers
 import os
+import sys
 import time
 import warnings
 import zipfile
@@ -23,6 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from t42_env.actions import DEFAULT_ACTUATION_VALUES, actuation_pairs, validate_actuation_values
+from t42_env.files import atomic_write, exclusive_lock, file_id, sweep_stale_temporaries
 from t42_env.hand import HandParams
 
 MODEL_VERSION = "t42-energy-1"
@@ -153,14 +157,15 @@ class EnergyMapLibrary:
         """Compute all maps for ``hand`` and an object of radius ``object_radius`` (m)."""
         from t42_env.energy import compute_maps
 
+        object_radius, grid_spacing, values = normalize_inputs(object_radius, grid_spacing,
+                                                               actuation_values)
         xs, ys = workspace_axes(hand, object_radius, grid_spacing)
-        values = validate_actuation_values(actuation_values)
         t0 = time.perf_counter()
         result = compute_maps(hand, object_radius, xs, ys, values, progress=progress)
         grad = energy_gradient(result.energy, xs, ys)
         return cls(
             hand=hand,
-            object_radius=round(float(object_radius), 12),
+            object_radius=object_radius,
             xs=xs,
             ys=ys,
             actuations=actuation_pairs(values),
@@ -186,30 +191,57 @@ class EnergyMapLibrary:
         """Load the library from the cache, or build and store it. Returns (library, cache_hit).
 
         A cache file that is truncated, corrupt or was written for other parameters is
-        reported with a warning and rebuilt, never used.
+        reported with a warning and rebuilt, never used. One process builds while others wait
+        on a lock file next to the cache file, then load. A cache directory that cannot be
+        written fails before the build (``OSError``); a build whose save fails is returned
+        with a warning. Temporary files of dead writers are removed.
         """
-        values = validate_actuation_values(actuation_values)
+        object_radius, grid_spacing, values = normalize_inputs(object_radius, grid_spacing,
+                                                               actuation_values)
         validate_radius(hand, object_radius)
         key = cache_key(hand, object_radius, grid_spacing, values)
         path = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         file = path / f"maps-{key[:16]}.npz"
-        if file.exists():
+        sweep_stale_temporaries(path, "maps-*.npz")
+        seen = file_id(file)
+        lib = cls._load_cached(file, key)
+        if lib is not None:
+            return lib, True
+
+        def waiting() -> None:
+            if progress:
+                print(f"waiting for another process to build {file} …", file=sys.stderr)
+
+        with contextlib.ExitStack() as stack:
             try:
-                lib = cls.load(file, expected_key=key)
-                return lib, True
-            except (ValueError, OSError, KeyError, zipfile.BadZipFile, EOFError) as exc:
-                warnings.warn(
-                    f"rebuilding energy maps: cache file {file} unusable ({exc})", stacklevel=2
-                )
-        lib = cls.build(
-            hand,
-            object_radius,
-            grid_spacing=grid_spacing,
-            actuation_values=values,
-            progress=progress,
-        )
-        lib.save(file)
+                stack.enter_context(exclusive_lock(file.with_suffix(".lock"), on_wait=waiting))
+            except OSError as exc:
+                raise OSError(f"energy-map cache directory {path} is not a writable directory "
+                              f"({exc.strerror or exc}); set T42_CACHE_DIR to one") from exc
+            if file_id(file) != seen:  # another process built it while we waited
+                lib = cls._load_cached(file, key)
+                if lib is not None:
+                    return lib, True
+            lib = cls.build(hand, object_radius, grid_spacing=grid_spacing,
+                            actuation_values=values, progress=progress)
+            try:
+                lib.save(file)
+            except OSError as exc:
+                warnings.warn(f"energy maps built but not cached: cannot write {file} ({exc})",
+                              stacklevel=2)
         return lib, False
+
+    @classmethod
+    def _load_cached(cls, file: Path, key: str) -> EnergyMapLibrary | None:
+        """The library in ``file``, or ``None`` (missing; unusable ones with a warning)."""
+        if not file.exists():
+            return None
+        try:
+            return cls.load(file, expected_key=key)
+        except (ValueError, OSError, KeyError, zipfile.BadZipFile, EOFError) as exc:
+            warnings.warn(f"rebuilding energy maps: cache file {file} unusable ({exc})",
+                          stacklevel=3)
+            return None
 
     # ------------------------------------------------------------------ persistence
     @property
@@ -228,7 +260,8 @@ class EnergyMapLibrary:
         return cache_key(self.hand, self.object_radius, self._dx, self.actuation_values)
 
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the library to ``path`` (``.npz``), atomically (temporary file, then rename)."""
+        """Write the library to ``path`` (``.npz``), atomically (:func:`t42_env.files.
+        atomic_write`: nothing is left behind if writing fails or is interrupted)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = {
@@ -239,10 +272,8 @@ class EnergyMapLibrary:
             "build_seconds": self.build_seconds,
             "checksum": self._checksum(),
         }
-        tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-        with open(tmp, "wb") as fh:
+        with atomic_write(path) as tmp, open(tmp, "wb") as fh:
             np.savez(fh, meta=np.array(json.dumps(meta)), **{k: getattr(self, k) for k in _ARRAYS})
-        os.replace(tmp, path)
         return path
 
     @classmethod
@@ -470,12 +501,29 @@ class EnergyMapLibrary:
 def cache_key(
     hand: HandParams, object_radius: float, grid_spacing: float, actuation_values: ArrayLike
 ) -> str:
-    """SHA-256 over the model version, every hand parameter, R, the grid and the value set."""
+    """SHA-256 over the model version, every hand parameter, R, the grid and the value set, in
+    the form :func:`normalize_inputs` gives them (the form the build uses)."""
+    radius, spacing, values = normalize_inputs(object_radius, grid_spacing, actuation_values)
     payload = {
         "model_version": MODEL_VERSION,
         "hand": dataclasses.asdict(hand),
-        "object_radius": round(float(object_radius), 12),
-        "grid_spacing": round(float(grid_spacing), 12),
-        "actuation_values": [round(float(v), 12) for v in np.asarray(actuation_values)],
+        "object_radius": radius,
+        "grid_spacing": spacing,
+        "actuation_values": values.tolist(),
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def normalize_inputs(
+    object_radius: float, grid_spacing: float, actuation_values: ArrayLike
+) -> tuple[float, float, NDArray[np.float64]]:
+    """The one form of a library's parameters that both the cache key and the build use: R and
+    the grid spacing (m) rounded to 1e-12 m, each actuation value to 12 decimals — so
+    ``18 * 1e-3`` (0.018000000000000002) and ``0.018`` are one key *and* one set of maps.
+    Raises ``ValueError`` for a non-number or a bad value set."""
+    for name, value in (("object_radius", object_radius), ("grid_spacing", grid_spacing)):
+        if not isinstance(value, numbers.Real) or isinstance(value, bool):
+            raise ValueError(f"{name} must be a number (m), got {value!r}")
+    values = validate_actuation_values(actuation_values)
+    return (round(float(object_radius), 12), round(float(grid_spacing), 12),
+            np.array([round(float(v), 12) for v in values]))

@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+import errno
+import json
+import os
+import subprocess
+import sys
+import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from t42_env import EnergyMapLibrary, HandParams, actuation_pairs
+from t42_env import DEFAULT_ACTUATION_VALUES, EnergyMapLibrary, HandParams, actuation_pairs
+from t42_env.files import exclusive_lock
 from t42_env.maps import cache_key, default_cache_dir, workspace_axes
 
 
@@ -136,3 +144,143 @@ def test_load_missing_file_is_clear(tmp_path):
 def test_cache_dir_env_override(monkeypatch, tmp_path):
     monkeypatch.setenv("T42_CACHE_DIR", str(tmp_path / "here"))
     assert default_cache_dir() == tmp_path / "here"
+
+
+# ---------------------------------------------------------------------------- one input, one result
+_ARRAY_NAMES = ("xs", "ys", "actuations", "energy", "gradient", "caged", "q_left", "q_right")
+
+
+def _assert_same_maps(a: EnergyMapLibrary, b: EnergyMapLibrary) -> None:
+    assert a.object_radius == b.object_radius and a.key == b.key
+    for name in _ARRAY_NAMES:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_one_radius_is_one_library_whichever_float_spells_it(tmp_path, hand: HandParams):
+    """`t42 demo` passes 18 · 1e-3 = 0.018000000000000002, `t42 maps` 0.018: one cache key,
+    so they must also be one set of maps, bit for bit, whichever of them built the file."""
+    cli_radius = 18 * 1e-3
+    assert cli_radius != 0.018
+    kw = {"grid_spacing": 4 * 1e-3}
+    by_demo = EnergyMapLibrary.build(hand, cli_radius, **kw)
+    by_maps = EnergyMapLibrary.build(hand, 0.018, **kw)
+    assert by_demo.object_radius == 0.018
+    _assert_same_maps(by_demo, by_maps)
+    # Cache A built by the demo's float, cache B by the exact one: the same file contents.
+    a, hit_a = EnergyMapLibrary.cached(hand, cli_radius, cache_dir=tmp_path / "A", **kw)
+    b, hit_b = EnergyMapLibrary.cached(hand, 0.018, cache_dir=tmp_path / "B", **kw)
+    again, hit_again = EnergyMapLibrary.cached(hand, 0.018, cache_dir=tmp_path / "A", **kw)
+    assert (hit_a, hit_b, hit_again) == (False, False, True)
+    _assert_same_maps(a, b)
+    _assert_same_maps(again, by_maps)
+
+
+def test_non_numbers_are_refused(hand: HandParams):
+    with pytest.raises(ValueError, match="object_radius must be a number"):
+        EnergyMapLibrary.build(hand, "0.018")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="grid_spacing must be a number"):
+        EnergyMapLibrary.cached(hand, 0.018, grid_spacing=True)  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------------------- nothing left behind
+def _dead_pid() -> int:
+    proc = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    return int(proc.stdout)
+
+
+def test_stale_temporary_files_of_dead_writers_are_swept(tmp_path, hand: HandParams):
+    dead = tmp_path / f"maps-0123456789abcdef.npz.tmp{_dead_pid()}"
+    live = tmp_path / f"maps-fedcba9876543210.npz.tmp{os.getpid()}"
+    other = tmp_path / "notes.txt.tmp1"
+    for f in (dead, live, other):
+        f.write_bytes(b"half a library")
+    EnergyMapLibrary.cached(hand, 0.022, grid_spacing=0.004, cache_dir=tmp_path)
+    assert not dead.exists()
+    assert live.exists() and other.exists()  # a live writer's file, and not ours
+
+
+_FAILING_SAVE = """
+import resource, signal, sys
+from t42_env import EnergyMapLibrary, HandParams
+lib = EnergyMapLibrary.build(HandParams.t42(), 0.018, grid_spacing=0.004)
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writes past the limit fail with EFBIG instead
+resource.setrlimit(resource.RLIMIT_FSIZE, (2**16, 2**16))
+try:
+    lib.save(sys.argv[1])
+except OSError as exc:
+    print(exc.errno)
+"""
+
+
+def test_a_failed_save_leaves_no_temporary_file(tmp_path):
+    target = tmp_path / "maps-x.npz"
+    proc = subprocess.run([sys.executable, "-c", _FAILING_SAVE, str(target)],
+                          capture_output=True, text=True, check=True, timeout=120)
+    assert proc.stdout.strip() == str(errno.EFBIG), proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unwritable_cache_dir_fails_before_building(tmp_path, hand: HandParams, monkeypatch):
+    not_a_dir = tmp_path / "file"
+    not_a_dir.write_text("x")
+
+    def no_build(*args: object, **kwargs: object) -> None:
+        raise AssertionError("built although the result could not be cached")
+
+    monkeypatch.setattr(EnergyMapLibrary, "build", no_build)
+    with pytest.raises(OSError, match=r"not a writable directory.*T42_CACHE_DIR"):
+        EnergyMapLibrary.cached(hand, 0.018, grid_spacing=0.004, cache_dir=not_a_dir)
+
+
+# ---------------------------------------------------------------------------- concurrent builds
+_CACHED = """
+import json, sys
+from t42_env import EnergyMapLibrary, HandParams
+print("started", flush=True)
+lib, hit = EnergyMapLibrary.cached(HandParams.t42(), 0.018, grid_spacing=0.004,
+                                   cache_dir=sys.argv[1])
+print(json.dumps({"hit": hit, "build_seconds": lib.build_seconds}), flush=True)
+"""
+
+
+def _cached_in_subprocess(cache: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", _CACHED, str(cache)], text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def _result(proc: subprocess.Popen) -> dict:
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def _lock_waiters(lock: Path) -> int:
+    """Processes blocked on an flock of ``lock`` (Linux: "->" lines of /proc/locks)."""
+    inode = os.stat(lock).st_ino
+    lines = Path("/proc/locks").read_text().splitlines()
+    return sum("->" in ln and ln.split()[-3].endswith(f":{inode}") for ln in lines)
+
+
+def test_a_second_builder_waits_for_the_first_and_loads(tmp_path, hand: HandParams):
+    """While one process holds the build lock, another asks for the same library: it must
+    wait (seen blocked on the lock), then load what the first one saved instead of building."""
+    key = cache_key(hand, 0.018, 0.004, DEFAULT_ACTUATION_VALUES)
+    file = tmp_path / f"maps-{key[:16]}.npz"
+    with exclusive_lock(file.with_suffix(".lock")):
+        proc = _cached_in_subprocess(tmp_path)
+        deadline = time.monotonic() + 120
+        while _lock_waiters(file.with_suffix(".lock")) == 0:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the second process never waited on the lock"
+            time.sleep(0.05)
+        EnergyMapLibrary.build(hand, 0.018, grid_spacing=0.004).save(file)
+    assert _result(proc)["hit"] is True
+
+
+def test_two_processes_on_one_empty_cache_build_once(tmp_path):
+    procs = [_cached_in_subprocess(tmp_path) for _ in range(2)]
+    hits = sorted(_result(p)["hit"] for p in procs)
+    assert hits == [False, True]
+    assert len(list(tmp_path.glob("maps-*.npz"))) == 1
+    assert not list(tmp_path.glob("*.tmp*"))
