@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 import json
+import sys
 import time
 import warnings
 from dataclasses import dataclass
@@ -34,6 +35,7 @@ from gymnasium import spaces
 from stable_baselines3 import DQN, PPO, HerReplayBuffer
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
+from stable_baselines3.common.logger import HumanOutputFormat, Logger
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
@@ -257,6 +259,10 @@ def train(
     policy = model_kwargs.pop("policy")
     model = _CLASSES[algo](policy, venv, seed=seed, verbose=verbose, device="cpu",
                            **model_kwargs)
+    # SB3's default logger makes an empty SB3-<date> directory in the system temp dir on every
+    # learn(); this one writes only to stdout (verbose) or nowhere.
+    model.set_logger(Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)]
+                            if verbose else []))
     # eval_freq counts calls of env.step, i.e. timesteps / n_envs.
     freq = max(1, timesteps // (eval_points * venv.num_envs))
     callback = EvalCallback(eval_env, n_eval_episodes=eval_episodes, eval_freq=freq,

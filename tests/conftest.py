@@ -10,8 +10,12 @@ from t42_env import EnergyMapLibrary, HandParams
 
 @pytest.fixture(autouse=True)
 def _private_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch):
-    """No test reads or writes the user's real cache."""
-    monkeypatch.setenv("T42_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "t42-cache"))
+    """No test reads or writes the user's real cache, nor leaves anything in the system temp
+    dir: the energy-map cache and SB3's default log directory (an empty ``SB3-<date>`` per
+    ``learn()`` otherwise) live in pytest's base temporary directory."""
+    base = tmp_path_factory.getbasetemp()
+    monkeypatch.setenv("T42_CACHE_DIR", str(base / "t42-cache"))
+    monkeypatch.setenv("SB3_LOGDIR", str(base / "sb3-logs"))
 
 
 @pytest.fixture(scope="session")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import tempfile
 
 import numpy as np
 
@@ -65,7 +64,8 @@ def uniform_library(
 
 @functools.lru_cache(maxsize=1)
 def real_library() -> EnergyMapLibrary:
-    """The physical 18 mm T42 library, built once per test process into a temporary cache."""
-    lib, _ = EnergyMapLibrary.cached(HandParams.t42(), 0.018,
-                                     cache_dir=tempfile.mkdtemp(prefix="t42-env-tests-"))
+    """The physical 18 mm T42 library, built once per test process into the session's private
+    cache (``$T42_CACHE_DIR``, which conftest points into pytest's base temporary directory:
+    nothing is left in the system temp dir)."""
+    lib, _ = EnergyMapLibrary.cached(HandParams.t42(), 0.018)
     return lib
