@@ -168,6 +168,9 @@ class FlowParams:
             value = getattr(self, name)
             if not (_is_real(value) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number ≥ 0 ({unit}), got {value!r}")
+        for name, high, unit in _UPPER_BOUNDS:
+            if getattr(self, name) > high:
+                raise ValueError(f"{name} must be ≤ {high:g} {unit}, got {getattr(self, name)!r}")
         if self.max_substep is not None and not (
             _is_real(self.max_substep) and math.isfinite(self.max_substep) and self.max_substep > 0
         ):
@@ -175,9 +178,24 @@ class FlowParams:
                              f"got {self.max_substep!r}")
 
     def n_substeps(self, library: EnergyMapLibrary) -> int:
-        """Sub-steps per control period: travel at v_max split into pieces ≤ max_substep."""
+        """Sub-steps per control period: travel at v_max split into pieces ≤ max_substep
+        (``ValueError`` above :data:`MAX_SUBSTEPS`: one action would take minutes)."""
         h = self.max_substep if self.max_substep is not None else 0.5 * library.grid_spacing
-        return max(1, math.ceil(self.max_speed * self.control_period / h - 1e-9))
+        n = max(1, math.ceil(self.max_speed * self.control_period / h - 1e-9))
+        if n > MAX_SUBSTEPS:
+            raise ValueError(f"one action would need {n} integration sub-steps (max_speed · "
+                             f"control_period / max_substep); the limit is {MAX_SUBSTEPS}")
+        return n
+
+
+_UPPER_BOUNDS = (
+    ("control_period", 10.0, "s (one action; the servos settle in < 0.5 s)"),
+    ("process_noise", 1.0, "(a standard deviation of 100 % of the travel)"),
+    ("observation_noise", 0.01, "m (1 cm, about half the radius of the 18 mm object)"),
+)
+"""Settings beyond these bounds mean nothing for a T42 and are refused (name, bound, unit)."""
+MAX_SUBSTEPS = 100_000
+"""Integration sub-steps per action above which a flow is refused (it would hang the env)."""
 
 
 # ---------------------------------------------------------------------------- the flow

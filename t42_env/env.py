@@ -126,6 +126,11 @@ def sample_task(
         if start is None:
             s = sample_caged_position(library, rng)
         g = _as_position(library, goal, "options['goal']")
+        try:
+            start_action(library, g)
+        except ValueError:
+            raise ValueError(f"options['goal'] {g.tolist()} m is not caged under any map: no "
+                             "actuation can hold the object there") from None
         if require_reachable_goal and reachable_goal_fn is not None and not reachable_goal_fn(s, g):
             raise ValueError(f"options['goal'] {g.tolist()} is not reachable from {s.tolist()}")
         return s, g
@@ -248,6 +253,12 @@ def resolve_library(
 ) -> EnergyMapLibrary:
     """``library`` if given (its radius must match), else the cached physical one."""
     if library is None:
+        if hand is not None and not isinstance(hand, HandParams):
+            raise ValueError(f"hand must be a HandParams (e.g. HandParams.t42()), got "
+                             f"{type(hand).__name__} {hand!r}")
+        if not _is_real(object_radius):
+            raise ValueError(f"object_radius must be a number in m (e.g. 0.018), got "
+                             f"{type(object_radius).__name__} {object_radius!r}")
         return default_library(hand if hand is not None else HandParams.t42(), float(object_radius))
     if not isinstance(library, EnergyMapLibrary):
         raise ValueError(f"library must be an EnergyMapLibrary, got {type(library).__name__}")

@@ -195,12 +195,44 @@ def test_reachable_goals_need_a_checker_or_a_sampler(bowl):
         ({"render_mode": "human"}, "render_mode"),
         ({"backend": "robot"}, "backend must be one of"),
         ({"library": "maps.npz"}, "EnergyMapLibrary"),
+        # Meaningless for a T42: bounded, not accepted (nor left to hang the flow).
+        ({"process_noise": 5}, r"process_noise must be ≤ 1 "),
+        ({"observation_noise": 1.0}, r"observation_noise must be ≤ 0.01 m"),
+        ({"control_period": 1e6}, r"control_period must be ≤ 10 s"),
+        ({"max_speed": 1e3}, "integration sub-steps"),
+        ({"process_noise": "0.1"}, "process_noise must be a finite number"),
     ],
 )
 def test_bad_arguments_raise(bowl, kwargs, match):
     kwargs = {"library": bowl, **kwargs}
     with pytest.raises(ValueError, match=match):
         T42CagingEnv(**kwargs)
+    if "backend" not in kwargs:  # the vector env simulates only (its own error)
+        with pytest.raises(ValueError, match=match):
+            gym.make_vec("T42Caging-v0", num_envs=2, **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [({"hand": "x"}, "hand must be a HandParams"),
+     ({"object_radius": "0.018"}, "object_radius must be a number in m"),
+     ({"object_radius": True}, "object_radius must be a number in m")],
+)
+def test_bad_hand_or_radius_raise_before_any_build(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make("T42Caging-v0", **kwargs)
+
+
+def test_goal_option_must_be_caged(bowl):
+    env = T42CagingEnv(library=bowl)
+    # Inside the grid (x ±30 mm, y 10–70 mm) but outside the caged disk (25 mm about (0, 40)).
+    with pytest.raises(ValueError, match=r"options\['goal'\].*not caged under any map"):
+        env.reset(seed=0, options={"goal": [0.029, 0.069]})
+    venv = gym.make_vec("T42Caging-v0", num_envs=2, library=bowl)
+    with pytest.raises(ValueError, match="not caged under any map"):
+        venv.reset(seed=0, options={"goal": [0.029, 0.069]})
+    obs, _ = env.reset(seed=0, options={"goal": [0.0, 0.05]})
+    np.testing.assert_allclose(obs["desired_goal"], [0.0, 0.05], atol=1e-7)
 
 
 def test_bad_actions_and_options_raise(bowl):
