@@ -6,6 +6,10 @@ ends it, the returned observation is the new episode's first one, and the final 
 goes to ``infos[i]["terminal_observation"]``. ``env_method("compute_reward", ...)`` reaches
 the env's vectorised reward, so ``HerReplayBuffer`` works; ``episode`` infos (return, length,
 time) are added as SB3's ``VecMonitor`` would, so training logs show ``ep_rew_mean``.
+
+Checking the single env with SB3's (or Gymnasium's) ``check_env``: pass ``env.unwrapped``.
+``gym.make`` wraps the env in ``TimeLimit``, which does not forward ``compute_reward``; SB3's
+checker sees a goal env and then fails on the wrapper, not on the env.
 """
 
 from __future__ import annotations
@@ -64,8 +68,14 @@ class T42SB3VecEnv(VecEnv):
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        """Store the actions for :meth:`step_wait`."""
-        self._actions = np.asarray(actions).reshape(self.num_envs).astype(np.int64)
+        """Store the actions for :meth:`step_wait`: one per sub-env, passed on unconverted, so
+        the native env rejects what the plain env rejects (1.5 or −0.5 is an error, never
+        truncated to 1 or 0)."""
+        a = np.asarray(actions)
+        if a.size != self.num_envs:
+            raise ValueError(f"need one action per sub-env ({self.num_envs}), got shape "
+                             f"{a.shape}")
+        self._actions = a.reshape(self.num_envs)
 
     def step_wait(self) -> VecEnvStepReturn:
         """Step the native env and convert its outputs to SB3's format."""

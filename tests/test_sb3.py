@@ -79,6 +79,23 @@ def test_adapter_renders_and_validates(bowl):
     assert venv.get_attr("drop_penalty", indices=[1]) == [2.0]
 
 
+@pytest.mark.parametrize("bad", [[1.5, 2.7], [-0.5, 0.0], [0, 100], [True, False], [1, 2, 3]])
+def test_adapter_rejects_what_the_plain_env_rejects(bowl, bad):
+    """Fractional, negative or boolean actions are errors, never truncated to a valid index
+    (1.5 → 1, −0.5 → 0), just as the plain env refuses each of them."""
+    venv = T42SB3VecEnv(2, library=bowl)
+    venv.reset()
+    with pytest.raises(ValueError, match="action"):
+        venv.step(np.array(bad))
+    env = gym.make("T42Caging-v0", library=bowl)
+    env.reset(seed=0)
+    for value in bad:
+        if not (isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 100):
+            with pytest.raises(ValueError, match="action"):
+                env.step(value)
+    venv.step(np.array([1, 2]))  # still usable
+
+
 def test_ppo_trains_saves_and_loads_on_the_adapter(bowl, tmp_path):
     venv = T42SB3VecEnv(4, library=bowl, max_episode_steps=20)
     with warnings.catch_warnings():
