@@ -276,17 +276,25 @@ def in_workspace(library: EnergyMapLibrary, xy: NDArray[np.float64]) -> bool:
 
 def open_camera(camera: int | str | FrameSource) -> FrameSource:
     """A frame source: an object with ``read``/``release`` as is, or ``cv2.VideoCapture`` of a
-    device index / path / URL; raises :class:`CameraError` if it cannot be opened."""
+    device index ≥ 0 / path / URL; raises :class:`CameraError` if it cannot be opened. A
+    negative index is refused before OpenCV sees it (OpenCV 5.1's ``VideoCapture(-1)``
+    segfaults)."""
     if hasattr(camera, "read") and hasattr(camera, "release"):
         return camera  # type: ignore[return-value]
-    import cv2
-
-    if isinstance(camera, str) and not camera.isdigit() and "://" not in camera and (
-        not os.path.exists(camera)
-    ):
+    if isinstance(camera, bool) or not isinstance(camera, int | np.integer | str):
+        raise CameraError(f"camera must be a device index, a path or a URL, got {camera!r}")
+    text = str(camera).strip()
+    if text.lstrip("+-").isdigit():
+        source: int | str = int(text)
+        if source < 0:
+            raise CameraError(f"camera index must be ≥ 0, got {camera!r}")
+    elif "://" in text or os.path.exists(text):
+        source = text
+    else:
         raise CameraError(f"camera {camera!r}: no such device or file (use an index like 0, a "
                           "/dev/videoN path, a video file or a stream URL)")
-    source = int(camera) if isinstance(camera, str) and camera.isdigit() else camera
+    import cv2
+
     cap = cv2.VideoCapture(source)
     if not cap.isOpened():
         cap.release()

@@ -148,32 +148,43 @@ def find_servo_limits(
     backoff: int = 40,
     max_travel: int = 4000,
     settle_timeout: float = 2.0,
+    max_seconds: float = 120.0,
 ) -> tuple[ServoSweep, ServoSweep]:
     """Close each finger in ``step``-tick increments until its current (counts, signed by the
     closing direction) passes ``taut_current`` (→ open limit) and then ``stall_current``
     (→ closed limit, minus ``backoff`` ticks). ``closing``: +1 if a finger closes toward higher
     ticks. ``servos`` must have been opened with position limits wide enough to sweep.
 
-    Raises :class:`CalibrationError` if a threshold is not reached within ``max_travel`` ticks
-    or the position register range; the hand is released either way.
+    Every sweep is bounded by travel and time: :class:`CalibrationError` if a threshold is not
+    reached within ``max_travel`` ticks, the position register range or ``max_seconds`` per
+    finger; the hand is released either way. ``step`` must be in [1, ``max_travel``] ticks.
     """
     closing = tuple(int(c) for c in closing)
     if len(closing) != 2 or any(c not in (1, -1) for c in closing):
         raise ValueError(f"closing must be two of +1/-1 (left, right), got {closing!r}")
     if not 0 < taut_current < stall_current:
         raise ValueError("need 0 < taut_current < stall_current (counts)")
+    if not (isinstance(max_travel, int | np.integer) and max_travel >= 1):
+        raise ValueError(f"max_travel must be a positive number of ticks, got {max_travel!r}")
+    if not (isinstance(step, int | np.integer) and 1 <= step <= max_travel):
+        raise ValueError(f"step must be an integer in [1, {max_travel}] ticks (the closing "
+                         f"direction is set by `closing`), got {step!r}")
+    if not max_seconds > 0:
+        raise ValueError(f"max_seconds must be > 0 s, got {max_seconds!r}")
     sweeps = []
     try:
         for k in range(2):
             sweeps.append(_sweep_one(servos, k, closing[k], step, taut_current, stall_current,
-                                     backoff, max_travel, settle_timeout))
+                                     backoff, max_travel, settle_timeout, max_seconds))
     finally:
         servos.release()
     return sweeps[0], sweeps[1]
 
 
 def _sweep_one(servos: T42Servos, k: int, closing: int, step: int, taut: int, stall: int,
-               backoff: int, max_travel: int, settle_timeout: float) -> ServoSweep:
+               backoff: int, max_travel: int, settle_timeout: float,
+               max_seconds: float) -> ServoSweep:
+    deadline = time.monotonic() + max_seconds
     state = servos.read_state()
     goal = state.position.copy()
     start = int(goal[k])
@@ -181,6 +192,10 @@ def _sweep_one(servos: T42Servos, k: int, closing: int, step: int, taut: int, st
     currents: list[int] = []
     open_at: int | None = None
     while abs(int(goal[k]) - start) <= max_travel:
+        if time.monotonic() > deadline:
+            raise CalibrationError(f"servo {servos.ids[k]}: no stall within {max_seconds:g} s "
+                                   f"({abs(int(goal[k]) - start)} ticks of travel); check the "
+                                   "servo and the tendon")
         goal[k] += closing * step
         if not 0 <= goal[k] < ct.TICKS_PER_REV:
             break

@@ -258,9 +258,16 @@ def graph_policy(library: EnergyMapLibrary):  # -> (Policy, GraphPlanner)
 
 
 # ---------------------------------------------------------------------------- episodes
+STATUSES = ("success", "dropped", "lost_tracking", "no_path", "max_steps", "fault")
+"""How a HIL episode ends: reached the goal (on the tracked position); the object seen
+leaving the workspace; the object not seen for ``max_lost_frames`` frames (the watchdog let go:
+whether it is still held is unknown); the planner found no path; out of steps; a servo or bus
+fault (the hand released)."""
+
+
 @dataclass(frozen=True)
 class Episode:
-    """One HIL episode: ``status`` ∈ {"success", "dropped", "no_path", "max_steps", "fault"}."""
+    """One HIL episode; ``status`` is one of :data:`STATUSES`."""
 
     start: NDArray[np.float64]
     goal: NDArray[np.float64]
@@ -296,7 +303,7 @@ def run_episode(
             if obs.valid:
                 errors.append(float(np.linalg.norm(obs.position - hand.true_position)))
             if not obs.caged:
-                status = "dropped"
+                status = "dropped" if obs.valid else "lost_tracking"
                 break
             if obs.valid and math.dist(obs.position, g) <= goal_tolerance:
                 status = "success"
@@ -363,7 +370,9 @@ def run_hil(
 
     ``policy``: ``"graph"`` (the paper's planner), ``"greedy"`` or a callable. The same tasks
     are also run in pure simulation (same physics, no bus, no camera) for comparison.
-    ``fault_at=(episode, step)`` raises a servo hardware error (overload) at that step.
+    ``fault_at=(episode, step)`` raises a servo hardware error (overload) at that step (both
+    counted from 0). The report's ``statuses`` are :data:`STATUSES` (``status_counts``: how
+    many of each); ``faults`` lists the hardware-fault messages.
     ``tasks``: explicit (start, goal) pairs (m) instead of ``episodes`` drawn ones.
     ``object_mode``: track the object by its marker or (``"circle"``) as a bare disk.
     """
@@ -371,6 +380,13 @@ def run_hil(
         episodes = len(tasks)
     if episodes < 1:
         raise ValueError(f"episodes must be ≥ 1, got {episodes}")
+    if not (isinstance(max_steps, int | np.integer) and max_steps >= 1):
+        raise ValueError(f"max_steps must be an integer ≥ 1, got {max_steps!r}")
+    if not (math.isfinite(goal_tolerance) and goal_tolerance > 0):
+        raise ValueError(f"goal_tolerance must be > 0 m, got {goal_tolerance!r}")
+    if fault_at is not None and not (0 <= fault_at[0] < episodes and 0 <= fault_at[1] < max_steps):
+        raise ValueError(f"fault_at (episode, step) must lie in [0, {episodes}) × "
+                         f"[0, {max_steps}), got {tuple(fault_at)}")
     rng = np.random.default_rng(seed)
     planner = None
     if policy == "graph":
@@ -426,6 +442,7 @@ def run_hil(
             "emulator_packets": emu.packets,
         },
         "faults": [e.fault for e in results if e.fault],
+        "status_counts": {k: sum(e.status == k for e in results) for k in STATUSES},
     }
 
 

@@ -248,6 +248,18 @@ def test_wrong_closing_direction_fails_cleanly(hand):
         assert torque(hand) == [0, 0]
 
 
+def test_servo_limit_search_validates_its_step_and_is_bounded_in_time(hand):
+    wide = (ServoLimits(0, 4095), ServoLimits(0, 4095))
+    with T42Servos(hand.port_name, limits=wide, latency_ms=60.0) as servos:
+        # A zero step never ends, a negative one drives the finger the wrong way.
+        for step in (0, -32, 5000):
+            with pytest.raises(ValueError, match=r"step must be an integer in \[1, 4000\]"):
+                find_servo_limits(servos, step=step)
+        with pytest.raises(CalibrationError, match="no stall within 1e-09 s"):
+            find_servo_limits(servos, step=32, max_seconds=1e-9)
+        assert torque(hand) == [0, 0]  # released on the way out
+
+
 def test_calibration_file_round_trip_and_errors(tmp_path):
     cal = Calibration(limits=(ServoLimits(310, 3250), ServoLimits(3790, 850)), ids=(3, 4),
                       camera_matrix=((600.0, 0.0, 320.0), (0.0, 600.0, 240.0), (0.0, 0.0, 1.0)),

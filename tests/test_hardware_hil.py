@@ -71,6 +71,25 @@ def test_fault_injection_ends_in_a_clean_release(library):
     assert report["bus"]["hardware_faults"] == 2 and report["releases"] == 1
 
 
+def test_lost_tracking_is_not_reported_as_a_drop(library):
+    """The marker vanishes from the frames (the real tracker then finds no object): the
+    watchdog lets go and the episode ends as "lost_tracking", not "dropped"."""
+    with EmulatedHand(library, seed=0) as hand:
+        dyn = hand.dynamics()
+
+        def policy(xy, goal):
+            hand.camera.object_marker = False  # from now on the frames show a bare disk
+            return nearest_attractor_policy(xy, goal)
+
+        try:
+            ep = run_episode(dyn, hand, policy, attractor(22), attractor(77), max_steps=5)
+        finally:
+            dyn.close()
+    assert ep.status == "lost_tracking" and ep.steps == 1
+    assert hand.caged  # the object itself was never dropped
+    assert dyn.stats.lost == dyn.max_lost_frames
+
+
 def test_fault_leaves_torque_off_and_everything_closed(library):
     hand = EmulatedHand(library, seed=0)
     dyn = hand.dynamics()
