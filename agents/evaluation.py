@@ -313,16 +313,21 @@ def evaluate(
     name: str = "agent",
     max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS,
     env_kwargs: Mapping[str, Any] | None = None,
+    progress: bool = False,
 ) -> tuple[AgentMetrics, list[Episode]]:
     """Run ``agent`` on every task of ``tasks`` (in order) on a fresh simulated env built with
-    ``env_kwargs`` (noise, η, …); returns the metrics and the episodes."""
+    ``env_kwargs`` (noise, η, …); returns the metrics and the episodes. ``progress``: a bar
+    over the tasks on stderr, labelled ``name``."""
+    from tqdm.auto import tqdm
+
     if abs(tasks.object_radius - library.object_radius) > 1e-9:
         raise ValueError(f"task set is for R = {tasks.object_radius * 1e3:g} mm, library for "
                          f"{library.object_radius * 1e3:g} mm")
     env = make_eval_env(library, max_episode_steps=max_episode_steps, **dict(env_kwargs or {}))
     try:
         episodes = [run_episode(env, agent, tasks.starts[k], tasks.goals[k], int(tasks.seeds[k]))
-                    for k in range(len(tasks))]
+                    for k in tqdm(range(len(tasks)), desc=name, unit="task", leave=False,
+                                  disable=not progress)]
     finally:
         env.close()
     return summarize(name, episodes, tasks), episodes

@@ -95,7 +95,8 @@ class TqdmProgress(BaseCallback):
         self.bar = tqdm(total=self.total, unit="step", desc="training")
 
     def _on_step(self) -> bool:
-        self.bar.update(self.training_env.num_envs)
+        # PPO collects whole rollouts, so it may run past the budget: the bar stops at it.
+        self.bar.update(min(self.num_timesteps, self.total) - self.bar.n)
         return True
 
     def _on_training_end(self) -> None:

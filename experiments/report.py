@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -80,20 +81,39 @@ class RadiusSetup:
     agents: dict[str, Any] = field(default_factory=dict)
 
 
-def load_library(radius_mm: float, grid_mm: float = DEFAULT_GRID_SPACING * 1e3
-                 ) -> EnergyMapLibrary:
-    """The physical library (cached) for ``radius_mm`` on a ``grid_mm`` grid."""
+class Status:
+    """One line on stderr per long step of a run, with the time since the run started, so a
+    user watching a minutes-long command sees what it is doing (``enabled=False``: silent)."""
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self.t0 = time.perf_counter()
+
+    def __call__(self, message: str) -> None:
+        if self.enabled:
+            print(f"[{time.perf_counter() - self.t0:5.0f} s] {message}", file=sys.stderr,
+                  flush=True)
+
+
+def load_library(radius_mm: float, grid_mm: float = DEFAULT_GRID_SPACING * 1e3, *,
+                 progress: bool = False) -> EnergyMapLibrary:
+    """The physical library (cached) for ``radius_mm`` on a ``grid_mm`` grid (``progress``:
+    bars on stderr while it is built)."""
     if not (math.isfinite(radius_mm) and radius_mm > 0):
         raise ValueError(f"--radius-mm must be a positive number of mm, got {radius_mm!r}")
     lib, _ = EnergyMapLibrary.cached(HandParams.t42(), radius_mm * 1e-3,
-                                     grid_spacing=grid_mm * 1e-3)
+                                     grid_spacing=grid_mm * 1e-3, progress=progress)
     return lib
 
 
 def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GRID_SPACING * 1e3,
-                 task_seed: int = 0) -> RadiusSetup:
-    """Library, paper graph policy (node step = max(2 mm, grid)) and the two task sets."""
-    lib = load_library(radius_mm, grid_mm)
+                 task_seed: int = 0, progress: bool = False) -> RadiusSetup:
+    """Library, paper graph policy (node step = max(2 mm, grid)) and the two task sets
+    (``progress``: a build bar and status lines on stderr)."""
+    status = Status(progress)
+    status(f"R = {radius_mm:g} mm: energy maps (built once, then cached)")
+    lib = load_library(radius_mm, grid_mm, progress=progress)
+    status(f"R = {radius_mm:g} mm: graph, planner and {episodes} + {episodes} tasks")
     policy = GraphPlannerPolicy.from_library(lib, node_step=max(0.002, lib.grid_spacing))
     reach = make_task_set(lib, episodes, seed=task_seed, planner=policy.planner)
     free = make_task_set(lib, episodes, seed=task_seed, reachable=False)
@@ -137,11 +157,14 @@ def rl_agents(
 
 
 # ---------------------------------------------------------------------------- sensitivity
-def sensitivity(setup: RadiusSetup, config: ReportConfig) -> dict[str, list[dict[str, Any]]]:
+def sensitivity(setup: RadiusSetup, config: ReportConfig, *, progress: bool = False
+                ) -> dict[str, list[dict[str, Any]]]:
     """The graph policy on the first ``sensitivity_episodes`` reachable tasks while one knob
     changes: process noise, observation noise, control period (env), ε (graph), m, η (planner;
     η also the env's success radius). The task set stays fixed: reachability is always the
-    default graph's."""
+    default graph's. ``progress``: a bar over the settings on stderr."""
+    from tqdm.auto import tqdm
+
     lib = setup.library
     n = min(config.sensitivity_episodes, len(setup.reachable))
     tasks = dataclasses.replace(setup.reachable, starts=setup.reachable.starts[:n],
@@ -149,8 +172,15 @@ def sensitivity(setup: RadiusSetup, config: ReportConfig) -> dict[str, list[dict
     node = max(0.002, lib.grid_spacing)
     out: dict[str, list[dict[str, Any]]] = {}
 
+    settings = (len(config.process_noise) + len(config.observation_noise_mm)
+                + len(config.control_period_s) + len(config.epsilon_deg) + len(config.m)
+                + len(config.eta_mm))
+    bar = tqdm(total=settings, desc=f"sensitivity ({n} tasks per setting)", unit="setting",
+               disable=not progress)
+
     def run(policy: GraphPlannerPolicy, **env_kwargs: Any) -> dict[str, Any]:
         m, _ = evaluate(policy, tasks, lib, name="graph", env_kwargs=env_kwargs)
+        bar.update()
         return {k: v for k, v in m.row().items() if k != "agent"}
 
     out["process_noise"] = [{"value": v, **run(setup.graph_policy, process_noise=v)}
@@ -169,6 +199,7 @@ def sensitivity(setup: RadiusSetup, config: ReportConfig) -> dict[str, list[dict
     out["eta_mm"] = [{"value": v, **run(GraphPlannerPolicy(GraphPlanner(
         setup.graph_policy.planner.graph, lib, eta=v * 1e-3)), goal_tolerance=v * 1e-3)}
         for v in config.eta_mm]
+    bar.close()
     return out
 
 
@@ -230,6 +261,7 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
     out.mkdir(parents=True, exist_ok=True)
     models = Path(models_root) if models_root is not None else out / "models"
     t_start = time.perf_counter()
+    status = Status(progress_bar)
     results: dict[str, Any] = {"config": dataclasses.asdict(config), "radii": {}}
     md: list[str] = [
         "# T42 caging: graph planner vs baselines vs RL", "",
@@ -248,7 +280,7 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
     figures: list[tuple[str, str]] = []
     for r in config.radii_mm:
         setup = setup_radius(r, config.episodes, grid_mm=config.grid_mm,
-                             task_seed=config.task_seed)
+                             task_seed=config.task_seed, progress=progress_bar)
         lib = setup.library
         tag = f"r{r:g}"
         res: dict[str, Any] = {"graph": setup.graph_policy.planner.graph.statistics()}
@@ -256,6 +288,8 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
         agents = baseline_agents(setup, seed=config.task_seed)
         curves: dict[str, list[dict[str, Any]]] = {}
         if r in config.rl_radii_mm:
+            status(f"R = {r:g} mm: RL agents ({config.rl_timesteps} steps each; trained once, "
+                   f"then loaded from {models})")
             for seed in config.rl_seeds:
                 models_s, curves_s = rl_agents(
                     setup, models, timesteps=config.rl_timesteps, seed=seed,
@@ -266,8 +300,11 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
                 for algo, c in curves_s.items():
                     curves.setdefault(algo, []).append(c)
         tables = {}
+        status(f"R = {r:g} mm: evaluating {len(agents)} agents on {config.episodes} reachable "
+               f"and {config.episodes} unrestricted tasks")
         for name, tasks in (("reachable", setup.reachable), ("unrestricted", setup.unrestricted)):
-            tables[name] = [evaluate(a, tasks, lib, name=n)[0].row() for n, a in agents.items()]
+            tables[name] = [evaluate(a, tasks, lib, name=n, progress=progress_bar)[0].row()
+                            for n, a in agents.items()]
         res["comparison"] = tables
         res["learning_curves"] = curves
         md += [f"## R = {r:g} mm", "",
@@ -280,6 +317,7 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
             md += [f"### {name.capitalize()} goals ({config.episodes} tasks)", "",
                    format_table(tables[name], markdown=True), ""]
         # Figures: Fig. 1 (18 mm only), 4, 6, 7 per radius; Fig. 5 and curves.
+        status(f"R = {r:g} mm: figures (Fig. 5 searches {config.example_search} tasks)")
         if r == config.radii_mm[0]:
             figures.append(("Fig. 1: energy map a = (0.4, 0.4)",
                             plot_energy_map(lib, (0.4, 0.4), str(out / f"fig1_{tag}.png"))))
@@ -304,12 +342,13 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
                 title=f"R = {r:g} mm, {config.rl_timesteps} steps")))
         from experiments.trajectory import plan_following
 
+        status(f"R = {r:g} mm: plan following, {config.sensitivity_episodes} noise-free tasks")
         res["plan_following"] = plan_following(setup.graph_policy, setup.reachable,
                                                limit=config.sensitivity_episodes)
         dy = setup.reachable.goals[:, 1] - setup.reachable.starts[:, 1]
         res["reachable_goals_toward_palm"] = float(np.mean(dy < 0))
         if r == config.radii_mm[0]:
-            sens = sensitivity(setup, config)
+            sens = sensitivity(setup, config, progress=progress_bar)
             res["sensitivity"] = sens
             md += [f"### Sensitivity of the graph policy ({r:g} mm, reachable goals, "
                    f"{min(config.sensitivity_episodes, config.episodes)} tasks)", ""]

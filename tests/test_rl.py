@@ -66,6 +66,16 @@ def test_same_seed_same_model(lib18_coarse, planner, tmp_path):
         assert th.equal(pa, pb)
 
 
+def test_progress_bar_stops_at_the_budget(lib18_coarse, planner, tmp_path, capsys):
+    # PPO runs whole rollouts (8 envs × 32 steps here), so it goes past 300 steps; its bar
+    # must not count past its total.
+    result = train("ppo", lib18_coarse, planner, tmp_path, timesteps=STEPS, seed=0,
+                   eval_points=1, eval_episodes=1, progress_bar=True)
+    assert result.timesteps > STEPS
+    bar = capsys.readouterr().err.replace("\r", "\n").strip().splitlines()[-1]
+    assert f"{STEPS}/{STEPS}" in bar and f"{result.timesteps}/" not in bar
+
+
 def test_hyperparameters_in_one_place():
     assert set(HYPERPARAMS) == set(ALGOS)
     hp = hyperparameters("dqn-her")
