@@ -25,6 +25,7 @@ from agents.graph import (
     angle_between,
     node_gradients,
 )
+from experiments.status import Status
 from t42_env.hand import LEFT, HandParams, finger_points
 from t42_env.maps import EnergyMapLibrary
 
@@ -147,8 +148,10 @@ def contact_evidence(library: EnergyMapLibrary, *, tol: float = 2e-4) -> dict[st
     return out
 
 
-def analyse(*, full: bool = False) -> dict[str, object]:
-    """The whole analysis as a JSON-ready dict."""
+def analyse(*, full: bool = False, progress: bool = False) -> dict[str, object]:
+    """The whole analysis as a JSON-ready dict (``progress``: status lines on stderr; the
+    model variants each build a library the first time)."""
+    status = Status(progress)
     out: dict[str, object] = {
         "defaults": {"node_mm": DEFAULT_NODE_STEP * 1e3,
                      "epsilon_deg": math.degrees(DEFAULT_EPSILON),
@@ -156,6 +159,7 @@ def analyse(*, full: bool = False) -> dict[str, object]:
         "radii": {}, "sensitivity": {}, "model_variants": {},
     }
     for r in RADII_MM:
+        status(f"R = {r:g} mm: library, gradient and flow graphs, evidence")
         lib = load_library(r)
         g = EnergyGradientGraph.from_library(lib)
         flow = EnergyGradientGraph.from_flow(lib)
@@ -166,6 +170,7 @@ def analyse(*, full: bool = False) -> dict[str, object]:
             "contacts_left_finger": contact_evidence(lib),
         }
     for r in RADII_MM if full else RADII_MM[:1]:
+        status(f"R = {r:g} mm: ε and node-spacing sweeps")
         lib = load_library(r)
         out["sensitivity"][f"{r:g}"] = {
             "epsilon_deg": {f"{e:g}": _brief(EnergyGradientGraph.from_library(
@@ -187,7 +192,8 @@ def analyse(*, full: bool = False) -> dict[str, object]:
         # a = 1 commands exactly the tendon take-up of a finger at its joint limits.
         "travel_to_joint_limits": {"actuator_travel": _take_up(HandParams.t42())},
     }
-    for name, change in variants.items():
+    for k, (name, change) in enumerate(variants.items()):
+        status(f"model variant {k + 1}/{len(variants)}: {name}")
         hand = HandParams.t42().replace(**change)
         lib = load_library(RADII_MM[0], hand)
         g = EnergyGradientGraph.from_library(lib)

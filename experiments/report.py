@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -27,6 +26,7 @@ from agents.evaluation import TaskSet, evaluate, format_table, make_task_set
 from agents.graph import DEFAULT_EPSILON
 from agents.planner import DEFAULT_ETA, DEFAULT_M, GraphPlanner
 from agents.policies import GraphPlannerPolicy, GreedyGradientPolicy, RandomPolicy
+from experiments.status import Status
 from t42_env.dynamics import DEFAULT_OBSERVATION_NOISE, DEFAULT_PROCESS_NOISE, FlowParams
 from t42_env.env import DEFAULT_GOAL_TOLERANCE
 from t42_env.hand import HandParams
@@ -79,20 +79,6 @@ class RadiusSetup:
     reachable: TaskSet
     unrestricted: TaskSet
     agents: dict[str, Any] = field(default_factory=dict)
-
-
-class Status:
-    """One line on stderr per long step of a run, with the time since the run started, so a
-    user watching a minutes-long command sees what it is doing (``enabled=False``: silent)."""
-
-    def __init__(self, enabled: bool = True) -> None:
-        self.enabled = enabled
-        self.t0 = time.perf_counter()
-
-    def __call__(self, message: str) -> None:
-        if self.enabled:
-            print(f"[{time.perf_counter() - self.t0:5.0f} s] {message}", file=sys.stderr,
-                  flush=True)
 
 
 def load_library(radius_mm: float, grid_mm: float = DEFAULT_GRID_SPACING * 1e3, *,

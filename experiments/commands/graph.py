@@ -54,7 +54,8 @@ def _cmd_graph(args: argparse.Namespace) -> int:
 def _cmd_analysis(args: argparse.Namespace) -> int:
     from experiments.graph_analysis import analyse
 
-    print(json.dumps(analyse(full=args.full), indent=1 if args.pretty else None))
+    print(json.dumps(analyse(full=args.full, progress=not args.no_progress),
+                     indent=1 if args.pretty else None))
     return 0
 
 
@@ -102,6 +103,7 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
     )
     p.add_argument("--full", action="store_true", help="sensitivity sweeps for every radius")
     p.add_argument("--pretty", action="store_true", help="indented JSON")
+    p.add_argument("--no-progress", action="store_true", help="no status lines on stderr")
     p.set_defaults(func=_cmd_analysis)
 
     figures = (
