@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import matplotlib
 
 matplotlib.use("Agg")  # figures are files; never open a window
@@ -12,6 +14,7 @@ from matplotlib.axes import Axes
 from matplotlib.patches import Circle, Polygon
 from numpy.typing import NDArray
 
+from experiments.inputs import image_path
 from t42_env.hand import LEFT, RIGHT, HandParams, finger_points
 
 MM = 1e3  # metres → millimetres on every axis
@@ -56,8 +59,11 @@ def workspace_axes_mm(ax: Axes, title: str = "") -> None:
         ax.set_title(title)
 
 
-def save(fig: plt.Figure, path: str) -> str:
-    """Save and close a figure; returns the path."""
-    fig.savefig(path, dpi=130, bbox_inches="tight")
+def save(fig: plt.Figure, path: str | os.PathLike[str], *, dpi: float | str = 130,
+         bbox_inches: str | None = "tight") -> str:
+    """Save and close a figure; returns the path written (``.png`` added when ``path`` has no
+    suffix, as Matplotlib does)."""
+    out = image_path(path)
+    fig.savefig(out, dpi=dpi, bbox_inches=bbox_inches)
     plt.close(fig)
-    return path
+    return str(out)

@@ -14,6 +14,7 @@ from numpy.typing import ArrayLike
 
 from agents.graph import EnergyGradientGraph
 from agents.planner import GraphPlanner
+from experiments.drawing import save
 from t42_env.maps import EnergyMapLibrary
 
 _CMAPS = ("Blues", "Oranges", "Greens")
@@ -38,12 +39,8 @@ def _axes(library: EnergyMapLibrary, title: str):  # -> (fig, ax)
 
 
 def _save(fig, out: str | Path) -> Path:
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return Path(save(fig, out, dpi="figure", bbox_inches=None))
 
 
 def plot_components(

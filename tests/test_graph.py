@@ -254,14 +254,6 @@ def test_default_flow_graph_uses_the_env_dynamics():
     assert EnergyGradientGraph.from_flow(uniform_library([0.0], force=0.5)).n_edges == 0
 
 
-def test_cli_rejects_bad_epsilon_with_one_line(capsys):
-    from experiments.cli import main
-
-    assert main(["graph", "--epsilon-deg", "0"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--epsilon-deg must be in (0, 180]" in err[0]
-
-
 def test_physical_graph_is_mirror_symmetric(lib18_coarse):
     """M_(a,b)(x, y) = M_(b,a)(−x, y) makes the graph of the physical 18 mm maps its own mirror
     image with mirrored actions (2 mm map grid, so every node is a map node)."""

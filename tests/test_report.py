@@ -6,6 +6,7 @@ import json
 import re
 
 from experiments.cli import main
+from experiments.commands.demo import results_tables
 from experiments.report import TINY, rl_agents, setup_radius, write_report
 
 
@@ -30,6 +31,11 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
             assert (tmp_path / "rep" / name).stat().st_size > 1000, name
     for fig in ("Fig. 1", "Fig. 4", "Fig. 6", "Learning curves"):
         assert fig in text
+    # `t42 demo` ends with these numbers: the reachable-goal table of every radius.
+    table = results_tables(results)
+    assert table.startswith(f"R = 18 mm, {TINY.episodes} reachable goals:")
+    for row in res["comparison"]["reachable"]:
+        assert f"{row['agent']} " in table and f"{row['success_rate']:.3f}" in table
     # The trained models are found again (same budget and seed): nothing is retrained.
     setup = setup_radius(18.0, 2, grid_mm=TINY.grid_mm)
     models, curves = rl_agents(setup, tmp_path / "rep" / "models",
@@ -41,7 +47,7 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
     assert missing == {}
 
 
-def test_compare_json_and_errors(tmp_path, capsys):
+def test_compare_json(capsys):
     assert main(["compare", "--radius-mm", "18", "--grid-mm", "2", "--episodes", "3",
                  "--no-rl", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -49,6 +55,4 @@ def test_compare_json_and_errors(tmp_path, capsys):
     assert [r["agent"] for r in out["rows"]] == ["graph", "graph-flow", "greedy", "random"]
     for row in out["rows"]:
         assert {"agent", "success_rate", "mean_steps", "drop_rate", "decision_ms"} <= set(row)
-    assert main(["train", "sac", "--grid-mm", "2", "--models", str(tmp_path)]) == 2
-    assert "algorithm must be one of" in capsys.readouterr().err
-    assert main(["compare", "--radius-mm", "-3", "--no-rl"]) == 2
+    # Bad input for these commands: tests/test_cli_errors.py.

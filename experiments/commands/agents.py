@@ -5,16 +5,18 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
+
+from experiments.inputs import (
+    check_library_size,
+    grid_mm,
+    output_dir,
+    output_file,
+    positive_int,
+    radius_mm,
+    random_seed,
+)
 
 DEFAULT_MODELS = "models"
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return value
 
 
 def _budget(args: argparse.Namespace) -> int:
@@ -30,9 +32,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from experiments.report import setup_radius
 
     hyperparameters(args.algo)  # a clear error for an unknown algorithm before any work
-    setup = setup_radius(args.radius_mm, 1, grid_mm=args.grid_mm)
-    out = Path(args.output) if args.output else model_dir(args.models, args.algo,
-                                                          args.radius_mm, args.seed)
+    out = output_dir(args.output, "-o") if args.output else output_dir(
+        model_dir(args.models, args.algo, args.radius_mm, args.seed), "--models")
+    check_library_size(args.radius_mm, args.grid_mm)
+    setup = setup_radius(args.radius_mm, 1, grid_mm=args.grid_mm,
+                         progress=not args.no_progress)
     result = train(args.algo, setup.library, setup.graph_policy.planner, out,
                    timesteps=_budget(args), seed=args.seed, progress_bar=not args.no_progress)
     print(json.dumps({"algo": args.algo, "model": str(result.model_path),
@@ -46,15 +50,20 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from agents.evaluation import evaluate, format_table
     from experiments.report import baseline_agents, rl_agents, setup_radius
 
+    if not args.no_rl:
+        output_dir(args.models, "--models")  # missing models are trained and saved there
+    check_library_size(args.radius_mm, args.grid_mm)
+    show = not (args.no_progress or args.json)
     setup = setup_radius(args.radius_mm, args.episodes, grid_mm=args.grid_mm,
-                         task_seed=args.seed)
+                         task_seed=args.seed, progress=show)
     agents = baseline_agents(setup, seed=args.seed)
     if not args.no_rl:
         models, _ = rl_agents(setup, args.models, timesteps=_budget(args), seed=args.seed,
-                              progress_bar=not (args.no_progress or args.json))
+                              progress_bar=show)
         agents.update(models)
     tasks = setup.unrestricted if args.unrestricted else setup.reachable
-    rows = [evaluate(a, tasks, setup.library, name=n)[0].row() for n, a in agents.items()]
+    rows = [evaluate(a, tasks, setup.library, name=n, progress=show)[0].row()
+            for n, a in agents.items()]
     if args.json:
         print(json.dumps({"radius_mm": args.radius_mm, "episodes": args.episodes,
                           "task_set": "unrestricted" if args.unrestricted else "reachable",
@@ -67,7 +76,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def _cmd_report(args: argparse.Namespace) -> int:
     from experiments.report import BIG, QUICK, write_report
 
-    report = write_report(args.output, BIG if args.big else QUICK, models_root=args.models,
+    out = output_dir(args.output, "-o")
+    if args.models is not None:
+        output_dir(args.models, "--models")
+    report = write_report(out, BIG if args.big else QUICK, models_root=args.models,
                           progress_bar=not args.no_progress)
     print(report)
     return 0
@@ -77,11 +89,14 @@ def _cmd_trajectory(args: argparse.Namespace) -> int:
     from experiments.report import setup_radius
     from experiments.trajectory import find_example, plot_trajectory
 
-    setup = setup_radius(args.radius_mm, args.search, task_seed=args.seed)
+    out = output_file(args.output, "-o", image=True)
+    setup = setup_radius(args.radius_mm, args.search, task_seed=args.seed,
+                         progress=not args.no_progress)
     example = find_example(setup.graph_policy, setup.reachable, limit=args.search)
     if example is None:
-        raise ValueError(f"no successful graph-policy episode among {args.search} tasks")
-    print(plot_trajectory(example, setup.library, args.output))
+        raise ValueError(f"no successful graph-policy episode among {args.search} tasks "
+                         "(--search)")
+    print(plot_trajectory(example, setup.library, out))
     return 0
 
 
@@ -90,6 +105,7 @@ def _cmd_curves(args: argparse.Namespace) -> int:
     from agents.rl import ALGOS, model_dir
     from experiments.report import plot_learning_curves, setup_radius
 
+    out = output_file(args.output, "-o", image=True)
     curves = {}
     for algo in ALGOS:
         for seed in args.seeds:
@@ -99,9 +115,10 @@ def _cmd_curves(args: argparse.Namespace) -> int:
     if not curves:
         raise ValueError(f"no learning curves under {args.models} for {args.radius_mm:g} mm; "
                          "run `t42 train` first")
-    setup = setup_radius(args.radius_mm, args.episodes)
-    ref, _ = evaluate(setup.graph_policy, setup.reachable, setup.library, name="graph")
-    print(plot_learning_curves(curves, args.output, reference=ref.success_rate,
+    setup = setup_radius(args.radius_mm, args.episodes, progress=not args.no_progress)
+    ref, _ = evaluate(setup.graph_policy, setup.reachable, setup.library, name="graph",
+                      progress=not args.no_progress)
+    print(plot_learning_curves(curves, out, reference=ref.success_rate,
                                title=f"R = {args.radius_mm:g} mm"))
     return 0
 
@@ -111,12 +128,13 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
     """Add the agent commands and figures (agents.rl, i.e. torch, is imported only when a
     command runs)."""
     def common(p: argparse.ArgumentParser, budget: bool = True) -> None:
-        p.add_argument("--radius-mm", type=float, default=18.0, help="object radius, mm (18)")
-        p.add_argument("--grid-mm", type=float, default=1.0, help="energy-map grid, mm (1)")
+        p.add_argument("--radius-mm", type=radius_mm, default=18.0,
+                       help="object radius, mm (18)")
+        p.add_argument("--grid-mm", type=grid_mm, default=1.0, help="energy-map grid, mm (1)")
         p.add_argument("--models", default=DEFAULT_MODELS,
                        help=f"directory of trained models ({DEFAULT_MODELS}/)")
         if budget:
-            p.add_argument("--timesteps", type=_positive_int, default=None,
+            p.add_argument("--timesteps", type=positive_int, default=None,
                            help="RL budget in env steps (default 20000, --big 300000)")
             p.add_argument("--big", action="store_true", help="the big RL budget")
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -124,15 +142,15 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
     p = subparsers.add_parser("train", help="train DQN, DQN+HER or PPO; writes model + curve")
     p.add_argument("algo", help="dqn, dqn-her or ppo")
     common(p)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=random_seed, default=0)
     p.add_argument("-o", "--output", default=None,
                    help="model directory (default MODELS/r{R}mm/{algo}/seed{S})")
     p.set_defaults(func=_cmd_train)
 
     p = subparsers.add_parser("compare", help="every agent on the same seeded task set")
     common(p)
-    p.add_argument("--episodes", type=_positive_int, default=200, help="tasks (200)")
-    p.add_argument("--seed", type=int, default=0, help="task-set and RL seed (0)")
+    p.add_argument("--episodes", type=positive_int, default=200, help="tasks (200)")
+    p.add_argument("--seed", type=random_seed, default=0, help="task-set and RL seed (0)")
     p.add_argument("--unrestricted", action="store_true",
                    help="any caged goal instead of graph-reachable goals")
     p.add_argument("--no-rl", action="store_true", help="skip the RL agents")
@@ -149,18 +167,21 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
 
     p = plot_subparsers.add_parser("trajectory", help="an executed trajectory with re-planning "
                                                       "(Fig. 5)")
-    p.add_argument("--radius-mm", type=float, default=18.0, help="object radius, mm (18)")
-    p.add_argument("--seed", type=int, default=0, help="task-set seed (0)")
-    p.add_argument("--search", type=_positive_int, default=60, help="tasks searched (60)")
+    p.add_argument("--radius-mm", type=radius_mm, default=18.0, help="object radius, mm (18)")
+    p.add_argument("--seed", type=random_seed, default=0, help="task-set seed (0)")
+    p.add_argument("--search", type=positive_int, default=60, help="tasks searched (60)")
     p.add_argument("-o", "--output", default="trajectory.png", help="PNG path")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_trajectory)
 
     p = plot_subparsers.add_parser("learning-curves", help="RL success rate vs steps, with the "
                                                            "graph policy as reference")
-    p.add_argument("--radius-mm", type=float, default=18.0, help="object radius, mm (18)")
+    p.add_argument("--radius-mm", type=radius_mm, default=18.0, help="object radius, mm (18)")
     p.add_argument("--models", default=DEFAULT_MODELS, help="models directory")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="seeds to draw ([0])")
-    p.add_argument("--episodes", type=_positive_int, default=200,
+    p.add_argument("--seeds", type=random_seed, nargs="+", default=[0],
+                   help="seeds to draw ([0])")
+    p.add_argument("--episodes", type=positive_int, default=200,
                    help="tasks for the graph reference line (200)")
     p.add_argument("-o", "--output", default="learning_curves.png", help="PNG path")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_curves)

@@ -15,25 +15,26 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.inputs import (
+    MM_PER_M,
+    int_range,
+    output_dir,
+    positive_int,
+    radius_mm,
+    random_seed,
+)
+
 
 def _rollout(args: argparse.Namespace) -> int:
     import gymnasium as gym
 
     import t42_env  # noqa: F401 - registers T42Caging-v0
 
-    if args.policy not in ("random", "constant"):
-        raise ValueError(f"--policy must be 'random' or 'constant', got {args.policy!r}")
-    if args.episodes < 1:
-        raise ValueError(f"--episodes must be ≥ 1, got {args.episodes}")
-    if args.policy == "constant" and not 0 <= args.action < 100:
-        raise ValueError(f"--action must be in [0, 100), got {args.action}")
-    env = gym.make("T42Caging-v0", object_radius=args.radius_mm / 1000.0,
+    frames_dir = output_dir(args.frames, "--frames") if args.frames else None
+    env = gym.make("T42Caging-v0", object_radius=args.radius_mm / MM_PER_M,
                    render_mode="rgb_array" if args.frames else None,
                    max_episode_steps=args.max_steps)
     rng = np.random.default_rng(args.seed)
-    frames_dir = Path(args.frames) if args.frames else None
-    if frames_dir is not None:
-        frames_dir.mkdir(parents=True, exist_ok=True)
     ends = {"success": 0, "dropped": 0, "truncated": 0}
     lengths, final_mm, written = [], [], []
     for ep in range(args.episodes):
@@ -78,11 +79,12 @@ def _save_frame(img: np.ndarray, path: Path) -> str:
 def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersAction) -> None:
     """Add ``t42 env``."""
     p = sub.add_parser("env", help="roll out T42Caging-v0 with a random or constant policy")
-    p.add_argument("--radius-mm", type=float, default=18.0, help="object radius (mm)")
-    p.add_argument("--policy", default="random", help="'random' or 'constant'")
-    p.add_argument("--action", type=int, default=44, help="action of the constant policy")
-    p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--max-steps", type=int, default=100, help="episode length (steps)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--radius-mm", type=radius_mm, default=18.0, help="object radius (mm)")
+    p.add_argument("--policy", choices=("random", "constant"), default="random")
+    p.add_argument("--action", type=int_range(0, 99), default=44,
+                   help="action of the constant policy (0–99)")
+    p.add_argument("--episodes", type=positive_int, default=10)
+    p.add_argument("--max-steps", type=positive_int, default=100, help="episode length (steps)")
+    p.add_argument("--seed", type=random_seed, default=0)
     p.add_argument("--frames", default=None, help="directory for PNG frames of episode 0")
     p.set_defaults(func=_rollout)

@@ -6,29 +6,45 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
-from agents.graph import DEFAULT_EPSILON, DEFAULT_MIN_GRADIENT, DEFAULT_NODE_STEP
+from agents.graph import (
+    DEFAULT_EPSILON,
+    DEFAULT_MIN_GRADIENT,
+    DEFAULT_NODE_STEP,
+    EnergyGradientGraph,
+)
+from experiments.inputs import float_range, nonnegative, output_file, position_mm, radius_mm
+
+if TYPE_CHECKING:
+    from t42_env.maps import EnergyMapLibrary
 
 
 def _graph_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--radius-mm", type=float, default=18.0, help="object radius, mm (18)")
-    p.add_argument("--epsilon-deg", type=float, default=math.degrees(DEFAULT_EPSILON),
-                   help="ε, degrees (22.5)")
-    p.add_argument("--node-mm", type=float, default=DEFAULT_NODE_STEP * 1e3,
-                   help="node spacing, mm (2)")
-    p.add_argument("--min-gradient", type=float, default=DEFAULT_MIN_GRADIENT,
+    p.add_argument("--radius-mm", type=radius_mm, default=18.0, help="object radius, mm (18)")
+    p.add_argument("--epsilon-deg", type=float_range(0.0, 180.0, unit="degrees"),
+                   default=math.degrees(DEFAULT_EPSILON), help="ε, degrees (22.5)")
+    p.add_argument("--node-mm", type=float_range(1.0, 10.0, unit="mm", low_open=False),
+                   default=DEFAULT_NODE_STEP * 1e3,
+                   help="node spacing, mm (2; 1–10, no finer than the 1 mm map grid)")
+    p.add_argument("--min-gradient", type=nonnegative("N"), default=DEFAULT_MIN_GRADIENT,
                    help="|γ| threshold, N (0.001)")
     p.add_argument("--flow", action="store_true",
                    help="the flow graph (one control period of the env's dynamics per edge)")
 
 
-def _build(args: argparse.Namespace):  # -> (graph, library)
-    from agents.graph import EnergyGradientGraph
+def _build(args: argparse.Namespace, check: Callable[[EnergyMapLibrary], object] | None = None
+           ) -> tuple[EnergyGradientGraph, EnergyMapLibrary]:
+    """The graph and library the flags describe: a figure's ``-o`` is checked first, then
+    ``check(library)`` (e.g. positions typed by the user) before the graph is built."""
     from experiments.graph_analysis import load_library
 
-    if not (math.isfinite(args.epsilon_deg) and 0 < args.epsilon_deg <= 180):
-        raise ValueError(f"--epsilon-deg must be in (0, 180], got {args.epsilon_deg}")
+    if getattr(args, "output", None) is not None:
+        args.output = str(output_file(args.output, "-o", image=True))
     lib = load_library(args.radius_mm)
+    if check is not None:
+        check(lib)
     if args.flow:
         g = EnergyGradientGraph.from_flow(lib, node_step=args.node_mm * 1e-3,
                                           min_gradient=args.min_gradient)
@@ -78,15 +94,14 @@ def _cmd_path_lengths(args: argparse.Namespace) -> int:
 def _cmd_path(args: argparse.Namespace) -> int:
     from experiments.graph_figures import plot_path
 
-    g, lib = _build(args)
-    start = [v * 1e-3 for v in args.start]
-    goal = [v * 1e-3 for v in args.goal]
-    for name, p in (("--start", start), ("--goal", goal)):
-        if not bool(lib.contains(p)):
-            (x0, x1), (y0, y1) = lib.bounds
-            raise ValueError(f"{name} must lie in x ∈ [{x0 * 1e3:.0f}, {x1 * 1e3:.0f}] mm, "
-                             f"y ∈ [{y0 * 1e3:.0f}, {y1 * 1e3:.0f}] mm")
-    print(plot_path(g, lib, start, goal, args.output))
+    points = []  # start, goal (m), checked against the library before the graph is built
+
+    def positions(lib: EnergyMapLibrary) -> None:
+        points.extend(position_mm(lib, xy, flag) for xy, flag in ((args.start, "--start"),
+                                                                   (args.goal, "--goal")))
+
+    g, lib = _build(args, check=positions)
+    print(plot_path(g, lib, *points, args.output))
     return 0
 
 

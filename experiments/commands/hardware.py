@@ -4,7 +4,9 @@
 (close until a current threshold) and checks the camera's marker layout, then saves the
 calibration the backend loads. ``--emulated`` runs the same procedure on the emulated hand.
 ``t42 hil --emulated --episodes N [--json]`` runs a policy on the emulated hand through the real
-Dynamixel SDK and ArUco tracking and prints success rate, tracking error and bus statistics.
+Dynamixel SDK and ArUco tracking and prints success rate, tracking error and bus statistics;
+it exits 1 if an episode ended in a hardware fault, and tells lost tracking
+("lost_tracking") from a drop ("dropped") in the statuses.
 """
 
 from __future__ import annotations
@@ -13,6 +15,22 @@ import argparse
 import contextlib
 import json
 import math
+import sys
+
+from experiments.inputs import (
+    camera,
+    error_text,
+    float_range,
+    int_range,
+    nonnegative,
+    output_file,
+    positive_int,
+    radius_mm,
+    random_seed,
+)
+
+EXIT_HARDWARE_FAULT = 1
+"""``t42 hil``'s status when an episode ended in a servo or bus fault (the report is printed)."""
 
 
 def _library(radius_mm: float, progress: bool, synthetic: bool = False):  # -> EnergyMapLibrary
@@ -32,28 +50,35 @@ def _calibrate(args: argparse.Namespace) -> int:
     from hardware.servos import HardwareError, ServoLimits, T42Servos
     from hardware.tracker import ArucoTracker, MarkerLayout
 
+    out = output_file(args.output, "-o")  # before the sweep, so a calibration is never lost
+    if not args.emulated and args.port is None:
+        raise ValueError("--port is required (e.g. /dev/ttyUSB0), or use --emulated")
     closing = tuple(args.closing)
     layout = MarkerLayout()
     with contextlib.ExitStack() as stack:
-        if args.emulated:
-            from hardware.hil import EmulatedHand
-
-            hand = stack.enter_context(EmulatedHand(_library(args.radius_mm, False,
-                                                             args.synthetic), seed=args.seed))
-            port, camera = hand.port_name, hand.camera
-            latency = 50.0
-        else:
-            if args.port is None:
-                raise ValueError("--port is required (e.g. /dev/ttyUSB0), or use --emulated")
-            from hardware.backend import open_camera
-
-            port, latency = args.port, 16.0
-            camera = open_camera(args.camera) if args.camera is not None else None
-        wide = (ServoLimits(0, 4095), ServoLimits(0, 4095))
         try:
+            if args.emulated:
+                from hardware.hil import EmulatedHand
+
+                hand = stack.enter_context(EmulatedHand(_library(args.radius_mm, False,
+                                                                 args.synthetic),
+                                                        seed=args.seed))
+                port, latency = hand.port_name, 50.0
+            else:
+                port, latency = args.port, 16.0
+            wide = (ServoLimits(0, 4095), ServoLimits(0, 4095))
+            # The port first: a missing bus is reported before the camera is touched.
             servos = stack.enter_context(T42Servos(
                 port, ids=tuple(args.ids), baudrate=args.baud, model_number=args.model,
                 limits=wide, current_limit=args.current_limit, latency_ms=latency))
+            camera = None
+            if args.emulated:
+                camera = hand.camera
+            elif args.camera is not None:
+                from hardware.backend import open_camera
+
+                camera = open_camera(args.camera)
+                stack.callback(camera.release)
             left, right = find_servo_limits(servos, closing=closing, step=args.step,
                                             taut_current=args.taut_current,
                                             stall_current=args.stall_current)
@@ -64,16 +89,23 @@ def _calibrate(args: argparse.Namespace) -> int:
             if camera is not None:
                 ok, frame = camera.read()
                 if not ok:
-                    raise ValueError(f"camera {args.camera!r} delivered no frame")
+                    raise ValueError(f"camera {args.camera!r} delivered no frame (--camera)")
                 report["camera"] = check_layout(ArucoTracker(layout), frame)
         except HardwareError as exc:
             raise ValueError(str(exc)) from exc
-        calib = Calibration(limits=(left.limits, right.limits), ids=tuple(args.ids),
-                            baudrate=args.baud, model_number=args.model,
-                            current_limit=args.current_limit, layout=layout,
-                            notes="emulated rig" if args.emulated else f"port {port}")
-        path = calib.save(args.output)
-        report["saved"] = str(path)
+    calib = Calibration(limits=(left.limits, right.limits), ids=tuple(args.ids),
+                        baudrate=args.baud, model_number=args.model,
+                        current_limit=args.current_limit, layout=layout,
+                        notes="emulated rig" if args.emulated else f"port {port}")
+    try:
+        report["saved"] = str(calib.save(out))
+    except OSError as exc:
+        # The sweep is done: print what it found so nothing is lost, then fail.
+        report["saved"] = None
+        report["calibration"] = calib.to_dict()
+        print(json.dumps(report, indent=1, default=str))
+        raise ValueError(f"-o {args.output}: calibration not saved ({error_text(exc)}); it is "
+                         "printed above") from exc
     print(json.dumps(report, indent=1, default=str))
     return 0
 
@@ -85,6 +117,11 @@ def _hil(args: argparse.Namespace) -> int:
     if not args.emulated:
         raise ValueError("`t42 hil` runs on the emulated hand (--emulated); on a real rig use "
                          "gym.make('T42Caging-v0', backend='hardware', port=..., camera=...)")
+    if args.fault_at is not None and not (0 <= args.fault_at[0] < args.episodes
+                                          and 0 <= args.fault_at[1] < args.max_steps):
+        raise ValueError(f"--fault-at {args.fault_at[0]} {args.fault_at[1]}: EPISODE must be in "
+                         f"[0, {args.episodes}) (--episodes {args.episodes}) and STEP in "
+                         f"[0, {args.max_steps}) (--max-steps {args.max_steps})")
     lib = _library(args.radius_mm, not args.json, args.synthetic)
     try:
         report = run_hil(
@@ -99,11 +136,16 @@ def _hil(args: argparse.Namespace) -> int:
         raise ValueError(str(exc)) from exc
     if args.json:
         print(json.dumps(_finite(report)))
-        return 0
-    return _print_hil(report)
+    else:
+        _print_hil(report)
+    if report["faults"]:
+        print(f"t42 hil: hardware fault in {len(report['faults'])} episode(s): "
+              f"{report['faults'][0]}", file=sys.stderr)
+        return EXIT_HARDWARE_FAULT
+    return 0
 
 
-def _print_hil(report: dict) -> int:
+def _print_hil(report: dict) -> None:
     bus = report["bus"]
     lines = [
         f"policy {report['policy']}, {report['episodes']} episodes (seed {report['seed']})",
@@ -120,7 +162,6 @@ def _print_hil(report: dict) -> int:
     for fault in report["faults"]:
         lines.append(f"fault: {fault}")
     print("\n".join(lines))
-    return 0
 
 
 def _finite(v: object) -> object:
@@ -137,41 +178,53 @@ def _finite(v: object) -> object:
 def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser("calibrate", help="find servo limits and check the camera markers")
     c.add_argument("--port", help="serial port of the servo bus, e.g. /dev/ttyUSB0")
-    c.add_argument("--camera", default=None, help="camera index or path (omit: servos only)")
+    c.add_argument("--camera", type=camera, default=None,
+                   help="camera index (≥ 0) or path (omit: servos only)")
     c.add_argument("--emulated", action="store_true", help="calibrate the emulated hand")
     c.add_argument("-o", "--output", default="t42_calibration.json", help="calibration file")
-    c.add_argument("--ids", type=int, nargs=2, default=[1, 2], metavar=("LEFT", "RIGHT"))
-    c.add_argument("--closing", type=int, nargs=2, default=[1, -1], metavar=("LEFT", "RIGHT"),
+    c.add_argument("--ids", type=int_range(0, 252), nargs=2, default=[1, 2],
+                   metavar=("LEFT", "RIGHT"))
+    c.add_argument("--closing", type=int, choices=(1, -1), nargs=2, default=[1, -1],
+                   metavar=("LEFT", "RIGHT"),
                    help="+1 if a finger closes toward higher encoder ticks, else -1")
     c.add_argument("--baud", type=int, default=1_000_000, help="bus baud rate, bit/s")
     c.add_argument("--model", type=int, default=1020, help="expected model number (XM430-W350)")
     c.add_argument("--current-limit", type=int, default=350,
                    help="servo Current Limit, counts (XM430: 2.69 mA each)")
-    c.add_argument("--step", type=int, default=32, help="sweep step, ticks")
-    c.add_argument("--taut-current", type=int, default=8, help="tendon-taut threshold, counts")
-    c.add_argument("--stall-current", type=int, default=250, help="closed threshold, counts")
-    c.add_argument("--radius-mm", type=float, default=18.0, help="object radius (emulated)")
-    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--step", type=int_range(1, 512), default=32,
+                   help="sweep step, ticks (1–512; the direction comes from --closing)")
+    c.add_argument("--taut-current", type=positive_int, default=8,
+                   help="tendon-taut threshold, counts")
+    c.add_argument("--stall-current", type=positive_int, default=250,
+                   help="closed threshold, counts")
+    c.add_argument("--radius-mm", type=radius_mm, default=18.0, help="object radius (emulated)")
+    c.add_argument("--seed", type=random_seed, default=0)
     c.add_argument("--synthetic", action="store_true",
                    help="emulated hand on a synthetic attractor library (no energy model)")
     c.set_defaults(func=_calibrate)
 
-    h = sub.add_parser("hil", help="hardware-in-the-loop episodes on the emulated hand")
+    h = sub.add_parser("hil", help="hardware-in-the-loop episodes on the emulated hand "
+                                   "(exit 1 after a hardware fault)")
     h.add_argument("--emulated", action="store_true", help="use the emulated hand (required)")
-    h.add_argument("--episodes", type=int, default=3, help="number of episodes")
-    h.add_argument("--seed", type=int, default=0)
+    h.add_argument("--episodes", type=positive_int, default=3, help="number of episodes")
+    h.add_argument("--seed", type=random_seed, default=0)
     h.add_argument("--policy", choices=("graph", "greedy"), default="graph")
-    h.add_argument("--radius-mm", type=float, default=18.0, help="object radius (mm)")
-    h.add_argument("--tolerance-mm", type=float, default=3.0, help="success radius (mm)")
-    h.add_argument("--max-steps", type=int, default=80, help="actions per episode")
-    h.add_argument("--drop-rate", type=float, default=0.0, help="chance a servo reply is lost")
-    h.add_argument("--corrupt-rate", type=float, default=0.0,
-                   help="chance a servo reply is corrupted")
-    h.add_argument("--noise", type=float, default=2.0, help="camera pixel noise, grey levels")
-    h.add_argument("--blur", type=float, default=0.6, help="camera blur σ, px")
-    h.add_argument("--jitter", type=float, default=0.5, help="marker corner jitter σ, px")
+    h.add_argument("--radius-mm", type=radius_mm, default=18.0, help="object radius (mm)")
+    h.add_argument("--tolerance-mm", type=float_range(0.0, 100.0, unit="mm", high_open=True),
+                   default=3.0, help="success radius (mm)")
+    h.add_argument("--max-steps", type=positive_int, default=80, help="actions per episode")
+    rate = float_range(0.0, 0.5, low_open=False, high_open=True)
+    h.add_argument("--drop-rate", type=rate, default=0.0,
+                   help="chance a servo reply is lost, [0, 0.5)")
+    h.add_argument("--corrupt-rate", type=rate, default=0.0,
+                   help="chance a servo reply is corrupted, [0, 0.5)")
+    h.add_argument("--noise", type=nonnegative("grey levels"), default=2.0,
+                   help="camera pixel noise, grey levels")
+    h.add_argument("--blur", type=nonnegative("px"), default=0.6, help="camera blur σ, px")
+    h.add_argument("--jitter", type=nonnegative("px"), default=0.5,
+                   help="marker corner jitter σ, px")
     h.add_argument("--fault-at", type=int, nargs=2, metavar=("EPISODE", "STEP"),
-                   help="inject a servo overload error at this episode and step")
+                   help="inject a servo overload error at this episode and step (from 0)")
     h.add_argument("--object", choices=("marker", "circle"), default="marker",
                    help="track the object's ArUco marker or (circle) the bare cylinder")
     h.add_argument("--synthetic", action="store_true",

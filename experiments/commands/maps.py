@@ -4,24 +4,31 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 import numpy as np
 
-from t42_env import EnergyMapLibrary, HandParams
+from experiments.inputs import (
+    MM_PER_M,
+    check_library_size,
+    grid_mm,
+    output_file,
+    position_mm,
+    radius_mm,
+)
+from t42_env import DEFAULT_ACTUATION_VALUES, EnergyMapLibrary, HandParams
 from t42_env.maps import DEFAULT_GRID_SPACING
-
-MM_PER_M = 1000.0
 
 
 def add_library_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags that choose a library; shared by every command that needs one."""
-    parser.add_argument("--radius-mm", type=float, default=18.0, help="object radius (mm)")
+    parser.add_argument("--radius-mm", type=radius_mm, default=18.0, help="object radius (mm)")
     parser.add_argument(
         "--grid-mm",
-        type=float,
+        type=grid_mm,
         default=DEFAULT_GRID_SPACING * MM_PER_M,
-        help="map grid spacing (mm)",
+        help="map grid spacing (mm, 0.1–10; memory grows with 1/grid²)",
     )
     parser.add_argument(
         "--actuator-model",
@@ -33,8 +40,10 @@ def add_library_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def load_library(args: argparse.Namespace) -> tuple[EnergyMapLibrary, bool, float]:
-    """Build or load the library the flags describe: (library, cache_hit, seconds)."""
+    """Build or load the library the flags describe: (library, cache_hit, seconds). A grid too
+    fine for this machine's memory is refused before any work."""
     hand = HandParams.t42().replace(actuator_model=args.actuator_model)
+    check_library_size(args.radius_mm, args.grid_mm, warn=lambda m: print(m, file=sys.stderr))
     t0 = time.perf_counter()
     lib, hit = EnergyMapLibrary.cached(
         hand,
@@ -74,10 +83,14 @@ def _maps(args: argparse.Namespace) -> int:
 def _plot_energy_map(args: argparse.Namespace) -> int:
     from experiments.energy_figures import plot_energy_map
 
+    out = output_file(args.output, "-o", image=True)
+    values = np.asarray(DEFAULT_ACTUATION_VALUES)
+    if not all(np.isclose(values, a).any() for a in args.actuation):
+        raise ValueError(f"--actuation {' '.join(f'{a:g}' for a in args.actuation)}: each value "
+                         f"must be one of {', '.join(f'{v:g}' for v in values)}")
     lib, _, _ = load_library(args)
-    obj = None if args.object_mm is None else np.asarray(args.object_mm) / MM_PER_M
-    path = plot_energy_map(lib, args.actuation, args.output, object_xy=obj)
-    print(path)
+    obj = None if args.object_mm is None else position_mm(lib, args.object_mm, "--object-mm")
+    print(plot_energy_map(lib, args.actuation, str(out), object_xy=obj))
     return 0
 
 
@@ -98,5 +111,6 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
         metavar=("X", "Y"),
         help="object position (mm); default: a caged position near the map's centre",
     )
-    f.add_argument("-o", "--output", default="energy_map.png", help="PNG file to write")
+    f.add_argument("-o", "--output", default="energy_map.png",
+                   help="image file to write (.png added when there is no suffix)")
     f.set_defaults(func=_plot_energy_map)

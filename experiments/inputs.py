@@ -1,0 +1,222 @@
+"""What a user types, checked before any work: argparse types and output-path checks.
+
+Every ``type=`` below raises ``argparse.ArgumentTypeError``, which argparse reports as
+``t42 CMD: error: argument --flag: …`` — the flag named, the value in the unit the user typed
+(mm for ``--…-mm`` flags). The output checks prove a path writable (or say why not) before a
+command starts minutes of work whose result would then be lost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+MM_PER_M = 1000.0
+
+BYTES_PER_MAP_CELL = 200
+"""Peak memory of a library build per map and grid cell, bytes, rounded up from measurements
+(peak RSS above a 5 mm build, 18 mm object: 152 B at 1 mm, 178 B at 0.5 mm; the stored arrays
+alone are 57 B: energy, γ, caged and two finger configurations)."""
+
+MEMORY_REFUSE_FRACTION = 0.5
+"""A library whose estimated build memory exceeds this fraction of physical memory is refused."""
+MEMORY_WARN_BYTES = 2 * 2**30
+"""Above this estimate a build is announced with its cost on stderr."""
+
+
+def error_text(exc: BaseException) -> str:
+    """One line for an error: an ``OSError`` as "PATH: reason", anything else its message."""
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}"
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _fail(message: str) -> argparse.ArgumentTypeError:
+    return argparse.ArgumentTypeError(message)
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise _fail(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise _fail(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise _fail(f"expected an integer, got {text!r}") from None
+
+
+def int_range(low: int, high: int | None = None) -> Callable[[str], int]:
+    """An integer in [low, high] (``high=None``: no upper bound)."""
+
+    def parse(text: str) -> int:
+        value = _integer(text)
+        if value < low or (high is not None and value > high):
+            bound = f"≥ {low}" if high is None else f"in [{low}, {high}]"
+            raise _fail(f"must be an integer {bound}, got {text}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+positive_int = int_range(1)
+"""An integer ≥ 1 (episodes, steps, budgets)."""
+random_seed = int_range(0, 2**32 - 1)
+"""A random seed: numpy and Gymnasium take integers in [0, 2³² − 1]."""
+
+
+def float_range(low: float, high: float, *, unit: str = "", low_open: bool = True,
+                high_open: bool = False) -> Callable[[str], float]:
+    """A finite number in the interval from ``low`` to ``high`` (open or closed ends), in
+    ``unit`` (the unit of the flag, e.g. "mm"); the message states the interval."""
+    lo, hi = "(" if low_open else "[", ")" if high_open else "]"
+    suffix = f" {unit}" if unit else ""
+
+    def parse(text: str) -> float:
+        value = _number(text)
+        if (value <= low if low_open else value < low) or (
+            value >= high if high_open else value > high
+        ):
+            raise _fail(f"must be in {lo}{low:g}, {high:g}{hi}{suffix}, got {text}{suffix}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+def nonnegative(unit: str = "") -> Callable[[str], float]:
+    """A finite number ≥ 0 in ``unit``."""
+    return float_range(0.0, math.inf, unit=unit, low_open=False)
+
+
+def radius_mm(text: str) -> float:
+    """Object radius, mm: it must fit between the open fingers of the T42 (R < b − h)."""
+    from t42_env.hand import HandParams
+
+    r_max = HandParams.t42().max_object_radius() * MM_PER_M
+    return float_range(0.0, r_max, unit="mm", high_open=True)(text)
+
+
+def grid_mm(text: str) -> float:
+    """Energy-map grid spacing, mm ([0.1, 10]); see :func:`check_library_size` for memory."""
+    return float_range(0.1, 10.0, unit="mm", low_open=False)(text)
+
+
+def camera(text: str) -> int | str:
+    """A camera: a device index ≥ 0, or a device path, video file or stream URL. Negative
+    indices are refused here: OpenCV 5.1's ``VideoCapture(-1)`` crashes the process."""
+    stripped = text.strip()
+    if stripped.lstrip("+-").isdigit():
+        index = int(stripped)
+        if index < 0:
+            raise _fail(f"a camera index must be ≥ 0, got {text}")
+        return index
+    return text
+
+
+def position_mm(library: object, xy_mm: Sequence[float], flag: str) -> NDArray[np.float64]:
+    """An (x, y) position typed in mm, as m, checked to lie on ``library``'s map grid
+    (``ValueError`` naming ``flag`` and the grid's extent in mm)."""
+    xy = np.asarray(xy_mm, dtype=float) / MM_PER_M
+    if not bool(library.contains(xy)):  # type: ignore[attr-defined]
+        (x0, x1), (y0, y1) = library.bounds  # type: ignore[attr-defined]
+        raise ValueError(f"{flag} {' '.join(f'{v:g}' for v in xy_mm)}: must lie in "
+                         f"x ∈ [{x0 * MM_PER_M:g}, {x1 * MM_PER_M:g}] mm, "
+                         f"y ∈ [{y0 * MM_PER_M:g}, {y1 * MM_PER_M:g}] mm")
+    return xy
+
+
+# ---------------------------------------------------------------------------- memory
+def library_cells(radius_mm_: float, grid_mm_: float, n_maps: int = 100) -> int:
+    """Map cells (maps × grid nodes) of the T42 library for this radius and grid (mm)."""
+    from t42_env.hand import HandParams
+    from t42_env.maps import workspace_axes
+
+    xs, ys = workspace_axes(HandParams.t42(), radius_mm_ / MM_PER_M, grid_mm_ / MM_PER_M)
+    return n_maps * xs.size * ys.size
+
+
+def physical_memory() -> int:
+    """Physical memory of this machine, bytes."""
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def check_library_size(radius_mm_: float, grid_mm_: float, *, flag: str = "--grid-mm",
+                       warn: Callable[[str], None] | None = None) -> int:
+    """Estimate a library build's peak memory (bytes); refuse (``ValueError`` naming ``flag``)
+    above half the physical memory, announce through ``warn`` above 2 GB."""
+    need = library_cells(radius_mm_, grid_mm_) * BYTES_PER_MAP_CELL
+    have = physical_memory()
+    gb = need / 2**30
+    if need > MEMORY_REFUSE_FRACTION * have:
+        raise ValueError(f"{flag} {grid_mm_:g}: building this library needs ≈ {gb:.1f} GB of "
+                         f"memory, more than half of this machine's {have / 2**30:.1f} GB; use "
+                         "a coarser grid (memory grows with 1/grid²)")
+    if need > MEMORY_WARN_BYTES and warn is not None:
+        warn(f"{flag} {grid_mm_:g}: building this library needs ≈ {gb:.1f} GB of memory")
+    return need
+
+
+# ---------------------------------------------------------------------------- outputs
+def _probe(directory: Path) -> None:
+    """Create and remove a file in ``directory`` (raises ``OSError`` if that is impossible)."""
+    with tempfile.NamedTemporaryFile(dir=directory, prefix=".t42-write-test-"):
+        pass
+
+
+def output_dir(path: str | os.PathLike[str], flag: str) -> Path:
+    """The output directory ``path``, created if needed and proven writable; ``ValueError``
+    naming ``flag`` if it cannot be."""
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        _probe(p)
+    except OSError as exc:
+        raise ValueError(f"{flag} {path}: cannot write to this directory "
+                         f"({exc.strerror or exc})") from exc
+    return p
+
+
+def image_path(path: str | os.PathLike[str]) -> Path:
+    """The file a figure saved to ``path`` lands in: ``.png`` is added when there is no
+    suffix (as Matplotlib does), so the path printed is the path written."""
+    p = Path(path)
+    return p if p.suffix else p.with_name(p.name + ".png")
+
+
+def output_file(path: str | os.PathLike[str], flag: str, *, image: bool = False) -> Path:
+    """The output file ``path`` (an image: with the suffix Matplotlib will use, which must be
+    a format it writes), checked writable — its directory must exist — before any work."""
+    if Path(path).is_dir():
+        raise ValueError(f"{flag} {path} is a directory; give a file name")
+    p = image_path(path) if image else Path(path)
+    if image:
+        from matplotlib.backend_bases import FigureCanvasBase
+
+        formats = FigureCanvasBase.get_supported_filetypes()
+        if p.suffix[1:].lower() not in formats:
+            raise ValueError(f"{flag} {path}: {p.suffix!r} is not an image format Matplotlib "
+                             f"writes ({', '.join(sorted(formats))})")
+    parent = p.parent
+    if not parent.is_dir():
+        raise ValueError(f"{flag} {path}: directory {parent} does not exist")
+    try:
+        _probe(parent)
+    except OSError as exc:
+        raise ValueError(f"{flag} {path}: cannot write to {parent} "
+                         f"({exc.strerror or exc})") from exc
+    return p
