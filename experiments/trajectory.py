@@ -1,10 +1,13 @@
 """Fig. 5: an executed trajectory with re-planning, and the gradients the planner chose from.
 
 Top row: at selected steps, the path planned from the current observation (teal) with its
-waypoints (pink), the goal (green), the trajectory so far (black) and the object. Bottom row:
-at the same steps, the gradient directions of every map that cages the object there (red),
-the desired direction toward the first waypoint (green) and the chosen map's gradient (blue).
-Positions in mm on the axes, SI inside.
+waypoints (pink), the goal (green) with its success radius η (dashed), the true trajectory
+through the step's action (black) and the object. Success is judged, as in the env, on the
+*observed* (noisy) position: the last panel marks the final observation, which can lie within
+η of the goal while the true centre lies a little outside. Bottom row: at the same steps, the
+gradient directions of every map that cages the object there (red), the desired direction
+toward the first waypoint (green) and the chosen map's gradient (blue). Positions in mm on the
+axes, SI inside.
 """
 
 from __future__ import annotations
@@ -18,12 +21,14 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.patches import Circle
 from numpy.typing import ArrayLike, NDArray
 
 from agents.evaluation import TaskSet, episode_end, make_eval_env
 from agents.planner import Plan
 from agents.policies import GraphPlannerPolicy
 from experiments.drawing import MM, draw_object, save, workspace_axes_mm
+from t42_env.env import DEFAULT_GOAL_TOLERANCE
 from t42_env.maps import EnergyMapLibrary
 
 
@@ -44,12 +49,16 @@ class Step:
 @dataclass(frozen=True)
 class Trajectory:
     """An executed episode: ``steps``, the true ``positions`` (k + 1, 2) m, ``goal`` (2,) m,
-    ``status`` ("success", "dropped", "no_path", "timeout")."""
+    ``status`` ("success", "dropped", "no_path", "timeout"), the ``observed`` positions
+    (k + 1, 2) m the policy saw and success was judged on, and the env's ``goal_tolerance``
+    η, m."""
 
     steps: list[Step]
     positions: NDArray[np.float64]
     goal: NDArray[np.float64]
     status: str
+    observed: NDArray[np.float64] | None = None
+    goal_tolerance: float = DEFAULT_GOAL_TOLERANCE
 
     @property
     def n_replans(self) -> int:
@@ -73,8 +82,10 @@ def record_trajectory(
     obs, _ = env.reset(seed=int(seed), options={"start": np.asarray(start, float),
                                                 "goal": np.asarray(goal, float)})
     dyn = env.unwrapped.dynamics
+    tolerance = float(env.unwrapped.goal_tolerance)
     g = np.asarray(goal, dtype=float)
     positions = [np.array(dyn.position, dtype=float)]
+    observed = [np.array(obs["observation"], dtype=float)]
     steps: list[Step] = []
     maps = np.arange(lib.n_maps)
     status = "timeout"
@@ -95,13 +106,14 @@ def record_trajectory(
             previous = plan.nodes
             obs, _, terminated, truncated, info = env.step(int(action))
             positions.append(np.array(dyn.position, dtype=float))
+            observed.append(np.array(obs["observation"], dtype=float))
             ended = episode_end(info, terminated, truncated)
             if ended is not None:
                 status = ended or status
                 break
     finally:
         env.close()
-    return Trajectory(steps, np.asarray(positions), g, status)
+    return Trajectory(steps, np.asarray(positions), g, status, np.asarray(observed), tolerance)
 
 
 def _is_suffix(nodes: NDArray[np.int64], previous: NDArray[np.int64]) -> bool:
@@ -146,6 +158,12 @@ def _panel_steps(t: Trajectory, n: int = 4) -> list[int]:
     return sorted(out)
 
 
+def executed(t: Trajectory, i: int) -> NDArray[np.float64]:
+    """The true positions (m) up to where decision ``i``'s action left the object
+    (``positions[i + 1]``): the panel of the last decision ends where the episode ended."""
+    return t.positions[: i + 2]
+
+
 def plot_trajectory(t: Trajectory, library: EnergyMapLibrary, out: str | Path) -> str:
     """Draw Fig. 5 for ``t`` to ``out`` (PNG); returns the path."""
     if not t.steps:
@@ -161,12 +179,17 @@ def plot_trajectory(t: Trajectory, library: EnergyMapLibrary, out: str | Path) -
         path = s.plan.positions * MM
         ax.plot(path[:, 0], path[:, 1], "-", color="teal", lw=2, label="planned path")
         ax.plot(path[1:-1, 0], path[1:-1, 1], "o", color="hotpink", ms=3, label="waypoints")
-        done = t.positions[: i + 1] * MM
-        ax.plot(done[:, 0], done[:, 1], "k.-", lw=1, ms=3, label="executed")
+        done = executed(t, i) * MM
+        ax.plot(done[:, 0], done[:, 1], "k.-", lw=1, ms=3, label="executed (true)")
         # The object as an outline: a filled disk would hide the path it sits on.
         draw_object(ax, s.position, library.object_radius, fc="none", ec="tab:orange", lw=1.2,
                     alpha=0.9, zorder=1)
         ax.plot(*(t.goal * MM), "*", color="green", ms=13, label="goal", zorder=6)
+        ax.add_patch(Circle(tuple(t.goal * MM), t.goal_tolerance * MM, fill=False, ec="green",
+                            ls="--", lw=0.8, zorder=6))
+        if i == len(t.steps) - 1 and t.observed is not None:
+            ax.plot(*(t.observed[-1] * MM), "x", color="purple", ms=7, mew=1.5, zorder=7,
+                    label="final observation (judged)")
         title = f"({letters[col]}) step {i + 1}" + (", re-planned" if s.replanned else "")
         workspace_axes_mm(ax, title)
         pad = 6.0  # mm around the executed and planned paths
@@ -176,11 +199,13 @@ def plot_trajectory(t: Trajectory, library: EnergyMapLibrary, out: str | Path) -
         mid = 0.5 * (lo + hi)
         ax.set_xlim(mid[0] - half, mid[0] + half)
         ax.set_ylim(mid[1] - half, mid[1] + half)
-        if col == 0:
+        if col in (0, len(idx) - 1):
             ax.legend(fontsize=6, loc="upper left")
         _draw_gradients(axes[1, col], s)
     fig.suptitle(f"Executed trajectory with re-planning, R = {library.object_radius * MM:g} mm "
-                 f"({len(t.steps)} actions, {t.n_replans} re-plans, {t.status})", fontsize=10)
+                 f"({len(t.steps)} actions, {t.n_replans} re-plans, {t.status})\n"
+                 f"success = the observed (noisy) position within η = {t.goal_tolerance * MM:g} "
+                 "mm of the goal (dashed); the black line is the true centre", fontsize=9)
     fig.tight_layout()
     return save(fig, str(out))
 

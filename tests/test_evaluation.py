@@ -167,3 +167,20 @@ def test_compare_rows_and_table(lib, policy):
     other = bowls(object_radius=0.022)
     with pytest.raises(ValueError, match="task set is for"):
         evaluate(policy, tasks, other)
+
+
+def test_fig5_draws_the_whole_executed_path_and_the_judged_observation(lib, policy, tmp_path):
+    from experiments.trajectory import executed, find_example, plot_trajectory
+
+    tasks = make_task_set(lib, 6, seed=2, planner=policy.planner)
+    t = find_example(policy, tasks, limit=6)
+    assert t is not None and t.status == "success"
+    last = len(t.steps) - 1
+    # The last panel ends on the final position, not one action short of it.
+    np.testing.assert_array_equal(executed(t, last)[-1], t.positions[-1])
+    assert executed(t, last).shape == t.positions.shape
+    # Success is judged on the observation, within η of the goal.
+    assert t.observed.shape == t.positions.shape
+    assert np.linalg.norm(t.observed[-1] - t.goal) <= t.goal_tolerance
+    out = plot_trajectory(t, lib, tmp_path / "fig5")
+    assert out == str(tmp_path / "fig5.png") and (tmp_path / "fig5.png").stat().st_size > 1000
