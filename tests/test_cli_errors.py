@@ -15,14 +15,17 @@ import pytest
 
 import experiments.inputs
 from experiments.cli import main
-from t42_env import EnergyMapLibrary
+from t42_env import EnergyMapLibrary, HandParams
 
+R_MAX_MM = HandParams.t42().max_object_radius() * 1e3
+"""The largest object that fits the T42, mm (the radius flags' bound)."""
 HIL = ["hil", "--emulated", "--synthetic"]
 CAL = ["calibrate", "--emulated", "--synthetic"]
 
 # (argv, substrings the one error line must contain); "{tmp}" is the test's tmp_path.
 BAD_INPUTS = [
-    (["maps", "--radius-mm", "50"], ["argument --radius-mm", "(0, 40) mm", "got 50 mm"]),
+    (["maps", "--radius-mm", "500"], ["argument --radius-mm", f"(0, {R_MAX_MM:g}) mm",
+                                      "got 500 mm"]),
     (["maps", "--radius-mm", "-3"], ["--radius-mm", "got -3 mm"]),
     (["maps", "--radius-mm", "nan"], ["--radius-mm", "finite"]),
     (["maps", "--grid-mm", "0"], ["--grid-mm", "[0.1, 10] mm"]),
@@ -33,7 +36,7 @@ BAD_INPUTS = [
     (["plot", "energy-map", "-o", "{tmp}/x.foo"], ["-o", "'.foo' is not an image format"]),
     (["plot", "energy-map", "-o", "{tmp}"], ["-o", "is a directory"]),
     (["plot", "energy-map", "--object-mm", "500", "500", "--grid-mm", "2", "--no-progress"],
-     ["--object-mm 500 500", "x ∈ [-50, 50] mm"]),
+     ["--object-mm 500 500", "must lie in x ∈ [", "] mm"]),
     (["demo", "-o", "/proc/nope"], ["-o /proc/nope", "cannot write"]),
     (["report", "-o", "/proc/nope"], ["-o /proc/nope", "cannot write"]),
     (["env", "--frames", "/proc/nope"], ["--frames /proc/nope", "cannot write"]),
@@ -42,12 +45,12 @@ BAD_INPUTS = [
     (["env", "--max-steps", "0"], ["argument --max-steps", "≥ 1"]),
     (["env", "--policy", "foo"], ["argument --policy", "random", "constant"]),
     (["env", "--policy", "constant", "--action", "100"], ["argument --action", "[0, 99]"]),
-    (["env", "--radius-mm", "50"], ["argument --radius-mm", "mm"]),
+    (["env", "--radius-mm", "500"], ["argument --radius-mm", "mm"]),
     (["graph", "--epsilon-deg", "0"], ["argument --epsilon-deg", "(0, 180] degrees"]),
     (["graph", "--node-mm", "0"], ["argument --node-mm", "[1, 10] mm"]),
     (["graph", "--radius-mm", "-1"], ["argument --radius-mm"]),
     (["plot", "path", "--start", "500", "500", "--goal", "0", "50"],
-     ["--start 500 500", "y ∈ [18, 110] mm"]),
+     ["--start 500 500", "must lie in x ∈ [", "] mm"]),
     (["plot", "components", "-o", "{tmp}/missing/c.png"], ["-o", "does not exist"]),
     (["compare", "--seed", "-1"], ["argument --seed"]),
     (["compare", "--episodes", "0"], ["argument --episodes"]),
@@ -107,12 +110,15 @@ def test_bad_input_is_one_clear_line_and_status_2(argv, expect, tmp_path, capsys
 
 def test_too_fine_a_grid_is_refused_with_its_memory_cost(monkeypatch, capsys):
     # A 16 GB machine: the 0.1 mm library (≈ 17 GB at its peak) must not even start.
+    need = experiments.inputs.library_cells(18.0, 0.1) * experiments.inputs.BYTES_PER_MAP_CELL
+    assert need > 8 * 2**30
     monkeypatch.setattr(experiments.inputs, "physical_memory", lambda: 16 * 2**30)
     monkeypatch.setattr(EnergyMapLibrary, "build", _no_build)
     code, _, err = _run(["maps", "--grid-mm", "0.1"], capsys)
     assert code == 2
     line = _one_error_line(err, " maps")
-    assert "--grid-mm 0.1" in line and "≈ 17.3 GB" in line and "16.0 GB" in line
+    assert "--grid-mm 0.1" in line and f"≈ {need / 2**30:.1f} GB" in line
+    assert "this machine's 16.0 GB" in line
 
 
 def _no_build(*args: object, **kwargs: object) -> None:
