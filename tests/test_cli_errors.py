@@ -31,7 +31,7 @@ BAD_INPUTS = [
     (["maps", "--grid-mm", "0"], ["--grid-mm", "[0.1, 10] mm"]),
     (["maps", "--actuator-model", "x"], ["--actuator-model", "torque_limited"]),
     (["plot", "energy-map", "--actuation", "0.45", "0.4", "--grid-mm", "2"],
-     ["--actuation 0.45 0.4", "0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1"]),
+     ["--actuation 0.45 0.4", "one of 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0"]),
     (["plot", "energy-map", "-o", "{tmp}/missing/x.png"], ["-o", "missing", "does not exist"]),
     (["plot", "energy-map", "-o", "{tmp}/x.foo"], ["-o", "'.foo' is not an image format"]),
     (["plot", "energy-map", "-o", "{tmp}"], ["-o", "is a directory"]),

@@ -87,7 +87,7 @@ def _plot_energy_map(args: argparse.Namespace) -> int:
     values = np.asarray(DEFAULT_ACTUATION_VALUES)
     if not all(np.isclose(values, a).any() for a in args.actuation):
         raise ValueError(f"--actuation {' '.join(f'{a:g}' for a in args.actuation)}: each value "
-                         f"must be one of {', '.join(f'{v:g}' for v in values)}")
+                         f"must be one of {', '.join(str(round(float(v), 10)) for v in values)}")
     lib, _, _ = load_library(args)
     obj = None if args.object_mm is None else position_mm(lib, args.object_mm, "--object-mm")
     print(plot_energy_map(lib, args.actuation, str(out), object_xy=obj))
