@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -158,7 +159,8 @@ def physical_memory() -> int:
 def check_library_size(radius_mm_: float, grid_mm_: float, *, flag: str = "--grid-mm",
                        warn: Callable[[str], None] | None = None) -> int:
     """Estimate a library build's peak memory (bytes); refuse (``ValueError`` naming ``flag``)
-    above half the physical memory, announce through ``warn`` above 2 GB."""
+    above half the physical memory, announce through ``warn`` (default: a line on stderr)
+    above 2 GB."""
     need = library_cells(radius_mm_, grid_mm_) * BYTES_PER_MAP_CELL
     have = physical_memory()
     gb = need / 2**30
@@ -166,8 +168,9 @@ def check_library_size(radius_mm_: float, grid_mm_: float, *, flag: str = "--gri
         raise ValueError(f"{flag} {grid_mm_:g}: building this library needs ≈ {gb:.1f} GB of "
                          f"memory, more than half of this machine's {have / 2**30:.1f} GB; use "
                          "a coarser grid (memory grows with 1/grid²)")
-    if need > MEMORY_WARN_BYTES and warn is not None:
-        warn(f"{flag} {grid_mm_:g}: building this library needs ≈ {gb:.1f} GB of memory")
+    if need > MEMORY_WARN_BYTES:
+        message = f"{flag} {grid_mm_:g}: building this library needs ≈ {gb:.1f} GB of memory"
+        (warn or (lambda m: print(m, file=sys.stderr)))(message)
     return need
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 
 import numpy as np
@@ -43,7 +42,7 @@ def load_library(args: argparse.Namespace) -> tuple[EnergyMapLibrary, bool, floa
     """Build or load the library the flags describe: (library, cache_hit, seconds). A grid too
     fine for this machine's memory is refused before any work."""
     hand = HandParams.t42().replace(actuator_model=args.actuator_model)
-    check_library_size(args.radius_mm, args.grid_mm, warn=lambda m: print(m, file=sys.stderr))
+    check_library_size(args.radius_mm, args.grid_mm)
     t0 = time.perf_counter()
     lib, hit = EnergyMapLibrary.cached(
         hand,
