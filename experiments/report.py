@@ -93,12 +93,13 @@ def load_library(radius_mm: float, grid_mm: float = DEFAULT_GRID_SPACING * 1e3, 
 
 
 def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GRID_SPACING * 1e3,
-                 task_seed: int = 0, progress: bool = False) -> RadiusSetup:
+                 task_seed: int = 0, progress: bool | Status = False) -> RadiusSetup:
     """Library, paper graph policy (node step = max(2 mm, grid)) and the two task sets
-    (``progress``: a build bar and status lines on stderr)."""
-    status = Status(progress)
+    (``progress``: a build bar and status lines on stderr; a :class:`Status` to continue a
+    run's own clock)."""
+    status = progress if isinstance(progress, Status) else Status(bool(progress))
     status(f"R = {radius_mm:g} mm: energy maps (built once, then cached)")
-    lib = load_library(radius_mm, grid_mm, progress=progress)
+    lib = load_library(radius_mm, grid_mm, progress=status.enabled)
     status(f"R = {radius_mm:g} mm: graph, planner and {episodes} + {episodes} tasks")
     policy = GraphPlannerPolicy.from_library(lib, node_step=max(0.002, lib.grid_spacing))
     reach = make_task_set(lib, episodes, seed=task_seed, planner=policy.planner)
@@ -266,7 +267,7 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
     figures: list[tuple[str, str]] = []
     for r in config.radii_mm:
         setup = setup_radius(r, config.episodes, grid_mm=config.grid_mm,
-                             task_seed=config.task_seed, progress=progress_bar)
+                             task_seed=config.task_seed, progress=status)
         lib = setup.library
         tag = f"r{r:g}"
         res: dict[str, Any] = {"graph": setup.graph_policy.planner.graph.statistics()}
@@ -334,6 +335,7 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
         dy = setup.reachable.goals[:, 1] - setup.reachable.starts[:, 1]
         res["reachable_goals_toward_palm"] = float(np.mean(dy < 0))
         if r == config.radii_mm[0]:
+            status(f"R = {r:g} mm: sensitivity of the graph policy")
             sens = sensitivity(setup, config, progress=progress_bar)
             res["sensitivity"] = sens
             md += [f"### Sensitivity of the graph policy ({r:g} mm, reachable goals, "
