@@ -117,6 +117,17 @@ def grid_mm(text: str) -> float:
     return float_range(0.1, 10.0, unit="mm", low_open=False)(text)
 
 
+def actuation_value(text: str) -> float:
+    """One finger's actuation, one of the library's value set (0.1, 0.2, …, 1.0)."""
+    from t42_env.actions import DEFAULT_ACTUATION_VALUES
+
+    value = _number(text)
+    if not np.isclose(DEFAULT_ACTUATION_VALUES, value).any():
+        allowed = ", ".join(str(round(float(v), 10)) for v in DEFAULT_ACTUATION_VALUES)
+        raise _fail(f"must be one of {allowed}, got {text}")
+    return value
+
+
 def camera(text: str) -> int | str:
     """A camera: a device index ≥ 0, or a device path, video file or stream URL. Negative
     indices are refused here: OpenCV 5.1's ``VideoCapture(-1)`` crashes the process."""

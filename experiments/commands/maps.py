@@ -10,13 +10,14 @@ import numpy as np
 
 from experiments.inputs import (
     MM_PER_M,
+    actuation_value,
     check_library_size,
     grid_mm,
     output_file,
     position_mm,
     radius_mm,
 )
-from t42_env import DEFAULT_ACTUATION_VALUES, EnergyMapLibrary, HandParams
+from t42_env import EnergyMapLibrary, HandParams
 from t42_env.maps import DEFAULT_GRID_SPACING
 
 
@@ -83,10 +84,6 @@ def _plot_energy_map(args: argparse.Namespace) -> int:
     from experiments.energy_figures import plot_energy_map
 
     out = output_file(args.output, "-o", image=True)
-    values = np.asarray(DEFAULT_ACTUATION_VALUES)
-    if not all(np.isclose(values, a).any() for a in args.actuation):
-        raise ValueError(f"--actuation {' '.join(f'{a:g}' for a in args.actuation)}: each value "
-                         f"must be one of {', '.join(str(round(float(v), 10)) for v in values)}")
     lib, _, _ = load_library(args)
     obj = None if args.object_mm is None else position_mm(lib, args.object_mm, "--object-mm")
     print(plot_energy_map(lib, args.actuation, str(out), object_xy=obj))
@@ -101,7 +98,8 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
 
     f = plot_sub.add_parser("energy-map", help="Fig. 1: energy contours, γ arrows, the hand")
     add_library_arguments(f)
-    f.add_argument("--actuation", type=float, nargs=2, default=[0.4, 0.4], metavar=("AL", "AR"))
+    f.add_argument("--actuation", type=actuation_value, nargs=2, default=[0.4, 0.4],
+                   metavar=("AL", "AR"), help="actuation pair, each one of 0.1, 0.2, …, 1.0")
     f.add_argument(
         "--object-mm",
         type=float,
