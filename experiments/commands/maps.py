@@ -8,21 +8,28 @@ import time
 
 import numpy as np
 
+from experiments.inputs import (
+    MM_PER_M,
+    actuation_value,
+    check_library_size,
+    grid_mm,
+    output_file,
+    position_mm,
+    radius_mm,
+)
 from t42_env import EnergyMapLibrary, HandParams
 from t42_env.actuators import ACTUATOR_MODELS
 from t42_env.maps import DEFAULT_GRID_SPACING
 
-MM_PER_M = 1000.0
-
 
 def add_library_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags that choose a library; shared by every command that needs one."""
-    parser.add_argument("--radius-mm", type=float, default=18.0, help="object radius (mm)")
+    parser.add_argument("--radius-mm", type=radius_mm, default=18.0, help="object radius (mm)")
     parser.add_argument(
         "--grid-mm",
-        type=float,
+        type=grid_mm,
         default=DEFAULT_GRID_SPACING * MM_PER_M,
-        help="map grid spacing (mm)",
+        help="map grid spacing (mm, 0.1–10; memory grows with 1/grid²)",
     )
     parser.add_argument(
         "--actuator-model",
@@ -34,8 +41,10 @@ def add_library_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def load_library(args: argparse.Namespace) -> tuple[EnergyMapLibrary, bool, float]:
-    """Build or load the library the flags describe: (library, cache_hit, seconds)."""
+    """Build or load the library the flags describe: (library, cache_hit, seconds). A grid too
+    fine for this machine's memory is refused before any work."""
     hand = HandParams.t42().replace(actuator_model=args.actuator_model)
+    check_library_size(args.radius_mm, args.grid_mm)
     t0 = time.perf_counter()
     lib, hit = EnergyMapLibrary.cached(
         hand,
@@ -75,10 +84,10 @@ def _maps(args: argparse.Namespace) -> int:
 def _plot_energy_map(args: argparse.Namespace) -> int:
     from experiments.energy_figures import plot_energy_map
 
+    out = output_file(args.output, "-o", image=True)
     lib, _, _ = load_library(args)
-    obj = None if args.object_mm is None else np.asarray(args.object_mm) / MM_PER_M
-    path = plot_energy_map(lib, args.actuation, args.output, object_xy=obj)
-    print(path)
+    obj = None if args.object_mm is None else position_mm(lib, args.object_mm, "--object-mm")
+    print(plot_energy_map(lib, args.actuation, str(out), object_xy=obj))
     return 0
 
 
@@ -90,7 +99,8 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
 
     f = plot_sub.add_parser("energy-map", help="Fig. 1: energy contours, γ arrows, the hand")
     add_library_arguments(f)
-    f.add_argument("--actuation", type=float, nargs=2, default=[0.4, 0.4], metavar=("AL", "AR"))
+    f.add_argument("--actuation", type=actuation_value, nargs=2, default=[0.4, 0.4],
+                   metavar=("AL", "AR"), help="actuation pair, each one of 0.1, 0.2, …, 1.0")
     f.add_argument(
         "--object-mm",
         type=float,
@@ -99,5 +109,6 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
         metavar=("X", "Y"),
         help="object position (mm); default: a caged position near the map's centre",
     )
-    f.add_argument("-o", "--output", default="energy_map.png", help="PNG file to write")
+    f.add_argument("-o", "--output", default="energy_map.png",
+                   help="image file to write (.png added when there is no suffix)")
     f.set_defaults(func=_plot_energy_map)
