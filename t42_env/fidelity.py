@@ -175,7 +175,9 @@ def _direction_table(
     actions: Array, disp: Array, predicted: Array, *, clear: float
 ) -> dict[str, object]:
     """Shares of windows whose x / y direction ``predicted`` gets right, overall and per action
-    class, counting a component only where it moved clearly (|Δ| > ``clear``)."""
+    class, counting a component only where it moved clearly (|Δ| > ``clear``). A window where
+    the model predicts nothing (NaN: the position is not caged in the model) counts as a miss,
+    so a model is not scored only where it is easy."""
     table: dict[str, object] = {}
     classes = [("all", np.ones(len(actions), dtype=bool))]
     for c in np.unique(actions, axis=0) if len(actions) else []:
@@ -183,10 +185,12 @@ def _direction_table(
     for name, m in classes:
         row: dict[str, object] = {}
         for ax, label in ((0, "x"), (1, "y")):
-            use = m & (np.abs(disp[:, ax]) > clear) & np.isfinite(predicted[:, ax])
-            hits = np.sign(predicted[use, ax]) == np.sign(disp[use, ax])
+            use = m & (np.abs(disp[:, ax]) > clear)
+            with np.errstate(invalid="ignore"):
+                hits = np.sign(predicted[use, ax]) == np.sign(disp[use, ax])  # NaN: a miss
             row[label] = _share(hits)
             row[f"n_{label}"] = int(use.sum())
+            row[f"undefined_{label}"] = int(np.sum(~np.isfinite(predicted[use, ax])))
         table[name] = row
     return table
 

@@ -36,8 +36,8 @@ class HandParams:
 
     proximal_length: float = 0.0625
     """L1, m. Gazebo T42 model (avishais/gazebo_adaptive_hand_simulator URDF: 0.062551 m). The
-    real recordings agree: the left distal marker circles a point 62.6 mm along the proximal
-    link (``t42 identify``)."""
+    real recordings agree: the left distal marker circles a point 62.6 mm (all runs) or
+    63.3 mm (training split) along the proximal link (``t42 identify``)."""
     distal_length: float = 0.048
     """L2 joint to tip, m. Distal mesh of the same model (≈47.96 mm ahead of the joint)."""
     link_half_thickness: float = 0.010

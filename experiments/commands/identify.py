@@ -6,13 +6,21 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+from experiments.inputs import int_range, output_dir, output_file, radius_mm
+
+if TYPE_CHECKING:
+    from t42_env import HandParams
+    from t42_env.recordings import Recording
 
 HANDS = ("t42", "parallel")
 """Named hands: the identified T42 and the pre-data parallel-finger estimate."""
 
 
-def _hand(name: str):  # -> HandParams
+def _hand(name: str) -> HandParams:
     from t42_env import HandParams
 
     return HandParams.t42() if name == "t42" else HandParams.t42_parallel_estimate()
@@ -28,15 +36,13 @@ def _recordings(args: argparse.Namespace):  # -> (train, held_out)
     return usable(train), usable(test)
 
 
-def _writable(path: str | None) -> Path | None:
-    """Fail before the work, not after it, if ``path`` cannot be written."""
+def _writable(path: str | None, flag: str, *, image: bool = False) -> Path | None:
+    """Fail before the work, not after it, if ``path`` cannot be written (its directory is
+    created if missing)."""
     if path is None:
         return None
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    with open(p, "a"):
-        pass
-    return p
+    output_dir(Path(path).parent, flag)
+    return output_file(path, flag, image=image)
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
@@ -44,7 +50,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 
     from t42_env.identification import identify
 
-    out = _writable(args.output)
+    out = _writable(args.output, "-o/--output")
     train, _ = _recordings(args)
     progress = None if args.no_progress else (
         lambda it: tqdm(it, desc="compliance candidates", unit="hand"))
@@ -96,12 +102,43 @@ def fidelity_report(args: argparse.Namespace) -> dict[str, object]:
                 "next_scc": second, "ratio_to_next": sizes[0] / second if second else None,
                 "top_sccs": sizes[:5],
             }
-        report["hands"][name] = {"scores": s, "graphs": graphs}
+        report["hands"][name] = {"scores": s, "graphs": graphs,
+                                 "where_the_object_lives": _heights(hand, held)}
     return report
 
 
+def _heights(hand: HandParams, recordings: Sequence[Recording], radius: float = 0.0175
+             ) -> dict[str, object]:
+    """Why the graph connects where it does: the recorded object's heights (m) against the
+    heights of the 100 maps' energy minima, and how many maps push the object away from the
+    palm (γ_y > 0) at the recorded positions, for the recordings' object closest to 18 mm."""
+    import numpy as np
+
+    from t42_env import EnergyMapLibrary
+
+    pts = [r.object_xy for r in recordings if abs(r.object_radius - radius) < 1e-6]
+    if not pts:
+        return {}
+    real = np.concatenate(pts)
+    lib, _ = EnergyMapLibrary.cached(hand, radius)
+    energy = np.where(np.isfinite(lib.energy), lib.energy, np.inf).reshape(lib.n_maps, -1)
+    k = np.argmin(energy, axis=1)
+    has = np.isfinite(energy[np.arange(lib.n_maps), k])
+    minima_y = np.repeat(lib.ys[None], lib.xs.size, axis=0).ravel()[k[has]]
+    inside = lib.contains(real)
+    sample = real[inside][:: max(1, int(inside.sum()) // 500)]
+    up = [float(np.mean(lib.gamma_all(p)[:, 1] > 0)) for p in sample]
+    return {
+        "object_radius_m": radius,
+        "recorded_y_m": [float(np.percentile(real[:, 1], 1)), float(np.percentile(real[:, 1], 99))],
+        "map_minima_y_m": [float(minima_y.min()), float(minima_y.max())] if has.any() else None,
+        "maps_pushing_away_from_palm_median_share": float(np.median(up)) if up else None,
+        "maps_pushing_away_from_palm_p90_share": float(np.percentile(up, 90)) if up else None,
+    }
+
+
 def _cmd_fidelity(args: argparse.Namespace) -> int:
-    out = _writable(args.output)
+    out = _writable(args.output, "-o/--output")
     report = fidelity_report(args)
     if out is not None:
         out.write_text(json.dumps(report, indent=1) + "\n")
@@ -125,7 +162,7 @@ def _cmd_fidelity(args: argparse.Namespace) -> int:
 def _cmd_plot_fidelity(args: argparse.Namespace) -> int:
     from experiments.fidelity_figure import plot_fidelity
 
-    out = _writable(args.output)
+    out = _writable(args.output, "-o/--output", image=True)
     train, held = _recordings(args)
     reference = None if args.hand == "parallel" else _hand("parallel")
     print(plot_fidelity(_hand(args.hand), train + held, out, radius=args.radius_mm * 1e-3,
@@ -157,9 +194,9 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
     _data_options(p)
     p.add_argument("--hand", choices=(*HANDS, "both"), default="both",
                    help="the identified T42, the pre-data parallel estimate, or both (default)")
-    p.add_argument("--radii-mm", type=float, nargs="+", default=[18.0, 22.0, 27.0],
+    p.add_argument("--radii-mm", type=radius_mm, nargs="+", default=[18.0, 22.0, 27.0],
                    help="object radii whose gradient graphs are analysed (mm)")
-    p.add_argument("--every", type=int, default=1, help="score every k-th row (1)")
+    p.add_argument("--every", type=int_range(1), default=1, help="score every k-th row (1)")
     p.add_argument("-o", "--output", default=None, help="also write the report here (JSON)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_fidelity)
@@ -168,7 +205,7 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
                                              "and its largest SCCs")
     _data_options(p)
     p.add_argument("--hand", choices=HANDS, default="t42")
-    p.add_argument("--radius-mm", type=float, default=17.5,
+    p.add_argument("--radius-mm", type=radius_mm, default=17.5,
                    help="object radius of the drawn workspace, mm (cyl35: 17.5)")
     p.add_argument("-o", "--output", default="out/fidelity.png")
     p.set_defaults(func=_cmd_plot_fidelity)
