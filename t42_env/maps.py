@@ -163,6 +163,10 @@ class EnergyMapLibrary:
         xs, ys = workspace_axes(hand, object_radius, grid_spacing)
         t0 = time.perf_counter()
         result = compute_maps(hand, object_radius, xs, ys, values, progress=progress)
+        if not result.caged.any():
+            # It fits between the open fingers, but no actuation closes them around it.
+            raise ValueError(f"the hand cages an object of radius {object_radius * 1e3:g} mm "
+                             f"nowhere, under any of the {len(values) ** 2} actuations")
         grad = energy_gradient(result.energy, xs, ys)
         return cls(
             hand=hand,

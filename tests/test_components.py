@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from physics_checks import check_against_bruteforce
 
 from t42_env import EnergyMapLibrary, HandParams
 from t42_env.actuators import ACTUATOR_MODELS, Actuator, ServoSpring, TorqueLimitedServo
@@ -14,7 +15,6 @@ from t42_env.energy import finger_equilibrium, hand_equilibrium
 from t42_env.geometry import wrap_angle
 from t42_env.hand import LEFT
 from t42_env.objects import Disk, ObjectShape, as_object
-from t42_env.reference import finger_energy_bruteforce
 
 R18 = 0.018
 
@@ -196,16 +196,7 @@ def test_new_actuator_model_needs_no_edits_elsewhere(linear_spring_registered):
     # With the object in contact, against the brute-force definition.
     rng = np.random.default_rng(3)
     pts = np.column_stack([rng.uniform(-0.026, 0.026, 6), rng.uniform(R18, 0.1, 6)])
-    eq = finger_equilibrium(toy, LEFT, R18, pts, [0.3, 0.8])
-    checked = 0
-    for n, p in enumerate(pts):
-        for k, a in enumerate((0.3, 0.8)):
-            bf = finger_energy_bruteforce(toy, LEFT, R18, p, a, step=np.radians(0.25))
-            assert bf.feasible == bool(eq.feasible[n])
-            if bf.feasible:
-                assert eq.energy[k, n] == pytest.approx(bf.energy, abs=0.01)
-                checked += 1
-    assert checked >= 6
+    assert check_against_bruteforce(toy, R18, pts, (0.3, 0.8), step=np.radians(0.25)) >= 6
     lib = EnergyMapLibrary.build(toy, R18, grid_spacing=0.004)
     assert lib.caged.any() and np.nanmin(lib.energy) >= 0.0
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from physics_checks import check_against_bruteforce
 
 from t42_env import EnergyMapLibrary, HandParams
 from t42_env.energy import (
@@ -246,16 +247,7 @@ def test_model_variants_against_bruteforce(hand: HandParams, rng, changes):
     exactly as the default: same brute-force definition, same tolerance."""
     h = hand.replace(**changes)
     pts = random_positions(rng, h, R18, 10)
-    eq = finger_equilibrium(h, LEFT, R18, pts, [0.2, 0.7])
-    checked = 0
-    for n, p in enumerate(pts):
-        for k, a in enumerate((0.2, 0.7)):
-            bf = finger_energy_bruteforce(h, LEFT, R18, p, a, step=np.radians(0.2))
-            assert bf.feasible == bool(eq.feasible[n])
-            if bf.feasible:
-                assert eq.energy[k, n] == pytest.approx(bf.energy, abs=0.01)
-                checked += 1
-    assert checked >= 8
+    assert check_against_bruteforce(h, R18, pts, (0.2, 0.7), step=np.radians(0.2)) >= 8
     lib = EnergyMapLibrary.build(h, R18, grid_spacing=0.004)
     assert np.nanmin(lib.energy) >= 0.0 and lib.caged.any()
 

@@ -83,6 +83,9 @@ def test_errors_name_what_is_allowed(lib18_coarse: EnergyMapLibrary, hand: HandP
         EnergyMapLibrary.build(hand, 0.0)
     with pytest.raises(ValueError, match="fit between the fingers"):
         EnergyMapLibrary.build(hand, hand.max_object_radius() + 1e-3)
+    # Fits between the splayed fingers, but no actuation closes them around it.
+    with pytest.raises(ValueError, match="cages an object of radius 100 mm nowhere"):
+        EnergyMapLibrary.build(hand, 0.1, grid_spacing=0.004)
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         EnergyMapLibrary.build(hand, 0.018, actuation_values=[0.5, 1.5])
     with pytest.raises(ValueError, match="grid_spacing"):
