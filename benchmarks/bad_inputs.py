@@ -78,7 +78,9 @@ CAL = ("calibrate", "--emulated", "--synthetic")
 
 CASES: list[Case] = [
     # --- t42 maps / plot energy-map (items 2, 7, 9)
-    Case("maps radius too large", ("maps", "--radius-mm", "50"), mention=("--radius-mm", "mm")),
+    Case("maps radius too large", ("maps", "--radius-mm", "120"), mention=("--radius-mm", "mm")),
+    Case("maps radius caged nowhere", ("maps", "--radius-mm", "100", "--grid-mm", "4"),
+         mention=("100 mm", "nowhere")),
     Case("maps radius negative", ("maps", "--radius-mm", "-3"), mention=("--radius-mm",)),
     Case("maps radius nan", ("maps", "--radius-mm", "nan"), mention=("--radius-mm",)),
     Case("maps grid 0", ("maps", "--grid-mm", "0"), mention=("--grid-mm", "mm")),
@@ -121,7 +123,7 @@ CASES: list[Case] = [
     Case("env --episodes 0", ("env", "--episodes", "0"), mention=("--episodes",)),
     Case("env --max-steps 0", ("env", "--max-steps", "0"), mention=("--max-steps",)),
     Case("env --policy foo", ("env", "--policy", "foo"), mention=("--policy", "random")),
-    Case("env --radius-mm 50", ("env", "--radius-mm", "50"), mention=("--radius-mm", "mm")),
+    Case("env --radius-mm 120", ("env", "--radius-mm", "120"), mention=("--radius-mm", "mm")),
     # --- t42 graph and its figures
     Case("graph --epsilon-deg 0", ("graph", "--epsilon-deg", "0"), mention=("--epsilon-deg",)),
     Case("graph --node-mm 0", ("graph", "--node-mm", "0"), mention=("--node-mm",)),
