@@ -76,6 +76,15 @@ BAD_INPUTS = [
     ([*HIL, "--episodes", "0"], ["argument --episodes"]),
     ([*HIL, "--drop-rate", "0.9"], ["argument --drop-rate", "[0, 0.5)"]),
     ([*HIL, "--noise", "-1"], ["argument --noise"]),
+    (["identify", "--data", "{tmp}/none", "--no-compliance"], ["none", "does not exist"]),
+    (["identify", "--data", "{tmp}", "--no-compliance"], ["no recording files"]),
+    (["identify", "--held-out", "nope", "--no-compliance", "-o", "{tmp}/i.json"],
+     ["held-out recordings not found", "nope"]),
+    (["identify", "-o", "/proc/nope/i.json", "--no-compliance"], ["-o/--output", "cannot write"]),
+    (["fidelity", "--data", "{tmp}/none"], ["none", "does not exist"]),
+    (["fidelity", "--every", "0"], ["argument --every", "≥ 1"]),
+    (["fidelity", "--radii-mm", "500"], ["argument --radii-mm", "mm"]),
+    (["plot", "fidelity", "-o", "{tmp}/x.foo"], ["-o/--output", "'.foo' is not an image format"]),
     (["nosuchcommand"], ["invalid choice"]),
 ]
 
