@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from t42_env.energy import caged, finger_equilibrium
 from t42_env.hand import LEFT, RIGHT, HandParams
-from t42_env.maps import DEFAULT_GRID_SPACING, energy_gradient, workspace_axes
+from t42_env.maps import DEFAULT_GRID_SPACING, blend_defined, energy_gradient, workspace_axes
 
 Array = NDArray[np.float64]
 
@@ -105,14 +105,7 @@ class FingerField:
         dj = np.array([0, 1])
         corners = field[k0[..., None, None, None] + dk, i0[..., None, None, None] + di,
                         j0[..., None, None, None] + dj]  # (..., 2, 2, 2, *rest)
-        extra = corners.ndim - w.ndim
-        wl = w.reshape(*w.shape, *([1] * extra))
-        ok = np.isfinite(corners)
-        wl = np.where(ok, wl, 0.0)
-        total = np.sum(wl * np.where(ok, corners, 0.0), axis=(-3 - extra, -2 - extra, -1 - extra))
-        wsum = np.sum(wl, axis=(-3 - extra, -2 - extra, -1 - extra))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(wsum > 1e-12, total / wsum, np.nan)
+        return blend_defined(corners, w, corner_axes=3, value_axes=field.ndim - 3)
 
     def finger_energy(self, side: int, xy: ArrayLike, a: ArrayLike) -> Array:
         """Energy (J) of finger ``side`` at object positions xy (..., 2) m, commands a (...)."""

@@ -416,14 +416,8 @@ class EnergyMapLibrary:
 
     @staticmethod
     def _blend(values: NDArray, w: NDArray) -> NDArray[np.float64]:
-        """Weighted mean over the trailing (2, 2) corners, skipping undefined (NaN) corners;
-        NaN where all four are undefined."""
-        ok = np.isfinite(values)
-        wl = np.where(ok, w, 0.0)
-        total = np.sum(wl * np.where(ok, values, 0.0), axis=(-2, -1))
-        wsum = np.sum(wl, axis=(-2, -1))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(wsum > 1e-12, total / wsum, np.nan)
+        """Weighted mean over the trailing (2, 2) corners (:func:`blend_defined`)."""
+        return blend_defined(values, w)
 
     _DI = np.array([[0, 0], [1, 1]])
     _DJ = np.array([[0, 1], [0, 1]])
@@ -501,6 +495,26 @@ class EnergyMapLibrary:
             q_left=q_open,
             q_right=q_open.copy(),
         )
+
+
+def blend_defined(
+    values: NDArray, weights: NDArray, *, corner_axes: int = 2, value_axes: int = 0
+) -> NDArray[np.float64]:
+    """Weighted mean of interpolation corners, skipping undefined (NaN) ones; NaN where all are.
+
+    ``values`` (..., *C, *V): C = ``corner_axes`` axes of size 2 (one per interpolated
+    dimension), then ``value_axes`` trailing axes V (a vector or a configuration per corner);
+    ``weights`` broadcast against (..., *C).
+    """
+    w = np.asarray(weights)
+    w = w.reshape(*w.shape, *([1] * value_axes))
+    corners = tuple(range(-corner_axes - value_axes, -value_axes if value_axes else 0))
+    ok = np.isfinite(values)
+    wl = np.where(ok, w, 0.0)
+    total = np.sum(wl * np.where(ok, values, 0.0), axis=corners)
+    wsum = np.sum(wl, axis=corners)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(wsum > 1e-12, total / wsum, np.nan)
 
 
 def cache_key(
