@@ -101,7 +101,8 @@ def command_scale(hand: HandParams) -> float:
 @dataclass(frozen=True)
 class MotionWindows:
     """Clean windows of constant action: start rows ``i0`` (K,) into a recording, the action
-    (K, 2) (left, right), the displacement (K, 2) m and the actuation at start and end (K, 2)."""
+    (K, 2) (left, right), the displacement (K, 2) m, the model's actuation at start and end
+    (K, 2) and the object's position at the start (K, 2) m."""
 
     i0: NDArray[np.int64]
     action: Array
@@ -133,16 +134,14 @@ def motion_windows(
         if np.all(acts == acts[-1]) and np.any(acts[-1] != 0):
             keep.append(s)
     s0 = np.asarray(keep, dtype=np.int64) + lag  # the window proper starts after the lag
-    s1 = s0 + window
-    act = rec.actions[s0] if s0.size else np.zeros((0, 2))
+    act = rec.actions[s0]
     return MotionWindows(
         i0=s0,
         action=act,
-        displacement=rec.object_xy[s1] - rec.object_xy[s0] if s0.size else np.zeros((0, 2)),
-        actuation_start=actuation[s0] if s0.size else np.zeros((0, 2)),
-        actuation_end=(actuation[s0] + window * ACTUATION_PER_STEP * scale * act) if s0.size
-        else np.zeros((0, 2)),
-        position=rec.object_xy[s0] if s0.size else np.zeros((0, 2)),
+        displacement=rec.object_xy[s0 + window] - rec.object_xy[s0],
+        actuation_start=actuation[s0],
+        actuation_end=actuation[s0] + window * ACTUATION_PER_STEP * scale * act,
+        position=rec.object_xy[s0],
     )
 
 

@@ -126,6 +126,10 @@ def test_motion_windows_hold_one_action_after_the_lag():
                                xy[win.i0 + MOTION_WINDOW, 0] - xy[win.i0, 0])
     np.testing.assert_allclose(win.actuation_end - win.actuation_start,
                                MOTION_WINDOW * ACTUATION_PER_STEP * win.action)
+    idle = _recording("idle", xy, np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)),
+                      np.zeros((n, 2)))
+    none = motion_windows(idle, np.zeros((n, 2)))
+    assert none.i0.size == 0 and none.displacement.shape == none.actuation_end.shape == (0, 2)
 
 
 def test_model_made_recording_scores_perfectly():
