@@ -210,3 +210,21 @@ def test_identified_hand_beats_the_parallel_estimate_on_held_out_runs(real_split
     parallel = score(HandParams.t42_parallel_estimate(), held, every=10)
     assert t42.caged_share > 0.9 > 0.6 > parallel.caged_share
     assert t42.finger_angle_median_all_deg < 0.5 * parallel.finger_angle_median_all_deg
+
+
+def test_another_split_is_scored_whole(tmp_path):
+    """``t42 fidelity --data DIR`` on a directory holding none of the default held-out runs
+    (say, a held-back split) scores every run in it; the default directory keeps the split."""
+    import argparse
+    import shutil
+
+    from experiments.commands.identify import _recordings
+    from t42_env.recordings import DEFAULT_HELD_OUT, default_data_dir
+
+    names = ("testpath_cyl35_0", "testpath_cyl35_1")
+    for name in names:
+        shutil.copy(default_data_dir() / f"{name}.npz", tmp_path)
+    train, held = _recordings(argparse.Namespace(data=str(tmp_path), held_out=None))
+    assert train == [] and sorted(r.name for r in held) == list(names)
+    train, held = _recordings(argparse.Namespace(data=None, held_out=None))
+    assert {r.name for r in held} <= set(DEFAULT_HELD_OUT) and len(train) > len(held)

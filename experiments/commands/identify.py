@@ -31,7 +31,12 @@ def _recordings(args: argparse.Namespace):  # -> (train, held_out)
     from t42_env.recordings import DEFAULT_HELD_OUT, load_recordings, split_recordings
 
     recs = load_recordings(args.data)
-    held = args.held_out if args.held_out else DEFAULT_HELD_OUT
+    held = args.held_out
+    if not held:
+        names = {r.name for r in recs}
+        # A directory holding none of the default held-out runs (another split of the data)
+        # is scored whole: every run in it is held out from the fit that made HandParams.t42().
+        held = DEFAULT_HELD_OUT if names & set(DEFAULT_HELD_OUT) else sorted(names)
     train, test = split_recordings(recs, held)
     return usable(train), usable(test)
 
@@ -176,7 +181,8 @@ def _data_options(p: argparse.ArgumentParser) -> None:
                         "../shared/data/t42-real next to the repository)")
     p.add_argument("--held-out", nargs="+", default=None, metavar="NAME",
                    help="recordings kept out of the fit and scored (file stems; default: "
-                        "t42_env.recordings.DEFAULT_HELD_OUT)")
+                        "t42_env.recordings.DEFAULT_HELD_OUT, or every recording of --data "
+                        "if it holds none of those)")
 
 
 def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersAction) -> None:
