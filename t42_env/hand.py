@@ -70,10 +70,11 @@ class HandParams:
     actuator_travel: float = 2.750319
     """Spool rotation from a = 0 to a = 1, rad. *Defined*: the tendon take-up from its zero to
     both joint limits, so a ∈ [0, 1] spans the finger from just taut when fully open to fully
-    closed, as the hardware layer calibrates a (``hardware.servos``: a = 0 tendon taut, a = 1
-    closed). The recording rig's own mapping (0.95 rev per unit, its openhand Model_T42) only
-    converts its increments (:data:`t42_env.recordings.RECORDED_ACTUATOR_TRAVEL`). The first
-    estimate was 0.75 rev (grablab openhand_node)."""
+    closed (``hardware.servos`` calibrates a = 1 at closed too, but its a = 0 where the tendon
+    goes taut at rest: see ``hardware/README.md``). The recording rig's own mapping (0.95 rev
+    per unit, its openhand Model_T42) only converts its increments
+    (:data:`t42_env.recordings.RECORDED_ACTUATOR_TRAVEL`). The first estimate was 0.75 rev
+    (grablab openhand_node)."""
     actuator_model: str = "servo_spring"
     """Name of the actuator model in :data:`t42_env.actuators.ACTUATOR_MODELS`, built from these
     flat fields by :attr:`actuator`. ``"torque_limited"``: E = τ·max(Δθ, 0), the paper's

@@ -168,8 +168,7 @@ def with_compliance(hand: HandParams, spring_ratio: float, distal_rest_deg: floa
 def full_range_travel(hand: HandParams) -> float:
     """Spool rotation (rad) that takes the tendon from its zero to both joint limits: the
     command travel for which a ∈ [0, 1] spans the finger from just taut at the open finger to
-    fully closed, as the hardware layer calibrates it (``hardware.servos``: a = 0 tendon taut,
-    a = 1 closed)."""
+    fully closed."""
     return float(hand.tendon_angle(hand.proximal_max_angle, hand.distal_max_angle))
 
 
