@@ -18,7 +18,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from t42_env.energy import caged, finger_equilibrium
 from t42_env.hand import LEFT, RIGHT, HandParams
-from t42_env.maps import DEFAULT_GRID_SPACING, blend_defined, energy_gradient, workspace_axes
+from t42_env.maps import (
+    DEFAULT_GRID_SPACING,
+    blend_defined,
+    energy_gradient,
+    normalize_inputs,
+    workspace_axes,
+)
 
 Array = NDArray[np.float64]
 
@@ -54,10 +60,11 @@ class FingerField:
         values: ArrayLike = DEFAULT_FIELD_ACTUATIONS,
     ) -> FingerField:
         """Solve the left finger on the library's workspace grid for every value (m, [0, 1])."""
-        v = np.asarray(values, dtype=float)
-        if v.ndim != 1 or v.size < 2 or np.any(np.diff(v) <= 0):
-            raise ValueError(f"values must be a strictly increasing 1-D sequence of ≥ 2 "
-                             f"actuator values, got {values!r}")
+        # The library's own normalisation and checks, so a field and a library built for the
+        # same parameters share their grid exactly.
+        object_radius, grid_spacing, v = normalize_inputs(object_radius, grid_spacing, values)
+        if v.size < 2:
+            raise ValueError(f"a field interpolates between ≥ 2 actuator values, got {values!r}")
         xs, ys = workspace_axes(hand, object_radius, grid_spacing)
         X, Y = np.meshgrid(xs, ys, indexing="ij")
         p = np.stack([X.ravel(), Y.ravel()], axis=-1)

@@ -13,16 +13,17 @@ from t42_env.reference import finger_energy_bruteforce
 
 def check_against_bruteforce(
     hand: HandParams, radius: float, points: np.ndarray, values: tuple[float, ...], *,
-    step: float,
+    step: float, side: int = LEFT,
 ) -> int:
-    """Assert that the left finger's equilibrium energy at ``points`` (n, 2) and actuator
-    ``values`` equals the brute-force minimum over its admissible configurations (one q-grid
-    step, 0.01 J) and that both agree on feasibility; returns the number of feasible checks."""
-    eq = finger_equilibrium(hand, LEFT, radius, points, list(values))
+    """Assert that finger ``side``'s equilibrium energy at ``points`` (n, 2) and actuator
+    ``values`` equals the brute-force minimum over its admissible configurations within
+    0.01 J (one q-grid step at the steepest energy slope bounds the brute force's error) and
+    that both agree on feasibility; returns the number of feasible checks."""
+    eq = finger_equilibrium(hand, side, radius, points, list(values))
     checked = 0
     for n, p in enumerate(points):
         for k, a in enumerate(values):
-            bf = finger_energy_bruteforce(hand, LEFT, radius, p, a, step=step)
+            bf = finger_energy_bruteforce(hand, side, radius, p, a, step=step)
             assert bf.feasible == bool(eq.feasible[n])
             if bf.feasible:
                 assert eq.energy[k, n] == pytest.approx(bf.energy, abs=0.01)

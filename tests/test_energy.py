@@ -41,17 +41,8 @@ def test_right_finger_against_independent_kinematics(hand: HandParams, rng):
     """The solver's mirror trick for the right finger agrees with a brute force that uses the
     right finger's own kinematics (base at +b, closing toward −x)."""
     pts = random_positions(rng, hand, R18, 12)
-    eq = finger_equilibrium(hand, RIGHT, R18, pts, [0.15, 0.6])
-    step = np.radians(0.2)
-    checked = 0
-    for n, p in enumerate(pts):
-        for k, a in enumerate((0.15, 0.6)):
-            bf = finger_energy_bruteforce(hand, RIGHT, R18, p, a, step=step)
-            assert bf.feasible == bool(eq.feasible[n])
-            if bf.feasible:
-                # One grid step at the steepest energy slope bounds the brute force's error.
-                assert eq.energy[k, n] == pytest.approx(bf.energy, abs=0.01)
-                checked += 1
+    checked = check_against_bruteforce(hand, R18, pts, (0.15, 0.6), step=np.radians(0.2),
+                                       side=RIGHT)
     assert checked >= 10
 
 
