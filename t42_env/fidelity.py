@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from t42_env.finger_fields import FingerField
-from t42_env.hand import LEFT, RIGHT, HandParams
+from t42_env.hand import HandParams
 from t42_env.recordings import (
     ACTUATION_PER_STEP,
     RECORDED_ACTUATOR_TRAVEL,
@@ -223,9 +223,8 @@ def score(
         rows = np.arange(0, rec.n_steps, max(1, every))
         p = rec.object_xy[rows]
         a = act[rows]
-        caged_hits.append(ff.is_caged(p, a))
-        q_model = np.stack([ff.finger_configuration(LEFT, p, a[:, 0]),
-                            ff.finger_configuration(RIGHT, p, a[:, 1])], axis=1)
+        q_model = ff.hand_configuration(p, a)
+        caged_hits.append(ff.is_caged(p, a, configuration=q_model))
         q_real = rec.q[rows]
         errors.append(np.abs(q_model - q_real))
         win = motion_windows(rec, act, scale=command_scale(hand))

@@ -136,12 +136,21 @@ class FingerField:
         return (self.finger_force(LEFT, xy, act[..., 0])
                 + self.finger_force(RIGHT, xy, act[..., 1]))
 
-    def is_caged(self, xy: ArrayLike, actuation: ArrayLike) -> NDArray[np.bool_]:
-        """Whether the object at xy (..., 2) is caged by the hand holding pairs (..., 2)."""
+    def hand_configuration(self, xy: ArrayLike, actuation: ArrayLike) -> Array:
+        """Both fingers' equilibrium (..., 2 fingers (left, right), 2 joints), rad, at positions
+        xy (..., 2) and pairs (..., 2)."""
         p = np.asarray(xy, dtype=float)
         act = np.asarray(actuation, dtype=float)
-        ql = self.finger_configuration(LEFT, p, act[..., 0])
-        qr = self.finger_configuration(RIGHT, p, act[..., 1])
+        return np.stack([self.finger_configuration(LEFT, p, act[..., 0]),
+                         self.finger_configuration(RIGHT, p, act[..., 1])], axis=-2)
+
+    def is_caged(self, xy: ArrayLike, actuation: ArrayLike, *,
+                 configuration: Array | None = None) -> NDArray[np.bool_]:
+        """Whether the object at xy (..., 2) is caged by the hand holding pairs (..., 2);
+        ``configuration`` is :meth:`hand_configuration` there, if the caller has it already."""
+        p = np.asarray(xy, dtype=float)
+        q = self.hand_configuration(p, actuation) if configuration is None else configuration
+        ql, qr = q[..., 0, :], q[..., 1, :]
         ok = np.isfinite(ql).all(-1) & np.isfinite(qr).all(-1)
         out = np.zeros(ok.shape, dtype=bool)
         out[ok] = caged(self.hand, self.object_radius, p[ok], ql[ok], qr[ok])
