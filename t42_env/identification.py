@@ -36,7 +36,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from t42_env.fidelity import TARGETS, TAUT_LOAD, score
-from t42_env.finger_fields import FingerField
 from t42_env.hand import HandParams
 from t42_env.recordings import (
     RECORDED_ACTUATOR_TRAVEL,
@@ -220,8 +219,7 @@ def fit_compliance(
     it = progress(cands) if progress is not None else cands
     table = []
     for change, h in it:
-        fields: dict[float, FingerField] = {}
-        s = score(h, recordings, fields=fields, grid_spacing=grid_spacing, every=every).as_dict()
+        s = score(h, recordings, grid_spacing=grid_spacing, every=every).as_dict()
         table.append({**change, "objective": list(compliance_objective(s)), "scores": s})
     best = max(range(len(table)), key=lambda i: tuple(table[i]["objective"]))
     return {"candidates": table, "best": {k: table[best][k] for k in COMPLIANCE_GRID},
