@@ -75,6 +75,11 @@ class HandParams:
     per unit, its openhand Model_T42) only converts its increments
     (:data:`t42_env.recordings.RECORDED_ACTUATOR_TRAVEL`). The first estimate was 0.75 rev
     (grablab openhand_node)."""
+    servo_speed: float = 4.8
+    """ω_max, rad/s of spool: how fast a commanded actuation change is carried out (the servo
+    ramps each actuator toward its new command at this speed; ``t42_env.dynamics``). *Estimate*:
+    the XM430-W350's no-load speed, 46 rpm at 12 V (datasheet); loaded, it turns slower. One
+    step of 0.1 in a takes 0.1·actuator_travel/ω ≈ 0.057 s, the widest jump (0.9) ≈ 0.52 s."""
     actuator_model: str = "servo_spring"
     """Name of the actuator model in :data:`t42_env.actuators.ACTUATOR_MODELS`, built from these
     flat fields by :attr:`actuator`. ``"torque_limited"``: E = τ·max(Δθ, 0), the paper's
@@ -152,6 +157,7 @@ class HandParams:
             "actuator_torque",
             "actuator_travel",
             "servo_stiffness",
+            "servo_speed",
         )
         for name in positive:
             value = getattr(self, name)
@@ -216,6 +222,11 @@ class HandParams:
     def actuator_angle(self, actuation: ArrayLike) -> NDArray[np.float64]:
         """Commanded spool angle θ_A (rad) for normalized actuation a ∈ [0, 1] (0 = open)."""
         return np.asarray(actuation, dtype=float) * self.actuator_travel
+
+    @property
+    def actuation_rate(self) -> float:
+        """Fastest change of the normalized actuation a, 1/s: ω_max / actuator travel."""
+        return self.servo_speed / self.actuator_travel
 
     def tendon_angle(self, q1: ArrayLike, q2: ArrayLike) -> NDArray[np.float64]:
         """Spool angle θ(q) (rad) that takes up the tendon for joint angles q (inextensible)."""
