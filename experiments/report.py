@@ -107,13 +107,31 @@ def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GR
     return RadiusSetup(radius_mm, lib, policy, reach, free)
 
 
-def baseline_agents(setup: RadiusSetup, *, seed: int = 0) -> dict[str, Any]:
-    """The non-learning agents: graph (paper), graph-flow, greedy, random."""
-    lib = setup.library
-    flow = GraphPlannerPolicy.from_library(lib, kind="flow", node_step=max(0.002,
-                                                                           lib.grid_spacing))
-    return {"graph": setup.graph_policy, "graph-flow": flow, "greedy": GreedyGradientPolicy(lib),
-            "random": RandomPolicy(lib.n_maps, seed=seed)}
+BASELINES = ("graph", "graph-flow", "greedy", "random")
+"""The non-learning agents, by the names their rows carry."""
+
+
+def baseline_agent(name: str, graph_policy: GraphPlannerPolicy, *, seed: int = 0) -> Any:
+    """The baseline ``name`` (one of :data:`BASELINES`) on ``graph_policy``'s library:
+    "graph" is ``graph_policy`` itself, "graph-flow" a flow graph on the same node step."""
+    lib = graph_policy.library
+    if name == "graph":
+        return graph_policy
+    if name == "graph-flow":
+        return GraphPlannerPolicy.from_library(lib, kind="flow",
+                                               node_step=graph_policy.planner.graph.node_step)
+    if name == "greedy":
+        return GreedyGradientPolicy(lib)
+    if name == "random":
+        return RandomPolicy(lib.n_maps, seed=seed)
+    raise ValueError(f"unknown agent {name!r}; baselines are {', '.join(BASELINES)}")
+
+
+def baseline_agents(setup: RadiusSetup, *, seed: int = 0,
+                    names: Sequence[str] = BASELINES) -> dict[str, Any]:
+    """The non-learning agents ``names`` (default: graph (paper), graph-flow, greedy,
+    random)."""
+    return {n: baseline_agent(n, setup.graph_policy, seed=seed) for n in names}
 
 
 def rl_agents(
