@@ -450,8 +450,7 @@ def plot_heatmaps(rows: Sequence[Mapping[str, Any]], spec: Spec, path: Path) -> 
                     if r.get("error") and v is None:
                         ax.text(xs.index(r[xk]), ys.index(r[yk]), "×", ha="center",
                                 va="center", color="0.3")
-            cmap = plt.get_cmap("viridis").copy()
-            cmap.set_bad("0.85")
+            cmap = plt.get_cmap("viridis").with_extremes(bad="0.85")
             im = ax.imshow(np.ma.masked_invalid(grid), origin="lower", cmap=cmap, vmin=0,
                            vmax=top[metric], aspect="auto")
             for (a, b), v in np.ndenumerate(grid):

@@ -25,7 +25,6 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from t42_env.maps import default_cache_dir
 
     spec_file = Path(args.spec)
-    out = output_dir(args.output or Path("out") / f"sweep-{spec_file.stem}", "-o")
     # Local workers share this machine's cache; on a cluster each worker uses its own default
     # unless --cache-dir names a directory they all see (a library is rebuilt
     # deterministically wherever it is missing: same key, same maps).
@@ -33,6 +32,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     cache = args.cache_dir or (None if joins else str(default_cache_dir()))
     data = load_spec_file(spec_file)
     spec = parse_spec(data, source=f"spec {spec_file}", cache_dir=cache)
+    out = output_dir(args.output or Path("out") / f"sweep-{spec_file.stem}", "-o")
     (out / "spec.json").write_text(json.dumps(data, indent=1))
     result = run_sweep(spec, out, workers=args.workers, address=args.address,
                        progress=not args.no_progress)
