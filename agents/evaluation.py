@@ -345,7 +345,8 @@ def compare(
 
 
 def format_table(rows: Sequence[Mapping[str, Any]], *, markdown: bool = False) -> str:
-    """The comparison rows as a fixed-width (or Markdown) table."""
+    """The comparison rows as a fixed-width (or Markdown) table (a row over several ``seeds``
+    is named so; its interval is across seeds)."""
     cols = [("agent", "agent", "{}"), ("success_rate", "success", "{:.3f}"),
             ("success_ci95", "95% CI", "[{:.2f}, {:.2f}]"), ("mean_steps", "steps", "{:.1f}"),
             ("path_ratio_median", "path/straight", "{:.2f}"), ("drop_rate", "drop", "{:.3f}"),
@@ -354,6 +355,8 @@ def format_table(rows: Sequence[Mapping[str, Any]], *, markdown: bool = False) -
 
     def cell(row: Mapping[str, Any], key: str, fmt: str) -> str:
         v = row.get(key)
+        if key == "agent" and len(row.get("seeds", ())) > 1:  # a mean over seeds
+            return f"{v} ({len(row['seeds'])} seeds)"
         if v is None:
             return "–"
         return fmt.format(*v) if isinstance(v, list | tuple) else fmt.format(v)

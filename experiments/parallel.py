@@ -6,7 +6,8 @@ so a run that is interrupted — Ctrl-C, a crash, a lost cluster — resumes whe
 :func:`run_tasks` skips every key already stored and never recomputes it.
 
 Where tasks run (:func:`run_tasks`): ``workers=1`` runs them one after another in this
-process, without importing Ray (debugging, machines without Ray). Otherwise on Ray: an existing
+process, without importing Ray (debugging, machines without Ray); so does a single task when
+neither ``workers`` nor a cluster is asked for. Otherwise on Ray: an existing
 Ray session is used as it is (tests start one per module); else ``address`` (a flag) or
 ``$RAY_ADDRESS`` joins a cluster, and with neither Ray starts locally with ``workers`` CPUs
 (default: all of this machine's cores). A worker process that dies (killed, out of memory) has
@@ -111,7 +112,7 @@ def ray_session(workers: int | None, address: str | None) -> Iterator[Any]:
 def run_tasks(
     fn: Task,
     payloads: Mapping[str, Any],
-    store: ResultStore,
+    store: ResultStore | None,
     *,
     workers: int | None = None,
     address: str | None = None,
@@ -121,24 +122,30 @@ def run_tasks(
 ) -> dict[str, dict[str, Any]]:
     """``fn(payload)`` for every key of ``payloads`` not yet in ``store``, each result stored
     as it arrives; returns every key's result (stored and new), in the order of ``payloads``.
+    ``store=None``: nothing is stored (the tasks keep their own record, e.g. model files).
     ``progress``: a bar on stderr counting tasks done / total, with an ETA. ``on_result``
     is called for each newly computed result."""
     from tqdm.auto import tqdm
 
-    results = {k: r for k in payloads if (r := store.get(k)) is not None}
+    results = ({k: r for k in payloads if (r := store.get(k)) is not None}
+               if store is not None else {})
     todo = [k for k in payloads if k not in results]
     bar = tqdm(total=len(payloads), initial=len(results), desc=desc, unit="task",
                disable=not progress, file=sys.stderr, dynamic_ncols=True)
 
     def finish(key: str, result: dict[str, Any]) -> None:
-        store.put(key, result)
+        if store is not None:
+            store.put(key, result)
         results[key] = result
         if on_result is not None:
             on_result(key, result)
         bar.update()
 
+    # One task and no cluster asked for: starting Ray would only cost seconds.
+    alone = (len(todo) == 1 and workers is None and not address
+             and not os.environ.get("RAY_ADDRESS"))
     try:
-        if todo and workers == 1:
+        if todo and (workers == 1 or alone):
             for key in todo:
                 finish(key, fn(payloads[key]))
         elif todo:

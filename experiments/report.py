@@ -161,6 +161,98 @@ def rl_agents(
     return models, curves
 
 
+def train_task(run: dict[str, Any]) -> dict[str, Any]:
+    """One RL training run as an independent task (``t42 train --seeds``, ``compare
+    --seeds``, the report's seeds): the radius's library from the cache, :func:`agents.rl.train`
+    into ``run["out"]``; a JSON summary."""
+    from agents.rl import train
+
+    setup = setup_radius(run["radius_mm"], 1, grid_mm=run["grid_mm"])
+    result = train(run["algo"], setup.library, setup.graph_policy.planner, run["out"],
+                   timesteps=run["timesteps"], seed=run["seed"],
+                   eval_points=run["eval_points"], eval_episodes=run["eval_episodes"])
+    return {"algo": run["algo"], "seed": run["seed"], "model": str(result.model_path),
+            "curve": str(result.curve_path), "timesteps": result.timesteps,
+            "train_seconds": round(result.seconds, 2),
+            "final_success_rate": (result.curve["success_rate"] or [None])[-1]}
+
+
+def train_seeds(
+    algos: Sequence[str], radius_mm: float, seeds: Sequence[int], models_root: str | Path, *,
+    timesteps: int, grid_mm: float = DEFAULT_GRID_SPACING * 1e3, eval_points: int = 10,
+    eval_episodes: int = 20, workers: int | None = None, address: str | None = None,
+    progress: bool = False,
+) -> list[dict[str, Any]]:
+    """Train every (algorithm, seed) whose model under ``models_root`` is missing or has
+    another budget, one task each (:func:`experiments.parallel.run_tasks`: serial with
+    ``workers=1``, else on Ray); returns the new runs' summaries. A run's ``curve.json``
+    (written after its model) is its record: an interrupted call trains only what is left."""
+    from agents.rl import hyperparameters, model_dir
+    from experiments.parallel import parameter_key, run_tasks
+
+    runs = {}
+    for algo in algos:
+        hyperparameters(algo)  # an unknown name fails before any work
+        for seed in seeds:
+            d = model_dir(models_root, algo, radius_mm, seed)
+            curve_file = d / "curve.json"
+            if (curve_file.exists()
+                    and json.loads(curve_file.read_text()).get("timesteps_budget") == timesteps):
+                continue
+            run = {"algo": algo, "radius_mm": radius_mm, "grid_mm": grid_mm, "seed": int(seed),
+                   "timesteps": int(timesteps), "eval_points": eval_points,
+                   "eval_episodes": eval_episodes, "out": str(d)}
+            runs[parameter_key(run)] = run
+    done = run_tasks(train_task, runs, None, workers=workers, address=address,
+                     progress=progress, desc="training")
+    return list(done.values())
+
+
+def across_seeds(rows: Sequence[dict[str, Any]], agent: str,
+                 seeds: Sequence[int]) -> dict[str, Any]:
+    """One row for ``agent`` from its per-seed rows (same task set): every rate the mean over
+    seeds; ``success_ci95`` the 95 % t-interval of the mean across seeds (what another seed
+    would change; a single seed keeps its Wilson interval over tasks); ``seeds`` and
+    ``success_per_seed`` for the record."""
+    from scipy import stats
+
+    n = len(rows)
+    if n == 1:
+        return {**rows[0], "agent": agent, "seeds": list(seeds),
+                "success_per_seed": [rows[0]["success_rate"]]}
+    success = np.array([r["success_rate"] for r in rows])
+    half = stats.t.ppf(0.975, n - 1) * success.std(ddof=1) / math.sqrt(n)
+    out: dict[str, Any] = {"agent": agent}
+    for key, value in rows[0].items():
+        if key in ("agent", "success_ci95"):
+            continue
+        values = [r[key] for r in rows if isinstance(r.get(key), int | float)]
+        out[key] = float(np.mean(values)) if values and not isinstance(value, bool) else value
+    out["episodes"] = rows[0]["episodes"]
+    out["success_ci95"] = [max(0.0, float(success.mean() - half)),
+                           min(1.0, float(success.mean() + half))]
+    out["seeds"] = list(seeds)
+    out["success_per_seed"] = success.tolist()
+    return out
+
+
+def seed_rows(rows: Sequence[dict[str, Any]], seeds: Sequence[int]) -> list[dict[str, Any]]:
+    """``rows`` with each RL algorithm's per-seed rows (named ``ALGO-sSEED``) replaced, at the
+    first one's place, by their :func:`across_seeds` row named ``ALGO``."""
+    out: list[dict[str, Any]] = []
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for row in rows:
+        algo, _, seed = row["agent"].rpartition("-s")
+        if algo and seed.isdigit() and int(seed) in seeds:
+            if algo not in groups:
+                out.append({"agent": algo})  # placeholder, filled below
+            groups.setdefault(algo, []).append(row)
+        else:
+            out.append(row)
+    return [across_seeds(groups[r["agent"]], r["agent"], seeds) if r["agent"] in groups
+            and len(r) == 1 else r for r in out]
+
+
 # ---------------------------------------------------------------------------- sensitivity
 def sensitivity(setup: RadiusSetup, config: ReportConfig, *, progress: bool = False
                 ) -> dict[str, list[dict[str, Any]]]:
@@ -211,8 +303,9 @@ def sensitivity(setup: RadiusSetup, config: ReportConfig, *, progress: bool = Fa
 # ---------------------------------------------------------------------------- figures
 def plot_learning_curves(curves: dict[str, list[dict[str, Any]]], out: str | Path, *,
                          reference: float | None = None, title: str = "") -> str:
-    """Success rate vs env steps per algorithm (mean over seeds, each seed thin), with the
-    graph policy's success rate as a dashed reference line."""
+    """Success rate vs env steps per algorithm (mean over seeds with its 95 % band across
+    seeds, each seed thin), with the graph policy's success rate as a dashed reference
+    line."""
     from experiments.drawing import plt, save
 
     fig, ax = plt.subplots(figsize=(6.0, 4.0))
@@ -221,9 +314,17 @@ def plot_learning_curves(curves: dict[str, list[dict[str, Any]]], out: str | Pat
         for r in runs:
             ax.plot(r["timesteps"], r["success_rate"], color=color, alpha=0.3, lw=0.8)
         if runs and all(len(r["timesteps"]) == len(runs[0]["timesteps"]) for r in runs):
-            mean = np.mean([r["success_rate"] for r in runs], axis=0)
+            rates = np.array([r["success_rate"] for r in runs])
+            mean = rates.mean(axis=0)
             ax.plot(runs[0]["timesteps"], mean, color=color, lw=2,
                     label=f"{algo} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+            if len(runs) > 1:  # the 95 % t-interval of the mean across seeds
+                from scipy import stats
+
+                half = (stats.t.ppf(0.975, len(runs) - 1) * rates.std(axis=0, ddof=1)
+                        / math.sqrt(len(runs)))
+                ax.fill_between(runs[0]["timesteps"], np.clip(mean - half, 0, 1),
+                                np.clip(mean + half, 0, 1), color=color, alpha=0.2, lw=0)
     if reference is not None:
         ax.axhline(reference, color="k", ls="--", lw=1.2, label=f"graph planner ({reference:.2f})")
     ax.set_xlabel("environment steps")
@@ -255,9 +356,11 @@ def curved_paths(
 
 # ---------------------------------------------------------------------------- the report
 def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
-                 models_root: str | Path | None = None, progress_bar: bool = False) -> Path:
+                 models_root: str | Path | None = None, progress_bar: bool = False,
+                 workers: int | None = 1, address: str | None = None) -> Path:
     """Run everything in ``config`` and write ``report.md``, ``results.json`` and the figures
-    to ``out_dir``; returns the path of ``report.md``."""
+    to ``out_dir``; returns the path of ``report.md``. The RL runs (algorithm × seed) are
+    independent tasks (``workers``, ``address``: :func:`experiments.parallel.run_tasks`)."""
     from experiments.energy_figures import plot_energy_map
     from experiments.graph_figures import plot_components, plot_path, plot_path_lengths
     from experiments.trajectory import find_example, plot_trajectory
@@ -295,6 +398,14 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
         if r in config.rl_radii_mm:
             status(f"R = {r:g} mm: RL agents ({config.rl_timesteps} steps each; trained once, "
                    f"then loaded from {models})")
+            from agents.rl import ALGOS
+
+            # Every (algorithm, seed) run is an independent task: trained in parallel here,
+            # then loaded below.
+            train_seeds(ALGOS, r, config.rl_seeds, models, timesteps=config.rl_timesteps,
+                        grid_mm=config.grid_mm, eval_points=config.eval_points,
+                        eval_episodes=config.eval_episodes, workers=workers, address=address,
+                        progress=progress_bar)
             for seed in config.rl_seeds:
                 models_s, curves_s = rl_agents(
                     setup, models, timesteps=config.rl_timesteps, seed=seed,
@@ -310,6 +421,9 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
         for name, tasks in (("reachable", setup.reachable), ("unrestricted", setup.unrestricted)):
             tables[name] = [evaluate(a, tasks, lib, name=n, progress=progress_bar)[0].row()
                             for n, a in agents.items()]
+        if len(config.rl_seeds) > 1 and curves:
+            res["comparison_per_seed"] = tables
+            tables = {name: seed_rows(rows, config.rl_seeds) for name, rows in tables.items()}
         res["comparison"] = tables
         res["learning_curves"] = curves
         md += [f"## R = {r:g} mm", "",

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from experiments.commands.sweep import add_parallel_arguments
 from experiments.inputs import (
     check_library_size,
     grid_mm,
@@ -27,11 +28,27 @@ def _budget(args: argparse.Namespace) -> int:
     return BIG_TIMESTEPS if args.big else QUICK_TIMESTEPS
 
 
+def _seeds(args: argparse.Namespace) -> list[int]:
+    """``--seed S --seeds N``: S, S + 1, …, S + N − 1."""
+    return [args.seed + k for k in range(args.seeds)]
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from agents.rl import hyperparameters, model_dir, train
-    from experiments.report import setup_radius
+    from experiments.report import setup_radius, train_seeds
 
     hyperparameters(args.algo)  # a clear error for an unknown algorithm before any work
+    if args.seeds > 1:
+        if args.output:
+            raise ValueError("-o names one model directory; with --seeds the models go to "
+                             "--models MODELS/r{R}mm/{algo}/seed{S}")
+        output_dir(args.models, "--models")
+        check_library_size(args.radius_mm, args.grid_mm)
+        runs = train_seeds([args.algo], args.radius_mm, _seeds(args), args.models,
+                           timesteps=_budget(args), grid_mm=args.grid_mm, workers=args.workers,
+                           address=args.address, progress=not args.no_progress)
+        print(json.dumps({"algo": args.algo, "seeds": _seeds(args), "trained": runs}))
+        return 0
     out = output_dir(args.output, "-o") if args.output else output_dir(
         model_dir(args.models, args.algo, args.radius_mm, args.seed), "--models")
     check_library_size(args.radius_mm, args.grid_mm)
@@ -48,7 +65,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from agents.evaluation import evaluate, format_table
-    from experiments.report import baseline_agents, rl_agents, setup_radius
+    from experiments.report import (
+        baseline_agents,
+        rl_agents,
+        seed_rows,
+        setup_radius,
+        train_seeds,
+    )
 
     if not args.no_rl:
         output_dir(args.models, "--models")  # missing models are trained and saved there
@@ -57,17 +80,30 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     setup = setup_radius(args.radius_mm, args.episodes, grid_mm=args.grid_mm,
                          task_seed=args.seed, progress=show)
     agents = baseline_agents(setup, seed=args.seed)
-    if not args.no_rl:
+    seeds = _seeds(args)
+    if not args.no_rl and len(seeds) > 1:
+        from agents.rl import ALGOS
+
+        train_seeds(ALGOS, args.radius_mm, seeds, args.models, timesteps=_budget(args),
+                    grid_mm=args.grid_mm, workers=args.workers, address=args.address,
+                    progress=show)
+        for s in seeds:
+            models, _ = rl_agents(setup, args.models, timesteps=_budget(args), seed=s,
+                                  train_missing=False)
+            agents.update({f"{algo}-s{s}": m for algo, m in models.items()})
+    elif not args.no_rl:
         models, _ = rl_agents(setup, args.models, timesteps=_budget(args), seed=args.seed,
                               progress_bar=show)
         agents.update(models)
     tasks = setup.unrestricted if args.unrestricted else setup.reachable
-    rows = [evaluate(a, tasks, setup.library, name=n, progress=show)[0].row()
-            for n, a in agents.items()]
+    per_seed = [evaluate(a, tasks, setup.library, name=n, progress=show)[0].row()
+                for n, a in agents.items()]
+    rows = seed_rows(per_seed, seeds) if len(seeds) > 1 else per_seed
     if args.json:
+        extra = {"rl_seeds": seeds, "per_seed_rows": per_seed} if len(seeds) > 1 else {}
         print(json.dumps({"radius_mm": args.radius_mm, "episodes": args.episodes,
                           "task_set": "unrestricted" if args.unrestricted else "reachable",
-                          "seed": args.seed, "rows": rows}))
+                          "seed": args.seed, "rows": rows, **extra}))
     else:
         print(format_table(rows))
     return 0
@@ -80,7 +116,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
     if args.models is not None:
         output_dir(args.models, "--models")
     report = write_report(out, BIG if args.big else QUICK, models_root=args.models,
-                          progress_bar=not args.no_progress)
+                          progress_bar=not args.no_progress,
+                          workers=args.workers or (None if args.big else 1),
+                          address=args.address)
     print(report)
     return 0
 
@@ -139,10 +177,17 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
             p.add_argument("--big", action="store_true", help="the big RL budget")
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    def seeds(p: argparse.ArgumentParser, what: str) -> None:
+        p.add_argument("--seeds", type=positive_int, default=1,
+                       help=f"{what} N seeds, --seed … --seed + N − 1, one task each (in "
+                            "parallel; a model with this budget already there is kept)")
+        add_parallel_arguments(p)
+
     p = subparsers.add_parser("train", help="train DQN, DQN+HER or PPO; writes model + curve")
     p.add_argument("algo", help="dqn, dqn-her or ppo")
     common(p)
     p.add_argument("--seed", type=random_seed, default=0)
+    seeds(p, "train")
     p.add_argument("-o", "--output", default=None,
                    help="model directory (default MODELS/r{R}mm/{algo}/seed{S})")
     p.set_defaults(func=_cmd_train)
@@ -155,6 +200,7 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
                    help="any caged goal instead of graph-reachable goals")
     p.add_argument("--no-rl", action="store_true", help="skip the RL agents")
     p.add_argument("--json", action="store_true", help="one JSON object with a row per agent")
+    seeds(p, "RL agents: train or load")
     p.set_defaults(func=_cmd_compare)
 
     p = subparsers.add_parser("report", help="Markdown report with every figure and table")
@@ -163,6 +209,7 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
     p.add_argument("--big", action="store_true",
                    help="500 tasks per set, 300k RL steps, 3 seeds, all radii (hours)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_parallel_arguments(p)  # the quick report (t42 demo) runs serially unless told
     p.set_defaults(func=_cmd_report)
 
     p = plot_subparsers.add_parser("trajectory", help="an executed trajectory with re-planning "
