@@ -11,6 +11,7 @@ default (minutes), :data:`BIG` the ``--big`` version, :data:`TINY` the test conf
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 import time
@@ -178,12 +179,13 @@ def train_task(run: dict[str, Any]) -> dict[str, Any]:
 
 
 def train_seeds(
-    algos: Sequence[str], radius_mm: float, seeds: Sequence[int], models_root: str | Path, *,
+    algos: Sequence[str], radii_mm: Sequence[float], seeds: Sequence[int],
+    models_root: str | Path, *,
     timesteps: int, grid_mm: float = DEFAULT_GRID_SPACING * 1e3, eval_points: int = 10,
     eval_episodes: int = 20, workers: int | None = None, address: str | None = None,
     progress: bool = False,
 ) -> list[dict[str, Any]]:
-    """Train every (algorithm, seed) whose model under ``models_root`` is missing or has
+    """Train every (algorithm, radius, seed) whose model under ``models_root`` is missing or has
     another budget, one task each (:func:`experiments.parallel.run_tasks`: serial with
     ``workers=1``, else on Ray); returns the new runs' summaries. A run's ``curve.json``
     (written after its model) is its record: an interrupted call trains only what is left."""
@@ -191,18 +193,17 @@ def train_seeds(
     from experiments.parallel import parameter_key, run_tasks
 
     runs = {}
-    for algo in algos:
+    for algo, radius_mm, seed in itertools.product(algos, radii_mm, seeds):
         hyperparameters(algo)  # an unknown name fails before any work
-        for seed in seeds:
-            d = model_dir(models_root, algo, radius_mm, seed)
-            curve_file = d / "curve.json"
-            if (curve_file.exists()
-                    and json.loads(curve_file.read_text()).get("timesteps_budget") == timesteps):
-                continue
-            run = {"algo": algo, "radius_mm": radius_mm, "grid_mm": grid_mm, "seed": int(seed),
-                   "timesteps": int(timesteps), "eval_points": eval_points,
-                   "eval_episodes": eval_episodes, "out": str(d)}
-            runs[parameter_key(run)] = run
+        d = model_dir(models_root, algo, radius_mm, seed)
+        curve_file = d / "curve.json"
+        if (curve_file.exists()
+                and json.loads(curve_file.read_text()).get("timesteps_budget") == timesteps):
+            continue
+        run = {"algo": algo, "radius_mm": radius_mm, "grid_mm": grid_mm, "seed": int(seed),
+               "timesteps": int(timesteps), "eval_points": eval_points,
+               "eval_episodes": eval_episodes, "out": str(d)}
+        runs[parameter_key(run)] = run
     done = run_tasks(train_task, runs, None, workers=workers, address=address,
                      progress=progress, desc="training")
     return list(done.values())
@@ -386,6 +387,18 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
         f"{list(config.rl_seeds)}, hyperparameters in `agents/rl.py` (HYPERPARAMS).", "",
     ]
     figures: list[tuple[str, str]] = []
+    rl_radii = [r for r in config.radii_mm if r in config.rl_radii_mm]
+    if rl_radii:
+        from agents.rl import ALGOS
+
+        # Every (algorithm, radius, seed) run is an independent task, all trained in parallel
+        # first (the longest part of the report; resumable) and loaded per radius below.
+        status(f"RL: {len(ALGOS)} algorithms × {len(rl_radii)} radii × {len(config.rl_seeds)} "
+               f"seeds at {config.rl_timesteps} steps (trained once, then loaded from {models})")
+        train_seeds(ALGOS, rl_radii, config.rl_seeds, models, timesteps=config.rl_timesteps,
+                    grid_mm=config.grid_mm, eval_points=config.eval_points,
+                    eval_episodes=config.eval_episodes, workers=workers, address=address,
+                    progress=progress_bar)
     for r in config.radii_mm:
         setup = setup_radius(r, config.episodes, grid_mm=config.grid_mm,
                              task_seed=config.task_seed, progress=status)
@@ -396,16 +409,7 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
         agents = baseline_agents(setup, seed=config.task_seed)
         curves: dict[str, list[dict[str, Any]]] = {}
         if r in config.rl_radii_mm:
-            status(f"R = {r:g} mm: RL agents ({config.rl_timesteps} steps each; trained once, "
-                   f"then loaded from {models})")
-            from agents.rl import ALGOS
-
-            # Every (algorithm, seed) run is an independent task: trained in parallel here,
-            # then loaded below.
-            train_seeds(ALGOS, r, config.rl_seeds, models, timesteps=config.rl_timesteps,
-                        grid_mm=config.grid_mm, eval_points=config.eval_points,
-                        eval_episodes=config.eval_episodes, workers=workers, address=address,
-                        progress=progress_bar)
+            status(f"R = {r:g} mm: loading the RL agents ({config.rl_timesteps} steps each)")
             for seed in config.rl_seeds:
                 models_s, curves_s = rl_agents(
                     setup, models, timesteps=config.rl_timesteps, seed=seed,

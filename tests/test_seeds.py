@@ -44,13 +44,13 @@ def test_seed_rows_groups_each_algorithm_in_place():
 def test_train_seeds_trains_each_seed_once(tmp_path, capsys):
     kwargs = {"timesteps": 64, "grid_mm": 3.0, "eval_points": 1, "eval_episodes": 1,
               "workers": 1}
-    runs = train_seeds(["ppo"], 18.0, [0, 1], tmp_path, **kwargs)
+    runs = train_seeds(["ppo"], [18.0], [0, 1], tmp_path, **kwargs)
     assert sorted(r["seed"] for r in runs) == [0, 1]
     curves = [model_dir(tmp_path, "ppo", 18.0, s) / "curve.json" for s in (0, 1)]
     stamps = [c.stat().st_mtime_ns for c in curves]
     assert [json.loads(c.read_text())["seed"] for c in curves] == [0, 1]
     # Seed 1 exists with this budget: only seed 2 is trained; another budget retrains.
-    assert [r["seed"] for r in train_seeds(["ppo"], 18.0, [1, 2], tmp_path, **kwargs)] == [2]
+    assert [r["seed"] for r in train_seeds(["ppo"], [18.0], [1, 2], tmp_path, **kwargs)] == [2]
     assert [c.stat().st_mtime_ns for c in curves] == stamps
     # The CLI: -o names one model, so it is refused with several seeds, before any work.
     assert main(["train", "ppo", "--seeds", "2", "-o", str(tmp_path / "x")]) == 2

@@ -44,7 +44,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                              "--models MODELS/r{R}mm/{algo}/seed{S}")
         output_dir(args.models, "--models")
         check_library_size(args.radius_mm, args.grid_mm)
-        runs = train_seeds([args.algo], args.radius_mm, _seeds(args), args.models,
+        runs = train_seeds([args.algo], [args.radius_mm], _seeds(args), args.models,
                            timesteps=_budget(args), grid_mm=args.grid_mm, workers=args.workers,
                            address=args.address, progress=not args.no_progress)
         print(json.dumps({"algo": args.algo, "seeds": _seeds(args), "trained": runs}))
@@ -84,7 +84,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if not args.no_rl and len(seeds) > 1:
         from agents.rl import ALGOS
 
-        train_seeds(ALGOS, args.radius_mm, seeds, args.models, timesteps=_budget(args),
+        train_seeds(ALGOS, [args.radius_mm], seeds, args.models, timesteps=_budget(args),
                     grid_mm=args.grid_mm, workers=args.workers, address=args.address,
                     progress=show)
         for s in seeds:
