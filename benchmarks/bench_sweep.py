@@ -5,7 +5,9 @@ library; each run starts from its own empty energy-map cache (both build all 16)
 wall times (Ray with and without starting the local cluster), the speed-up (target ≥ 1.7× on
 2 cores, Ray's start excluded: it is paid once per sweep, not per task), the overhead per task
 implied by the two runs, and the round trip of an empty task. The rows of both runs are checked
-equal (volatile columns aside). The machine's load average is printed: the cores may be shared.
+equal (volatile columns aside). The cores may be shared with other work: the load average and
+the share of the cores the tasks' processes actually got (their CPU time over wall time ×
+workers) are printed, with the speed-up those CPU times imply for unshared cores.
 
     .venv/bin/python benchmarks/bench_sweep.py [--workers 2] [--grid-mm 1.5] [--episodes 20]
 """
@@ -54,7 +56,8 @@ def main() -> None:
             result = run_sweep(spec, base / mode, workers=1 if mode == "serial" else
                                args.workers, progress=False)
             t2 = time.perf_counter()
-            timings[mode] = {"start_s": t1 - t0, "tasks_s": t2 - t1}
+            timings[mode] = {"start_s": t1 - t0, "tasks_s": t2 - t1,
+                             "task_cpu_s": sum(r["cpu_seconds"] for r in result.rows)}
             rows[mode] = [stable(r) for r in result.rows]
         remote = ray.remote(_noop)
         ray.get([remote.remote(0) for _ in range(10)])  # warm
@@ -79,6 +82,15 @@ def main() -> None:
         "serial_s_per_point": round(serial / n, 3),
         "overhead_per_task_s": round((args.workers * on_ray - serial) / n, 3),
         "empty_task_roundtrip_ms": round(roundtrip * 1e3, 3),
+        # How much of the cores the tasks got: 1.0 = every worker busy all the time. Below
+        # that, other processes shared the cores (see the load average).
+        "serial_cpu_share": round(timings["serial"]["task_cpu_s"] / serial, 3),
+        "ray_cpu_share": round(timings["ray"]["task_cpu_s"] / (args.workers * on_ray), 3),
+        # The speed-up the same tasks would give with the cores to themselves: serial task
+        # CPU time over the Ray tasks' CPU time per worker (an estimate: it leaves out
+        # Ray's idle gaps, which the empty-task round trip bounds).
+        "speedup_cpu_bound_estimate": round(timings["serial"]["task_cpu_s"] / (
+            timings["ray"]["task_cpu_s"] / args.workers), 3),
         "rows_equal": rows["serial"] == rows["ray"],
     }, indent=1))
 

@@ -254,6 +254,53 @@ def seed_rows(rows: Sequence[dict[str, Any]], seeds: Sequence[int]) -> list[dict
             and len(r) == 1 else r for r in out]
 
 
+REPORT_TASK_VERSION = 1
+"""Bump when what an evaluation task computes changes (stored results are then recomputed)."""
+TASK_SETS = ("reachable", "unrestricted")
+
+
+def evaluation_runs(config: ReportConfig, models_root: str | Path) -> dict[str, dict[str, Any]]:
+    """Every (radius, task set, agent) evaluation of the report as an independent task,
+    keyed by its parameters (the energy model's version and, for an RL agent, its budget
+    included); agents in the report's order: the baselines, then per seed each algorithm."""
+    from agents.rl import ALGOS, model_dir
+    from experiments.parallel import parameter_key
+    from t42_env.maps import MODEL_VERSION
+
+    runs: dict[str, dict[str, Any]] = {}
+    for r in config.radii_mm:
+        rl = [(algo, seed) for seed in config.rl_seeds for algo in ALGOS
+              if r in config.rl_radii_mm]
+        for task_set in TASK_SETS:
+            base = {"version": REPORT_TASK_VERSION, "model_version": MODEL_VERSION,
+                    "radius_mm": r, "grid_mm": config.grid_mm, "episodes": config.episodes,
+                    "task_seed": config.task_seed, "task_set": task_set}
+            agents = [{"agent": name} for name in BASELINES] + [
+                {"agent": algo if len(config.rl_seeds) == 1 else f"{algo}-s{seed}",
+                 "algo": algo, "timesteps": config.rl_timesteps,
+                 "model": str(model_dir(models_root, algo, r, seed) / "model.zip")}
+                for algo, seed in rl]
+            for agent in agents:
+                run = {**base, **agent}
+                runs[parameter_key(run)] = run
+    return runs
+
+
+def evaluation_task(run: dict[str, Any]) -> dict[str, Any]:
+    """One agent on one task set of one radius (see :func:`evaluation_runs`): the comparison
+    row, exactly as evaluated in-process (same library, graph, task sets and seeds)."""
+    setup = setup_radius(run["radius_mm"], run["episodes"], grid_mm=run["grid_mm"],
+                         task_seed=run["task_seed"])
+    if "algo" in run:
+        from agents.rl import load_model
+
+        agent = load_model(run["algo"], run["model"])
+    else:
+        agent = baseline_agent(run["agent"], setup.graph_policy, seed=run["task_seed"])
+    tasks = setup.reachable if run["task_set"] == "reachable" else setup.unrestricted
+    return evaluate(agent, tasks, setup.library, name=run["agent"])[0].row()
+
+
 # ---------------------------------------------------------------------------- sensitivity
 def sensitivity(setup: RadiusSetup, config: ReportConfig, *, progress: bool = False
                 ) -> dict[str, list[dict[str, Any]]]:
@@ -399,6 +446,18 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
                     grid_mm=config.grid_mm, eval_points=config.eval_points,
                     eval_episodes=config.eval_episodes, workers=workers, address=address,
                     progress=progress_bar)
+    # Every comparison row is a task keyed by its parameters, stored in out/tasks: a rerun
+    # or a resumed report evaluates only what is missing.
+    from experiments.parallel import ResultStore, run_tasks
+
+    runs = evaluation_runs(config, models)
+    status(f"evaluating: {len(runs)} (radius, task set, agent) tasks of {config.episodes} "
+           "episodes")
+    computed: list[str] = []
+    evaluated = run_tasks(evaluation_task, runs, ResultStore(out / "tasks"), workers=workers,
+                          address=address, progress=progress_bar, desc="evaluations",
+                          on_result=lambda key, _: computed.append(key))
+    results["tasks"] = {"evaluations": len(runs), "computed": len(computed)}
     for r in config.radii_mm:
         setup = setup_radius(r, config.episodes, grid_mm=config.grid_mm,
                              task_seed=config.task_seed, progress=status)
@@ -406,25 +465,17 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
         tag = f"r{r:g}"
         res: dict[str, Any] = {"graph": setup.graph_policy.planner.graph.statistics()}
         res["graph"].pop("scc_sizes", None)
-        agents = baseline_agents(setup, seed=config.task_seed)
         curves: dict[str, list[dict[str, Any]]] = {}
         if r in config.rl_radii_mm:
-            status(f"R = {r:g} mm: loading the RL agents ({config.rl_timesteps} steps each)")
+            from agents.rl import ALGOS, model_dir
+
             for seed in config.rl_seeds:
-                models_s, curves_s = rl_agents(
-                    setup, models, timesteps=config.rl_timesteps, seed=seed,
-                    eval_points=config.eval_points, eval_episodes=config.eval_episodes,
-                    progress_bar=progress_bar)
-                for algo, model in models_s.items():
-                    agents[f"{algo}" if len(config.rl_seeds) == 1 else f"{algo}-s{seed}"] = model
-                for algo, c in curves_s.items():
-                    curves.setdefault(algo, []).append(c)
-        tables = {}
-        status(f"R = {r:g} mm: evaluating {len(agents)} agents on {config.episodes} reachable "
-               f"and {config.episodes} unrestricted tasks")
-        for name, tasks in (("reachable", setup.reachable), ("unrestricted", setup.unrestricted)):
-            tables[name] = [evaluate(a, tasks, lib, name=n, progress=progress_bar)[0].row()
-                            for n, a in agents.items()]
+                for algo in ALGOS:
+                    curve = model_dir(models, algo, r, seed) / "curve.json"
+                    curves.setdefault(algo, []).append(json.loads(curve.read_text()))
+        tables = {name: [evaluated[k] for k, run in runs.items()
+                         if run["radius_mm"] == r and run["task_set"] == name]
+                  for name in TASK_SETS}
         if len(config.rl_seeds) > 1 and curves:
             res["comparison_per_seed"] = tables
             tables = {name: seed_rows(rows, config.rl_seeds) for name, rows in tables.items()}

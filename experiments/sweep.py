@@ -72,9 +72,9 @@ AGENT_METRICS = ("success_rate", "success_ci95", "mean_steps", "drop_rate", "no_
                  "timeout_rate", "decision_ms")
 GRAPH_METRICS = ("n_nodes", "n_edges", "n_scc", "largest_scc_fraction",
                  "reachable_pair_fraction")
-VOLATILE = ("seconds", "library_cache_hit")
-"""Columns that differ between two runs of the same point (wall times, what the cache held);
-so do the agents' ``*.decision_ms``."""
+VOLATILE = ("seconds", "cpu_seconds", "library_cache_hit")
+"""Columns that differ between two runs of the same point (wall and CPU times of the task, what
+the cache held); so do the agents' ``*.decision_ms``."""
 
 
 # ---------------------------------------------------------------------------- the spec
@@ -320,7 +320,7 @@ def evaluate_point(point: Point) -> dict[str, Any]:
     from experiments.report import baseline_agent
     from t42_env.maps import EnergyMapLibrary
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     row: dict[str, Any] = {"key": point.key, **point.label,
                            "radius_mm": round(point.object_radius * MM_PER_M, 9),
                            "grid_mm": round(point.grid_spacing * MM_PER_M, 9),
@@ -352,6 +352,7 @@ def evaluate_point(point: Point) -> dict[str, Any]:
     except ValueError as exc:  # the physics of this point fails: a result, not a crash
         row["error"] = f"{stage}: {error_text(exc)}"
     row["seconds"] = round(time.perf_counter() - t0, 3)
+    row["cpu_seconds"] = round(time.process_time() - cpu0, 3)
     return row
 
 

@@ -45,6 +45,13 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
     missing, _ = rl_agents(setup, tmp_path / "rep" / "models",
                            timesteps=TINY.rl_timesteps + 1, train_missing=False)
     assert missing == {}
+    # Every evaluation is a stored task: the rerun (a resumed report) recomputes none and
+    # gives the same tables.
+    assert results["tasks"] == {"evaluations": 2 * len(agents), "computed": 2 * len(agents)}
+    write_report(tmp_path / "rep", TINY)
+    again = json.loads((tmp_path / "rep" / "results.json").read_text())
+    assert again["tasks"] == {"evaluations": 2 * len(agents), "computed": 0}
+    assert again["radii"]["18"]["comparison"] == res["comparison"]
 
 
 def test_compare_json(capsys):

@@ -209,7 +209,7 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
     p.add_argument("--big", action="store_true",
                    help="500 tasks per set, 300k RL steps, 3 seeds, all radii (hours)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    add_parallel_arguments(p)  # the quick report (t42 demo) runs serially unless told
+    add_parallel_arguments(p, default="serial; with --big local Ray with all cores")
     p.set_defaults(func=_cmd_report)
 
     p = plot_subparsers.add_parser("trajectory", help="an executed trajectory with re-planning "

@@ -10,11 +10,13 @@ from pathlib import Path
 from experiments.inputs import output_dir, positive_int
 
 
-def add_parallel_arguments(p: argparse.ArgumentParser) -> None:
-    """``--workers`` and ``--address``: where independent tasks run (experiments.parallel)."""
+def add_parallel_arguments(p: argparse.ArgumentParser, *,
+                           default: str = "local Ray with all cores") -> None:
+    """``--workers`` and ``--address``: where independent tasks run (experiments.parallel);
+    ``default`` says what no ``--workers`` means for this command."""
     p.add_argument("--workers", type=positive_int, default=None,
                    help="1: serially in this process, without Ray; N: local Ray with N CPUs "
-                        "(default: local Ray with all cores)")
+                        f"(default: {default})")
     p.add_argument("--address", default=None,
                    help="join this Ray cluster (ray://HOST:PORT or HOST:PORT; default "
                         "$RAY_ADDRESS, else a local Ray)")
