@@ -117,7 +117,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
         output_dir(args.models, "--models")
     report = write_report(out, BIG if args.big else QUICK, models_root=args.models,
                           progress_bar=not args.no_progress,
-                          workers=args.workers or (None if args.big else 1),
+                          workers=args.workers or (None if args.big or args.address else 1),
                           address=args.address)
     print(report)
     return 0
