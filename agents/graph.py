@@ -215,16 +215,20 @@ class EnergyGradientGraph:
 
         ``flow`` defaults to the environment's own dynamics without noise
         (:func:`t42_env.dynamics.flow_step` with default :class:`~t42_env.dynamics.FlowParams`:
-        friction, speed cap and control period included), so the graph and the simulator agree.
+        friction, speed cap, control period and the servos' ramp included), so the graph and the
+        simulator agree. The actuation is not a node attribute of this graph: each edge starts
+        with the hand at the node's loosest caging actuation (the env's reset rule,
+        :func:`t42_env.dynamics.start_actions`) and ramping toward map l.
         """
         import time
 
         _check_min_gradient(min_gradient)
         if flow is None:
-            from t42_env.dynamics import flow_step
+            from t42_env.dynamics import flow_step, start_actions
 
             def flow(maps: NDArray[np.int64], xy: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
-                return flow_step(library, xy, maps)
+                held_by = library.actuations[start_actions(library, xy)]
+                return flow_step(library, xy, maps, actuations=held_by)
 
         t0 = time.perf_counter()
         grid = _NodeGrid(library, node_step)

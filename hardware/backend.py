@@ -175,6 +175,14 @@ class HardwareDynamics:
 
     # ------------------------------------------------------------------ internals
     @property
+    def actuation(self) -> NDArray[np.float64]:
+        """The commanded actuation pair: ``apply`` waits until the servos have settled there
+        (NaN before the first reset)."""
+        if self.action < 0:
+            return np.full(2, np.nan)
+        return self.library.actuations[self.action].astype(float)
+
+    @property
     def position(self) -> NDArray[np.float64]:
         """Last valid tracked position, m (the real hand has no other notion of the truth)."""
         return self._last_good.copy()

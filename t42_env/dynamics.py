@@ -7,9 +7,19 @@ resolved lazily through :data:`BACKENDS`) are interchangeable.
 The simulator's physics lives in one batched function, :func:`flow_step`: the single env, the
 vector env, the graph's flow edges and the hardware emulator all move objects with it.
 
-Physics of one control period (quasi-static, DESIGN §6). Commanding actuation l makes the
-fingers push the object with the net force γ_l = −∇M_l (N). The object slides on its support
-plane, resisted by Coulomb friction f (N), overdamped (no inertia at these speeds), so
+Physics of one control period (quasi-static, DESIGN §6). Commanding action l sets the servos'
+goal to its actuation pair; each servo ramps toward it at the hand's servo speed
+(:attr:`HandParams.actuation_rate`, normalized actuation per second), so a large jump may not
+finish within one period and the hand's actuation a = (a_left, a_right) is part of the state.
+Along the way the fingers push the object with the net force γ(p; a) = −∇M_a (N) of the
+intermediate landscape: the hand's energy is a sum of two finger energies, each depending on its
+own actuator, so γ at a pair between the library's grid values is the bilinear blend of the four
+surrounding maps (exactly each finger's force interpolated linearly in its command). The caged
+test during the ramp uses the nearest map in actuation (as the nearest node in space). A library
+whose maps are not a full grid of actuation pairs (a synthetic one) switches maps at once.
+
+The object slides on its support plane, resisted by Coulomb friction f (N), overdamped (no
+inertia at these speeds), so
 
     v = μ · max(|γ| − f, 0) · γ/|γ|,   capped at |v| ≤ v_max,
 
@@ -17,7 +27,8 @@ with mobility μ (m/(N·s)). Below the friction threshold (|γ| ≤ f) the objec
 all. The flow is integrated with the explicit midpoint rule over ``n_substeps`` equal sub-steps
 of at most ``max_substep`` (m) of travel each (default half a map cell), so no sub-step jumps
 over a cell of the interpolated field; a sub-step in which the object reaches the palm is split
-at the contact. The object is *dropped* the moment its centre leaves the
+at the contact (while the servos ramp, sub-steps are also short enough that the actuation moves
+≤ half a value spacing in each). The object is *dropped* the moment its centre leaves the
 grid or a node where map l cages it (nearest node, as :meth:`EnergyMapLibrary.is_caged`) —
 unless that node is a *wall* (:attr:`EnergyMapLibrary.feasible` is False: an open finger at its
 joint limit is there), in which case the object is pressed against it and slides along it or
@@ -41,6 +52,7 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from t42_env.actions import actuation_pairs
 from t42_env.maps import EnergyMapLibrary
 
 try:  # numba makes the per-object sub-step loop run at C speed for 1 and for 10⁴ objects.
@@ -80,6 +92,15 @@ class Dynamics(Protocol):
 
     control_period: float
     """Duration of one action, s."""
+
+    action: int
+    """The last commanded action (after ``reset``: the start actuation's map index)."""
+
+    @property
+    def actuation(self) -> NDArray[np.float64]:
+        """The hand's actuation (a_left, a_right) now, normalized (servos on their way to the
+        last command, or there)."""
+        ...
 
     def reset(self, position: NDArray[np.float64], rng: np.random.Generator) -> Observation:
         """Place the object at ``position`` (m) with the hand at its start actuation.
@@ -155,6 +176,9 @@ class FlowParams:
     """Per-axis std of the observed position, m."""
     max_substep: float | None = None
     """Largest travel per integration sub-step, m; ``None`` = half the map grid spacing."""
+    actuation_ramp: bool = True
+    """Servos ramp toward each command at the hand's servo speed (the T42). ``False``: the
+    paper's idealisation, the commanded map applies at once for the whole period."""
 
     def __post_init__(self) -> None:
         positive = {"control_period": "s", "mobility": "m/(N·s)", "max_speed": "m/s"}
@@ -171,6 +195,8 @@ class FlowParams:
         for name, high, unit in _UPPER_BOUNDS:
             if getattr(self, name) > high:
                 raise ValueError(f"{name} must be ≤ {high:g} {unit}, got {getattr(self, name)!r}")
+        if not isinstance(self.actuation_ramp, bool | np.bool_):
+            raise ValueError(f"actuation_ramp must be a bool, got {self.actuation_ramp!r}")
         if self.max_substep is not None and not (
             _is_real(self.max_substep) and math.isfinite(self.max_substep) and self.max_substep > 0
         ):
@@ -178,10 +204,19 @@ class FlowParams:
                              f"got {self.max_substep!r}")
 
     def n_substeps(self, library: EnergyMapLibrary) -> int:
-        """Sub-steps per control period: travel at v_max split into pieces ≤ max_substep
-        (``ValueError`` above :data:`MAX_SUBSTEPS`: one action would take minutes)."""
+        """Sub-steps per control period: travel at v_max split into pieces ≤ max_substep, and
+        (while the servos ramp) actuation changes ≤ half the smallest value spacing per
+        sub-step (``ValueError`` above :data:`MAX_SUBSTEPS`: one action would take minutes)."""
         h = self.max_substep if self.max_substep is not None else 0.5 * library.grid_spacing
         n = max(1, math.ceil(self.max_speed * self.control_period / h - 1e-9))
+        values = ramp_values(library)
+        if self.actuation_ramp and values.size > 1:
+            # No ramp is longer than the value range: a very fast servo is a near-jump, not a
+            # reason for millions of sub-steps.
+            da = 0.5 * float(np.min(np.diff(values)))
+            reach = min(library.hand.actuation_rate * self.control_period,
+                        float(values[-1] - values[0]))
+            n = max(n, math.ceil(reach / da - 1e-9))
         if n > MAX_SUBSTEPS:
             raise ValueError(f"one action would need {n} integration sub-steps (max_speed · "
                              f"control_period / max_substep); the limit is {MAX_SUBSTEPS}")
@@ -211,6 +246,18 @@ class _FlowTable:
     high: NDArray[np.float64]  # (x1, y1), m
     start_actions: NDArray[np.int64]  # (nx, ny) loosest caging map per node, −1 if none
     caged_nodes: NDArray[np.int64]  # flat indices of the nodes caged under ≥ 1 map
+    values: NDArray[np.float64]  # (n,) per-finger actuation values, () if not a pair grid
+
+
+def ramp_values(library: EnergyMapLibrary) -> NDArray[np.float64]:
+    """The per-finger value set v (n,) when map l = n·i + j holds (v[i], v[j]) — the grid the
+    servos can ramp across — else an empty array (maps without that structure)."""
+    values = library.actuation_values
+    if values.size ** 2 == library.n_maps and np.array_equal(
+        library.actuations, actuation_pairs(values)
+    ):
+        return values
+    return np.zeros(0)
 
 
 _TABLES: weakref.WeakKeyDictionary[EnergyMapLibrary, _FlowTable] = weakref.WeakKeyDictionary()
@@ -234,7 +281,8 @@ def _flow_table(library: EnergyMapLibrary) -> _FlowTable:
         geometry = np.array([x0, y0, x1, y1, dx, dy, max(library.object_radius, y0)])
         wall = np.ascontiguousarray(~library.feasible)
         table = _FlowTable(grad, caged, wall, geometry, geometry[0:2].copy(),
-                           geometry[2:4].copy(), start, np.flatnonzero(caged.any(axis=0).ravel()))
+                           geometry[2:4].copy(), start, np.flatnonzero(caged.any(axis=0).ravel()),
+                           np.ascontiguousarray(ramp_values(library), dtype=np.float64))
         _TABLES[library] = table
     return table
 
@@ -274,10 +322,13 @@ def _slide(caged, wall, m, x, y, h, geo, vx, vy):
     return x, y
 
 
+# Entries of the kernels' ``phys`` array (compile-time constants in numba).
+_DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD = range(7)
+
+
 @njit(cache=True)
-def _velocity(grad, caged, m, x, y, geo, mobility, vmax, friction):
-    """Object velocity (m/s) at (x, y) under map m: bilinear γ (uncaged corners skipped, weights
-    renormalised, as EnergyMapLibrary.gamma), the palm's reaction, Coulomb friction, speed cap."""
+def _map_force(grad, caged, m, x, y, geo):
+    """Bilinear γ of map m at (x, y) over its caged corners: (Σwγx, Σwγy, Σw), not normalised."""
     fx = (x - geo[0]) / geo[4]
     fy = (y - geo[1]) / geo[5]
     i0 = min(max(math.floor(fx), 0), caged.shape[1] - 2)
@@ -295,6 +346,71 @@ def _velocity(grad, caged, m, x, y, geo, mobility, vmax, friction):
                 sx += w * grad[m, i0 + di, j0 + dj, 0]
                 sy += w * grad[m, i0 + di, j0 + dj, 1]
                 ws += w
+    return sx, sy, ws
+
+
+@njit(cache=True)
+def _fraction(values, a):
+    """Fractional index of actuation a in the increasing value set (clamped to its ends)."""
+    n = values.shape[0]
+    if a <= values[0]:
+        return 0.0
+    if a >= values[n - 1]:
+        return n - 1.0
+    k = 0
+    while values[k + 1] <= a:
+        k += 1
+    return k + (a - values[k]) / (values[k + 1] - values[k])
+
+
+@njit(cache=True)
+def _nearest_map(values, al, ar):
+    """The map whose actuation pair is nearest to (al, ar) (the caged test during a ramp)."""
+    n = values.shape[0]
+    return math.floor(_fraction(values, al) + 0.5) * n + math.floor(_fraction(values, ar) + 0.5)
+
+
+@njit(cache=True)
+def _ramp(a0, target, max_change):
+    """A servo moving from a0 toward target by at most max_change (≥ 0); exactly target once
+    it arrives."""
+    d = target - a0
+    if abs(d) <= max_change:
+        return target
+    return a0 + max_change if d > 0.0 else a0 - max_change
+
+
+@njit(cache=True)
+def _velocity(grad, caged, values, m, al, ar, x, y, geo, phys, blend):
+    """Object velocity (m/s) at (x, y): γ of map m — or, with ``blend``, of actuation (al, ar)
+    between the value set's grid values: the bilinear blend of the four surrounding maps — over
+    caged corners only (weights renormalised, as EnergyMapLibrary.gamma), the palm's reaction,
+    Coulomb friction, the speed cap."""
+    if not blend:
+        sx, sy, ws = _map_force(grad, caged, m, x, y, geo)
+    else:
+        n = values.shape[0]
+        ul = _fraction(values, al)
+        ur = _fraction(values, ar)
+        il = min(math.floor(ul), n - 2)
+        ir = min(math.floor(ur), n - 2)
+        tl = ul - il
+        tr = ur - ir
+        sx = 0.0
+        sy = 0.0
+        ws = 0.0
+        for dl in range(2):
+            wl = tl if dl == 1 else 1.0 - tl
+            if wl == 0.0:
+                continue
+            for dr in range(2):
+                w = wl * (tr if dr == 1 else 1.0 - tr)
+                if w == 0.0:
+                    continue
+                fx, fy, fw = _map_force(grad, caged, (il + dl) * n + ir + dr, x, y, geo)
+                sx += w * fx
+                sy += w * fy
+                ws += w * fw
     if ws <= 1e-12:
         return 0.0, 0.0
     sx /= ws
@@ -302,86 +418,122 @@ def _velocity(grad, caged, m, x, y, geo, mobility, vmax, friction):
     if y <= geo[6] and sy < 0.0:
         sy = 0.0  # touching the palm: its reaction cancels the push into it; the object slides
     g = math.hypot(sx, sy)
-    if g <= friction:
+    if g <= phys[_FRICTION]:
         return 0.0, 0.0
-    speed = min(mobility * (g - friction), vmax)
+    speed = min(phys[_MOBILITY] * (g - phys[_FRICTION]), phys[_VMAX])
     return speed * sx / g, speed * sy / g
 
 
 @njit(cache=True)
-def _midpoint(grad, caged, m, x, y, h, geo, mobility, vmax, friction, vx, vy):
-    """One explicit-midpoint step of length h (s) from (x, y), whose velocity is (vx, vy);
-    positions projected onto the palm wall. Returns (x, y, still held)."""
+def _midpoint(grad, caged, values, m, al, ar, x, y, h, geo, phys, vx, vy, blend):
+    """One explicit-midpoint step of length h (s) from (x, y), whose velocity is (vx, vy), in
+    the landscape of actuation (al, ar) at the step's middle; positions projected onto the palm
+    wall. Caged is tested under map m. Returns (x, y, still held)."""
     xm = x + 0.5 * h * vx
     ym = max(y + 0.5 * h * vy, geo[6])  # the palm is a wall: centre y ≥ R
     if not _held(caged, m, xm, ym, geo):
         return xm, ym, False
-    vx, vy = _velocity(grad, caged, m, xm, ym, geo, mobility, vmax, friction)
+    vx, vy = _velocity(grad, caged, values, m, al, ar, xm, ym, geo, phys, blend)
     x += h * vx
     y = max(y + h * vy, geo[6])
     return x, y, _held(caged, m, x, y, geo)
 
 
 @njit(cache=True)
-def _flow_object(grad, caged, wall, geo, phys, n_sub, m, xs, ys, z0, z1):
-    """Integrate one object from (xs, ys) under map m for one control period; (z0, z1) are its
-    standard-normal process-noise draws. ``phys`` = (dt, μ, v_max, f, process noise).
-    Returns (x, y, still held)."""
-    dt, mobility, vmax, friction, sigma = phys[0], phys[1], phys[2], phys[3], phys[4]
+def _flow_object(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar, z0, z1):
+    """Integrate one object from (xs, ys) for one control period while the servos ramp from
+    actuation (al, ar) toward map m's pair; (z0, z1) are its standard-normal process-noise
+    draws. Returns (x, y, still held, a_left, a_right at the end of the period)."""
+    dt = phys[_DT]
     palm = geo[6]
+    n = values.shape[0]
+    tl = al
+    tr = ar
+    if n >= 2:
+        tl = values[m // n]
+        tr = values[m % n]
+    max_change = phys[_RATE] * phys[_PERIOD]
+    end_l = _ramp(al, tl, max_change)
+    end_r = _ramp(ar, tr, max_change)
     x = xs
     y = ys
-    ok = _held(caged, m, x, y, geo)
+    t = 0.0
+    cl = al  # the actuation now; (al, ar) stays the ramp's origin
+    cr = ar
+    rate = phys[_RATE]
+    held_map = m if (al == tl and ar == tr) else _nearest_map(values, al, ar)
+    ok = _held(caged, held_map, x, y, geo)
     if not ok:
-        return x, y, ok
+        return x, y, ok, end_l, end_r
     for _ in range(n_sub):
-        vx, vy = _velocity(grad, caged, m, x, y, geo, mobility, vmax, friction)
-        if vx == 0.0 and vy == 0.0:
-            break  # the field is static: an object at rest stays at rest
         h = dt
-        if vy < 0.0 and y > palm and y + dt * vy < palm:
-            # It lands on the palm within this sub-step: fly straight to the contact
-            # (an event, not an overshoot clipped back), then go on along the palm.
-            tau = (y - palm) / -vy
-            x += tau * vx
-            y = palm
-            ok = _held(caged, m, x, y, geo)
-            if not ok:
-                break
-            h = dt - tau
-            vx, vy = _velocity(grad, caged, m, x, y, geo, mobility, vmax, friction)
+        if cl != tl or cr != tr:
+            # The servos are still on their way: the landscape changes under the object.
+            # Midpoint rule in time as in space: the half step sees the middle actuation.
+            ml = _ramp(al, tl, rate * (t + 0.5 * dt))
+            mr = _ramp(ar, tr, rate * (t + 0.5 * dt))
+            t += dt
+            el = _ramp(al, tl, rate * t)
+            er = _ramp(ar, tr, rate * t)
+            held_map = m if (el == tl and er == tr) else _nearest_map(values, el, er)
+            vx, vy = _velocity(grad, caged, values, m, cl, cr, x, y, geo, phys, True)
+            xn, yn, ok = _midpoint(grad, caged, values, held_map, ml, mr, x, y, dt, geo, phys,
+                                   vx, vy, True)
+            cl = el
+            cr = er
+        else:
+            vx, vy = _velocity(grad, caged, values, m, tl, tr, x, y, geo, phys, False)
             if vx == 0.0 and vy == 0.0:
-                break
-        xn, yn, ok = _midpoint(grad, caged, m, x, y, h, geo, mobility, vmax, friction, vx, vy)
+                break  # the field is static: an object at rest stays at rest
+            if vy < 0.0 and y > palm and y + dt * vy < palm:
+                # It lands on the palm within this sub-step: fly straight to the contact
+                # (an event, not an overshoot clipped back), then go on along the palm.
+                tau = (y - palm) / -vy
+                x += tau * vx
+                y = palm
+                ok = _held(caged, m, x, y, geo)
+                if not ok:
+                    break
+                h = dt - tau
+                vx, vy = _velocity(grad, caged, values, m, tl, tr, x, y, geo, phys, False)
+                if vx == 0.0 and vy == 0.0:
+                    break
+            xn, yn, ok = _midpoint(grad, caged, values, m, tl, tr, x, y, h, geo, phys, vx, vy,
+                                   False)
+            held_map = m
         if not ok and _walled(wall, xn, yn, geo):
             # Pressed against the palm or an open finger: not an escape. The wall's
             # reaction cancels the push into it; the object slides along it or stays.
             ok = True
-            xn, yn = _slide(caged, wall, m, x, y, h, geo, vx, vy)
-            if xn == x and yn == y:
-                break
+            xn, yn = _slide(caged, wall, held_map, x, y, h, geo, vx, vy)
+            if xn == x and yn == y and cl == tl and cr == tr:
+                break  # stuck against the wall in a static field
         x, y = xn, yn
         if not ok:
             break
-    if ok and sigma > 0.0:
+    if ok and phys[_SIGMA] > 0.0:
         travel = math.hypot(x - xs, y - ys)
-        xn = x + sigma * travel * z0
-        yn = max(y + sigma * travel * z1, palm)
+        xn = x + phys[_SIGMA] * travel * z0
+        yn = max(y + phys[_SIGMA] * travel * z1, palm)
         if not _walled(wall, xn, yn, geo):  # noise does not push through a wall
             x, y = xn, yn
-            ok = _held(caged, m, x, y, geo)
-    return x, y, ok
+            ok = _held(caged, held_map, x, y, geo)
+    return x, y, ok, end_l, end_r
 
 
 @njit(cache=True)
-def _flow_kernel(grad, caged, wall, geo, phys, n_sub, pos, actions, noise, out, held):
-    """:func:`_flow_object` for each of N objects."""
+def _flow_kernel(grad, caged, wall, values, geo, phys, n_sub, pos, act, actions, noise, out,
+                 held, act_out):
+    """:func:`_flow_object` for each of N objects: positions (N, 2), actuations (N, 2)."""
     for k in range(pos.shape[0]):
-        x, y, ok = _flow_object(grad, caged, wall, geo, phys, n_sub, actions[k], pos[k, 0],
-                                pos[k, 1], noise[k, 0], noise[k, 1])
+        x, y, ok, el, er = _flow_object(grad, caged, wall, values, geo, phys, n_sub, actions[k],
+                                        pos[k, 0], pos[k, 1], act[k, 0], act[k, 1], noise[k, 0],
+                                        noise[k, 1])
         out[k, 0] = x
         out[k, 1] = y
         held[k] = ok
+        act_out[k, 0] = el
+        act_out[k, 1] = er
 
 
 def flow_step(
@@ -390,24 +542,25 @@ def flow_step(
     actions: ArrayLike,
     params: FlowParams = FlowParams(),
     rng: np.random.Generator | ArrayLike | None = None,
+    *,
+    actuations: ArrayLike | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """Move N objects for one control period, each under its own map. Batched core physics.
+    """Move N objects for one control period, each under its own action. Batched core physics.
 
-    ``positions`` (N, 2) m, ``actions`` (N,) map indices. ``rng``: a Generator to draw the
-    process noise from, an (N, 2) array of standard normals to use instead (so callers control
-    the order of draws), or ``None`` for no process noise. An object that is not caged at its
-    start counts as dropped and does not move. Returns the new positions (N, 2), m (for a
-    dropped object, where it left the cage) and ``caged`` (N,) bool (False = dropped).
+    ``positions`` (N, 2) m, ``actions`` (N,) map indices, ``actuations`` (N, 2) the hands'
+    actuation (a_left, a_right) at the start, from which the servos ramp toward each action's
+    pair (``None``: each hand already holds its commanded pair, no ramp; the end actuation is
+    :func:`ramp_actuations`). ``rng``: a Generator to draw the process noise from, an (N, 2)
+    array of standard normals to use instead (so callers control the order of draws), or
+    ``None`` for no process noise. An object that is not caged at its start counts as dropped
+    and does not move. Returns the new positions (N, 2), m (for a dropped object, where it left
+    the cage) and ``caged`` (N,) bool (False = dropped).
     """
     pos = np.asarray(positions, dtype=np.float64)
     if pos.ndim != 2 or pos.shape[1] != 2 or not np.all(np.isfinite(pos)):
         raise ValueError(f"positions must be a finite (N, 2) array in m, got shape {pos.shape}")
-    act = np.asarray(actions)
-    if act.shape != (pos.shape[0],) or not np.issubdtype(act.dtype, np.integer):
-        raise ValueError(f"actions must be an integer array of shape ({pos.shape[0]},), "
-                         f"got {act.dtype} {act.shape}")
-    if act.size and (act.min() < 0 or act.max() >= library.n_maps):
-        raise ValueError(f"actions must lie in [0, {library.n_maps}), got {act.tolist()}")
+    act = _check_actions(library, actions, pos.shape[0])
+    start = _start_actuations(library, act, actuations)
     if rng is None:
         noise = np.zeros_like(pos)
         sigma = 0.0
@@ -419,8 +572,57 @@ def flow_step(
         if noise.shape != pos.shape:
             raise ValueError(f"noise must have the positions' shape {pos.shape}, got {noise.shape}")
         sigma = params.process_noise
-    return FlowPlan.build(library, params, sigma).run(
-        np.ascontiguousarray(pos), act.astype(np.int64), np.ascontiguousarray(noise))
+    out, held, _ = FlowPlan.build(library, params, sigma).run(
+        np.ascontiguousarray(pos), act, np.ascontiguousarray(noise), start)
+    return out, held
+
+
+def ramp_actuations(
+    library: EnergyMapLibrary, actuations: ArrayLike, actions: ArrayLike,
+    params: FlowParams = FlowParams(),
+) -> NDArray[np.float64]:
+    """Where the servos are after one control period: each of the (N, 2) ``actuations`` moved
+    toward its action's pair by at most the hand's :attr:`~HandParams.actuation_rate` × the
+    period (the object does not slow the servos down in this model), as in :func:`flow_step`."""
+    a = np.asarray(actuations, dtype=np.float64)
+    act = _check_actions(library, actions, a.shape[0] if a.ndim == 2 else -1)
+    return FlowPlan.build(library, params, 0.0).ramp(_start_actuations(library, act, a), act)
+
+
+@njit(cache=True)
+def _ramp_kernel(start, target, max_change, out):
+    """:func:`_ramp` for every entry of (N, 2) arrays."""
+    for k in range(start.shape[0]):
+        for f in range(2):
+            out[k, f] = _ramp(start[k, f], target[k, f], max_change)
+
+
+def _check_actions(library: EnergyMapLibrary, actions: ArrayLike, n: int) -> NDArray[np.int64]:
+    act = np.asarray(actions)
+    if act.shape != (n,) or not np.issubdtype(act.dtype, np.integer):
+        raise ValueError(f"actions must be an integer array of shape ({n},), "
+                         f"got {act.dtype} {act.shape}")
+    if act.size and (act.min() < 0 or act.max() >= library.n_maps):
+        raise ValueError(f"actions must lie in [0, {library.n_maps}), got {act.tolist()}")
+    return act.astype(np.int64)
+
+
+def _start_actuations(
+    library: EnergyMapLibrary, actions: NDArray[np.int64], actuations: ArrayLike | None
+) -> NDArray[np.float64]:
+    """The (N, 2) start actuations, checked: inside the value set's range (the servos move
+    between the library's pairs); ``None`` → the actions' own pairs."""
+    if actuations is None:
+        return np.ascontiguousarray(library.actuations[actions], dtype=np.float64)
+    a = np.asarray(actuations, dtype=np.float64)
+    if a.shape != (actions.size, 2) or not np.all(np.isfinite(a)):
+        raise ValueError(f"actuations must be a finite ({actions.size}, 2) array of "
+                         f"(a_left, a_right), got shape {a.shape}")
+    lo, hi = float(library.actuations.min()), float(library.actuations.max())
+    if a.size and (a.min() < lo - 1e-12 or a.max() > hi + 1e-12):
+        raise ValueError(f"actuations must lie within the library's range [{lo:g}, {hi:g}], "
+                         f"got {a.min():g} … {a.max():g}")
+    return np.ascontiguousarray(a)
 
 
 @dataclass(frozen=True)
@@ -429,27 +631,53 @@ class FlowPlan:
 
     table: _FlowTable
     n_substeps: int
-    phys: NDArray[np.float64]  # dt (s), μ, v_max, f, process noise
+    phys: NDArray[np.float64]  # indexed by _DT, _MOBILITY, …: the kernels' physical constants
+    values: NDArray[np.float64]  # the value set the servos ramp across; empty = no ramp
+    pairs: NDArray[np.float64]  # (L, 2) each map's actuation pair
 
     @classmethod
     def build(cls, library: EnergyMapLibrary, params: FlowParams, sigma: float) -> FlowPlan:
         """The plan for ``library``, ``params`` and process-noise level ``sigma``."""
         n_sub = params.n_substeps(library)
-        phys = np.array([params.control_period / n_sub, params.mobility, params.max_speed,
-                         params.friction_force, sigma])
-        return cls(_flow_table(library), n_sub, phys)
+        table = _flow_table(library)
+        ramp = params.actuation_ramp and table.values.size >= 2
+        phys = np.zeros(7)
+        phys[[_DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD]] = (
+            params.control_period / n_sub, params.mobility, params.max_speed,
+            params.friction_force, sigma, library.hand.actuation_rate if ramp else math.inf,
+            params.control_period)
+        return cls(table, n_sub, phys, table.values if ramp else np.zeros(0),
+                   np.ascontiguousarray(library.actuations, dtype=np.float64))
+
+    @property
+    def kernel_args(self) -> tuple[Any, ...]:
+        """The leading arguments of :func:`_flow_object` / :func:`_flow_kernel`."""
+        t = self.table
+        return (t.grad, t.caged, t.wall, self.values, t.geometry, self.phys, self.n_substeps)
 
     def run(
-        self, pos: NDArray[np.float64], act: NDArray[np.int64], noise: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        self, pos: NDArray[np.float64], act: NDArray[np.int64], noise: NDArray[np.float64],
+        actuations: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
         """:func:`flow_step` without input checks (the envs validate once, then call this):
-        C-contiguous float64 (N, 2) ``pos`` and ``noise``, int64 (N,) ``act``."""
+        C-contiguous float64 (N, 2) ``pos``, ``noise`` and start ``actuations``, int64 (N,)
+        ``act``. Returns positions, held and the end actuations."""
         out = np.empty_like(pos)
         held = np.empty(pos.shape[0], dtype=np.bool_)
-        t = self.table
-        _flow_kernel(t.grad, t.caged, t.wall, t.geometry, self.phys, self.n_substeps, pos, act,
-                     noise, out, held)
-        return out, held
+        act_out = np.empty_like(actuations)
+        _flow_kernel(*self.kernel_args, pos, actuations, act, noise, out, held, act_out)
+        if self.values.size < 2:  # no ramp: the commanded pair holds from the start
+            act_out = self.pairs[act]
+        return out, held, act_out
+
+    def ramp(self, actuations: NDArray[np.float64], act: NDArray[np.int64]) -> NDArray[np.float64]:
+        """End-of-period actuations (N, 2) of servos starting at ``actuations`` commanded
+        ``act`` (N,) — what :meth:`run` returns, for hands that hold no object."""
+        if self.values.size < 2:
+            return self.pairs[act]
+        out = np.empty_like(actuations)
+        _ramp_kernel(actuations, self.pairs[act], self.phys[_RATE] * self.phys[_PERIOD], out)
+        return out
 
 
 def observe_positions(
@@ -466,17 +694,23 @@ def start_action(library: EnergyMapLibrary, position: ArrayLike) -> int:
     """The actuation the hand holds at reset: the loosest (smallest a_left + a_right, then
     lowest index) among the maps that cage the object at ``position`` (nearest node); raises
     ``ValueError`` if none does."""
-    x, y = (float(v) for v in np.asarray(position, dtype=float).reshape(2))
+    p = np.asarray(position, dtype=float).reshape(1, 2)
+    l_start = int(start_actions(library, p)[0])
+    if l_start < 0:
+        raise ValueError(f"position {p[0].tolist()} m is not caged under any map")
+    return l_start
+
+
+def start_actions(library: EnergyMapLibrary, positions: ArrayLike) -> NDArray[np.int64]:
+    """:func:`start_action` for positions (N, 2), m: −1 where no map cages (or off the grid)."""
+    p = np.asarray(positions, dtype=float)
     t = _flow_table(library)
     x0, y0, x1, y1, dx, dy = t.geometry[:6].tolist()
-    l_start = -1
-    if x0 <= x <= x1 and y0 <= y <= y1:
-        i = min(max(int(np.rint((x - x0) / dx)), 0), t.start_actions.shape[0] - 1)
-        j = min(max(int(np.rint((y - y0) / dy)), 0), t.start_actions.shape[1] - 1)
-        l_start = int(t.start_actions[i, j])
-    if l_start < 0:
-        raise ValueError(f"position {[x, y]} m is not caged under any map")
-    return l_start
+    inside = (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
+    # np.rint rounds half to even, exactly as the library's nearest-node look-up.
+    i = np.clip(np.rint((p[:, 0] - x0) / dx).astype(np.int64), 0, t.start_actions.shape[0] - 1)
+    j = np.clip(np.rint((p[:, 1] - y0) / dy).astype(np.int64), 0, t.start_actions.shape[1] - 1)
+    return np.where(inside, t.start_actions[i, j], -1)
 
 
 def caged_nodes(library: EnergyMapLibrary) -> NDArray[np.int64]:
@@ -531,7 +765,8 @@ class EnergyFlowDynamics:
     """The simulator backend: one object moved by :func:`flow_step`, observed with noise.
 
     Usable on its own (hardware emulator, evaluation harness): ``reset(position, rng)`` then
-    ``apply(action)`` / ``observe()``. ``position`` and ``caged`` are the true state.
+    ``apply(action)`` / ``observe()``. ``position``, ``caged`` and ``actuation`` are the true
+    state; ``action`` is the last command.
     """
 
     def __init__(self, library: EnergyMapLibrary, params: FlowParams = FlowParams()) -> None:
@@ -540,11 +775,13 @@ class EnergyFlowDynamics:
         self.position = np.full(2, np.nan)
         self.caged = False
         self.action = -1
+        self._actuation = (math.nan, math.nan)
         self._stream: NormalStream | None = None
         self._plan = FlowPlan.build(library, params, params.process_noise)
-        t = self._plan.table
-        self._kernel_args = (t.grad, t.caged, t.wall, t.geometry, self._plan.phys,
-                             self._plan.n_substeps)
+        self._kernel_args = self._plan.kernel_args
+        self._ramping = self._plan.values.size >= 2
+        self._max_change = float(self._plan.phys[_RATE] * self._plan.phys[_PERIOD])
+        self._pairs = library.actuations.tolist()
         self._n_maps = library.n_maps
         # Observation clip bounds and noise level as floats: the single object's hot path.
         (self._x0, self._x1), (self._y0, self._y1) = library.bounds
@@ -557,12 +794,20 @@ class EnergyFlowDynamics:
         """Duration of one action, s."""
         return self.params.control_period
 
-    def reset(self, position: ArrayLike, rng: np.random.Generator) -> Observation:
-        """Place the object at ``position`` (m), held by the loosest caging actuation."""
+    @property
+    def actuation(self) -> NDArray[np.float64]:
+        """The hand's actuation (a_left, a_right) now: where the servos have got to."""
+        return np.array(self._actuation)
+
+    def reset(self, position: ArrayLike, rng: np.random.Generator, *,
+              action: int | None = None) -> Observation:
+        """Place the object at ``position`` (m), held by the loosest caging actuation (or by
+        ``action``'s pair, when the caller already knows it)."""
         p = np.asarray(position, dtype=float)
         if p.shape != (2,) or not np.all(np.isfinite(p)):
             raise ValueError(f"position must be a finite (2,) array in m, got {position!r}")
-        self.action = start_action(self.library, p)
+        self.action = start_action(self.library, p) if action is None else int(action)
+        self._actuation = tuple(self._pairs[self.action])
         self.position = p.copy()
         self.caged = True
         self._time = 0.0
@@ -573,7 +818,8 @@ class EnergyFlowDynamics:
         return self._observe()
 
     def apply(self, action: int) -> Observation:
-        """Command map ``action`` for one control period (a dropped object stays dropped)."""
+        """Command map ``action`` for one control period: the servos ramp toward its pair and
+        the object follows the changing landscape (a dropped object stays dropped)."""
         if self._stream is None:
             raise RuntimeError("call reset() before apply()")
         if not ((type(action) is int or isinstance(action, np.integer))
@@ -582,11 +828,19 @@ class EnergyFlowDynamics:
                              f"got {action!r}")
         z0, z1 = self._stream.take_one(0).tolist()
         self.action = int(action)
+        al, ar = self._actuation
         if self.caged:
             px, py = self.position.tolist()
-            x, y, held = _flow_object(*self._kernel_args, self.action, px, py, z0, z1)
+            x, y, held, el, er = _flow_object(*self._kernel_args, self.action, px, py, al, ar,
+                                              z0, z1)
             self.position = np.array([x, y])
             self.caged = bool(held)
+        elif self._ramping:  # nothing to push, but the servos still move
+            tl, tr = self._pairs[self.action]
+            el, er = _ramp(al, tl, self._max_change), _ramp(ar, tr, self._max_change)
+        if not self._ramping:  # the commanded pair holds at once
+            el, er = self._pairs[self.action]
+        self._actuation = (el, er)
         self._time += self.params.control_period
         return self._observe()
 

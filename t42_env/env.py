@@ -236,8 +236,10 @@ def validate_task_args(
         raise ValueError("the library has no maps")
 
 
-def goal_observation_space(library: EnergyMapLibrary) -> spaces.Dict:
-    """Dict(observation, achieved_goal, desired_goal), each a float32 Box(2) over the grid, m."""
+def goal_observation_space(library: EnergyMapLibrary, observe_actuation: bool = False
+                           ) -> spaces.Dict:
+    """Dict(observation, achieved_goal, desired_goal): float32 Box(2) over the grid, m; with
+    ``observe_actuation`` the observation is Box(4), (x, y, a_left, a_right)."""
     (x0, x1), (y0, y1) = library.bounds
     low = np.array([x0, y0], dtype=np.float32)
     high = np.array([x1, y1], dtype=np.float32)
@@ -245,7 +247,14 @@ def goal_observation_space(library: EnergyMapLibrary) -> spaces.Dict:
     def box() -> spaces.Box:
         return spaces.Box(low, high, shape=(2,), dtype=np.float32)
 
-    return spaces.Dict({"observation": box(), "achieved_goal": box(), "desired_goal": box()})
+    observation = box()
+    if observe_actuation:
+        a_lo, a_hi = float(library.actuations.min()), float(library.actuations.max())
+        observation = spaces.Box(np.concatenate([low, np.float32([a_lo, a_lo])]),
+                                 np.concatenate([high, np.float32([a_hi, a_hi])]),
+                                 shape=(4,), dtype=np.float32)
+    return spaces.Dict({"observation": observation, "achieved_goal": box(),
+                        "desired_goal": box()})
 
 
 def resolve_library(
@@ -283,6 +292,8 @@ class TaskConfig:
         friction_force: float,
         process_noise: float,
         observation_noise: float,
+        actuation_ramp: bool,
+        observe_actuation: bool,
         goal_tolerance: float,
         reward_type: RewardType,
         drop_penalty: float,
@@ -303,8 +314,11 @@ class TaskConfig:
         self.params = FlowParams(
             control_period=control_period, mobility=mobility, max_speed=max_speed,
             friction_force=friction_force, process_noise=process_noise,
-            observation_noise=observation_noise,
+            observation_noise=observation_noise, actuation_ramp=actuation_ramp,
         )
+        if not isinstance(observe_actuation, bool):
+            raise ValueError(f"observe_actuation must be a bool, got {observe_actuation!r}")
+        self.observe_actuation = observe_actuation
         self.reward_type: RewardType = reward_type
         self.goal_tolerance = float(goal_tolerance)
         self.drop_penalty = float(drop_penalty)
@@ -323,8 +337,9 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
     ## Description
     A cylinder of radius R lies on a support plane, caged between the two underactuated
     fingers of a T42 (Bircher, Morgan, Hang & Dollar, ICRA 2019). Each action commands one of
-    100 actuation pairs; the fingers settle and push the object down the gradient of that
-    pair's energy map (``backend="sim"``: :class:`~t42_env.dynamics.EnergyFlowDynamics`) or
+    100 actuation pairs; the servos ramp toward it at their speed and the fingers push the
+    object down the gradient of the changing energy landscape (``backend="sim"``:
+    :class:`~t42_env.dynamics.EnergyFlowDynamics`) or
     the real hand moves it (``backend="hardware"``). The task is to bring the object within
     η of a goal without letting it escape the cage.
 
@@ -336,7 +351,9 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
     ``Dict(observation=Box(2), achieved_goal=Box(2), desired_goal=Box(2))``, float32, metres,
     hand frame (origin midway between the finger bases, +y out of the palm), bounded by the
     energy-map grid. ``observation`` and ``achieved_goal`` are the observed (noisy) object
-    centre, ``desired_goal`` the goal.
+    centre, ``desired_goal`` the goal. The servos take time to reach a command, so the hand's
+    actuation is part of the state: ``observe_actuation=True`` makes ``observation`` a Box(4),
+    (x, y, a_left, a_right), for agents that need a Markov state.
 
     ## Rewards
     ``compute_reward(achieved_goal, desired_goal, info)`` (vectorised, usable by HER):
@@ -370,14 +387,17 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
     * dynamics (sim): ``control_period`` (s, 0.2), ``mobility`` (m/(N·s), 0.005),
       ``max_speed`` (m/s, 0.05), ``friction_force`` (N, 0.06), ``process_noise`` (fraction of
       travel, 0.1), ``observation_noise`` (m, 0.0005) — all estimates, see
-      :mod:`t42_env.dynamics`.
+      :mod:`t42_env.dynamics`; ``actuation_ramp`` (True: the servos ramp toward each command
+      at ``HandParams.servo_speed``; False: the paper's instant switch to the commanded map).
+    * ``observe_actuation`` (False): add the actuation to the observation (see above).
     * task: ``goal_tolerance`` η (m, 0.003), ``reward_type`` (``"sparse"``/``"dense"``),
       ``drop_penalty`` (1.0), ``goal_sampler``, ``reachable_goal_fn``,
       ``require_reachable_goal``.
     * ``render_mode``: ``None`` or ``"rgb_array"``; ``render_size`` (pixels, 320).
 
-    ``info``: ``is_success``, ``dropped``, ``distance`` (m, observed), ``actuation`` (2,),
-    ``action`` (the actuation index held), ``valid`` (observation trusted).
+    ``info``: ``is_success``, ``dropped``, ``distance`` (m, observed), ``actuation`` (2,, the
+    hand's actuation now: where the servos have got to), ``action`` (the last commanded
+    actuation index), ``valid`` (observation trusted).
 
     ## Version History
     * v0: initial version.
@@ -398,6 +418,8 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
         friction_force: float = DEFAULT_FRICTION_FORCE,
         process_noise: float = DEFAULT_PROCESS_NOISE,
         observation_noise: float = DEFAULT_OBSERVATION_NOISE,
+        actuation_ramp: bool = True,
+        observe_actuation: bool = False,
         goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
         reward_type: RewardType = "sparse",
         drop_penalty: float = DEFAULT_DROP_PENALTY,
@@ -412,7 +434,8 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
             object_radius=object_radius, library=library, hand=hand,
             control_period=control_period, mobility=mobility, max_speed=max_speed,
             friction_force=friction_force, process_noise=process_noise,
-            observation_noise=observation_noise, goal_tolerance=goal_tolerance,
+            observation_noise=observation_noise, actuation_ramp=actuation_ramp,
+            observe_actuation=observe_actuation, goal_tolerance=goal_tolerance,
             reward_type=reward_type, drop_penalty=drop_penalty, goal_sampler=goal_sampler,
             reachable_goal_fn=reachable_goal_fn, require_reachable_goal=require_reachable_goal,
             render_mode=render_mode, render_size=render_size,
@@ -421,7 +444,7 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
                                                 **backend_kwargs)
         self.action_space = spaces.Discrete(self.library.n_maps)
         self._n_actions = int(self.library.n_maps)
-        self.observation_space = goal_observation_space(self.library)
+        self.observation_space = goal_observation_space(self.library, self.observe_actuation)
         self._goal = np.zeros(2)
         self._goal32 = np.zeros(2, dtype=np.float32)
         self._obs = np.zeros(2, dtype=np.float32)
@@ -448,8 +471,8 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
         )
         self._goal = goal
         self._goal32 = goal.astype(np.float32)
-        self._action = start_action(self.library, start)
         obs = self.dynamics.reset(start, self.np_random)
+        self._action = int(self.dynamics.action)
         self._dropped = False
         return self._result(obs.position, obs.caged, obs.valid)[::2]  # (obs, info)
 
@@ -505,7 +528,10 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
         p = position.astype(np.float32)
         g = self._goal32
         self._obs = p
-        obs = {"observation": p, "achieved_goal": p.copy(), "desired_goal": g.copy()}
+        actuation = self.dynamics.actuation
+        observation = (np.concatenate([p, actuation.astype(np.float32)])
+                       if self.observe_actuation else p)
+        obs = {"observation": observation, "achieved_goal": p.copy(), "desired_goal": g.copy()}
         # goal_distance and reward_from_distance for one env, in floats: the same operations
         # (float64 difference of the float32 positions, hypot), hence the same numbers.
         (px, py), (gx, gy) = p.tolist(), g.tolist()
@@ -515,7 +541,7 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
             "is_success": bool(caged and dist <= self.goal_tolerance),
             "dropped": dropped,
             "distance": dist,
-            "actuation": self.library.actuations[self._action].copy(),
+            "actuation": actuation,
             "action": self._action,
             "valid": bool(valid),
         }

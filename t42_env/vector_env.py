@@ -58,7 +58,8 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
     sub-env on the following ``step`` call, which then returns its first observation with
     reward 0; ``AutoresetMode.SAME_STEP`` resets at once and returns the final observation in
     ``info["final_obs"]`` (with mask ``info["_final_obs"]``). ``info`` holds one value per
-    sub-env for every key: ``is_success``, ``dropped``, ``distance``, ``actuation``, ``action``.
+    sub-env for every key: ``is_success``, ``dropped``, ``distance``, ``actuation`` (where the
+    servos are), ``action`` (the last command).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -83,6 +84,8 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
         friction_force: float = DEFAULT_FRICTION_FORCE,
         process_noise: float = DEFAULT_PROCESS_NOISE,
         observation_noise: float = DEFAULT_OBSERVATION_NOISE,
+        actuation_ramp: bool = True,
+        observe_actuation: bool = False,
         goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
         reward_type: RewardType = "sparse",
         drop_penalty: float = DEFAULT_DROP_PENALTY,
@@ -114,7 +117,8 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
             object_radius=object_radius, library=library, hand=hand,
             control_period=control_period, mobility=mobility, max_speed=max_speed,
             friction_force=friction_force, process_noise=process_noise,
-            observation_noise=observation_noise, goal_tolerance=goal_tolerance,
+            observation_noise=observation_noise, actuation_ramp=actuation_ramp,
+            observe_actuation=observe_actuation, goal_tolerance=goal_tolerance,
             reward_type=reward_type, drop_penalty=drop_penalty, goal_sampler=goal_sampler,
             reachable_goal_fn=reachable_goal_fn, require_reachable_goal=require_reachable_goal,
             render_mode=render_mode, render_size=render_size,
@@ -126,14 +130,16 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
 
         self.single_action_space = spaces.Discrete(self.library.n_maps)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.single_observation_space = goal_observation_space(self.library)
+        self.single_observation_space = goal_observation_space(self.library,
+                                                               self.observe_actuation)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
 
         n = self.num_envs
         self.positions = np.zeros((n, 2))  # true object centres, m
         self.caged = np.zeros(n, dtype=bool)
         self.goals = np.zeros((n, 2))
-        self.actions = np.zeros(n, dtype=np.int64)  # actuation index each hand holds
+        self.actions = np.zeros(n, dtype=np.int64)  # last commanded actuation index
+        self.actuations = np.zeros((n, 2))  # where each hand's servos are now
         self.steps = np.zeros(n, dtype=np.int64)
         self._obs = np.zeros((n, 2), dtype=np.float32)
         self._needs_reset = np.zeros(n, dtype=bool)
@@ -207,12 +213,16 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
         if idx.size:
             z = self._stream.take(idx)  # process noise, then observation noise, as the single env
             self.actions[idx] = a[idx]
+            start = self.actuations[idx]
             moving = idx[self.caged[idx]]
             if moving.size:
-                out, held = self._plan.run(self.positions[moving], a[moving].astype(np.int64),
-                                           np.ascontiguousarray(z[self.caged[idx]]))
+                out, held, _ = self._plan.run(self.positions[moving], a[moving].astype(np.int64),
+                                              np.ascontiguousarray(z[self.caged[idx]]),
+                                              self.actuations[moving])
                 self.positions[moving] = out
                 self.caged[moving] = held
+            # The servos' own law, held object or not (the kernel's end actuations are these).
+            self.actuations[idx] = self._plan.ramp(start, a[idx].astype(np.int64))
             self._observe(idx)
             self.steps[idx] += 1
         obs = self._observation()
@@ -277,6 +287,7 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
             self.positions[i] = s
             self.goals[i] = g
             self.actions[i] = start_action(self.library, s)
+            self.actuations[i] = self.library.actuations[self.actions[i]]
         self.caged[idx] = True
         self.steps[idx] = 0
         self._observe(idx)
@@ -287,7 +298,9 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
         self._obs[idx] = observe_positions(self.library, self.positions[idx], z, self.params)
 
     def _observation(self) -> dict[str, NDArray[np.float32]]:
-        return {"observation": self._obs.copy(), "achieved_goal": self._obs.copy(),
+        observation = (np.concatenate([self._obs, self.actuations.astype(np.float32)], axis=1)
+                       if self.observe_actuation else self._obs.copy())
+        return {"observation": observation, "achieved_goal": self._obs.copy(),
                 "desired_goal": self.goals.astype(np.float32)}
 
     def _info(self, idx: NDArray[np.int64]) -> dict[str, Any]:
@@ -296,6 +309,6 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
             "is_success": self.caged[idx] & (dist <= self.goal_tolerance),
             "dropped": ~self.caged[idx],
             "distance": dist,
-            "actuation": self.library.actuations[self.actions[idx]],
+            "actuation": self.actuations[idx].copy(),
             "action": self.actions[idx].copy(),
         }

@@ -298,7 +298,11 @@ def test_numpy_scalars_are_accepted():
 def test_substeps_follow_the_grid(bowl):
     # v_max·T = 1 cm at half-a-millimetre pieces → 20 sub-steps.
     assert FlowParams().n_substeps(bowl) == 20
-    assert FlowParams(max_substep=0.002).n_substeps(bowl) == 5
+    assert FlowParams(max_substep=0.002, actuation_ramp=False).n_substeps(bowl) == 5
+    # While the servos ramp, the actuation moves ≤ half a value spacing (0.05) per sub-step:
+    # 1.745 /s × 0.2 s / 0.05 → 7.
+    rate = bowl.hand.actuation_rate
+    assert FlowParams(max_substep=0.002).n_substeps(bowl) == math.ceil(rate * 0.2 / 0.05)
 
 
 def test_backends_resolve_lazily(bowl, tmp_path, monkeypatch):
@@ -333,15 +337,16 @@ def test_numba_kernel_equals_its_python_source(bowl):
     a = np.array([3, 60, 99])
     z = rng.standard_normal(p.shape)
     plan = dyn.FlowPlan.build(bowl, FlowParams(), 0.1)
-    fast = plan.run(p, a, z)
-    t = plan.table
+    start = bowl.actuations[[99, 0, 44]]  # every hand ramps from afar: the blended landscape
+    fast = plan.run(p, a, z, start)
     out = np.empty_like(p)
     held = np.empty(3, dtype=bool)
+    act_out = np.empty_like(start)
     # py_func calls the compiled helpers, which accept the same arguments.
-    kernel.py_func(t.grad, t.caged, t.wall, t.geometry, plan.phys, plan.n_substeps, p, a, z, out,
-                   held)
+    kernel.py_func(*plan.kernel_args, p, start, a, z, out, held, act_out)
     np.testing.assert_allclose(out, fast[0], rtol=0, atol=1e-15)
     np.testing.assert_array_equal(held, fast[1])
+    np.testing.assert_array_equal(act_out, fast[2])
 
 
 def _push_left_library(wall: bool) -> EnergyMapLibrary:
@@ -371,3 +376,101 @@ def test_wall_stops_the_object_but_an_open_edge_drops_it():
     assert np.all(walled[:, 0] < 0.0056) and np.all(walled[:, 0] >= 0.0045)
     _, held_open = flow_step(_push_left_library(False), start, np.array([0, 0]))
     assert not held_open.any()
+
+
+# ---------------------------------------------------------------------------- actuation ramps
+def _axis_ramp_closed_form(p0: float, c0: float, speed: float, arrive: float, lam: float,
+                           period: float) -> float:
+    """dp/dt = −λ(p − c(t)), c(t) = c0 + speed·min(t, arrive): p at t = period."""
+    t1 = min(arrive, period)
+    e = (p0 - c0 + speed / lam) * math.exp(-lam * t1) - speed / lam  # e = p − c while ramping
+    e *= math.exp(-lam * (period - t1))  # then the bowl stands still
+    return c0 + speed * t1 + e
+
+
+def test_ramp_follows_the_moving_bowl_closed_form(bowl):
+    """Bowl maps whose minimum moves linearly with each finger's command (x with the left, y
+    with the right): while the servos ramp, the object chases a minimum moving at the servo's
+    speed — the blended landscape is exact here, so p(T) has a closed form. One finger
+    arrives within the period, the other does not."""
+    params = FlowParams(mobility=0.005, max_speed=10.0, friction_force=0.0, process_noise=0.0,
+                        max_substep=0.0005)
+    rate = bowl.hand.actuation_rate
+    lam = 0.005 * STIFFNESS
+    start = np.array([[0.3, 0.9]])  # map 28 → command map 40 = (0.5, 0.1)
+    action = 40
+    p0 = bowl_centres()[28] + [0.002, -0.001]
+    out, caged = flow_step(bowl, p0[None], np.array([action]), params, actuations=start)
+    assert caged[0]
+    du = 0.024 / 9 / 0.1  # bowl centre metres per unit of actuation
+    expect = []
+    for axis, (a0, a1) in enumerate(zip(start[0], bowl.actuations[action], strict=True)):
+        c0 = bowl_centres()[28][axis]
+        speed = math.copysign(rate * du, a1 - a0)
+        expect.append(_axis_ramp_closed_form(p0[axis], c0, speed, abs(a1 - a0) / rate, lam,
+                                             params.control_period))
+    assert 0.2 / rate < 0.2 < 0.8 / rate  # the left finger arrives, the right one does not
+    np.testing.assert_allclose(out[0], expect, rtol=0, atol=3e-6)
+    # The servos' own law: the left finger arrives, the right one is still on its way.
+    end = dyn.ramp_actuations(bowl, start, [action], params)
+    np.testing.assert_allclose(end, [[0.5, 0.9 - rate * 0.2]], rtol=0, atol=1e-12)
+
+
+def test_ramp_off_and_no_start_actuation_are_the_jump(bowl):
+    """``actuation_ramp=False`` is the paper's instant switch, identical to a hand already at
+    the commanded pair; with the ramp on, starting far away changes where the object goes."""
+    rng = np.random.default_rng(5)
+    p = bowl_centres()[rng.integers(100, size=8)] + rng.uniform(-0.003, 0.003, (8, 2))
+    a = rng.integers(100, size=8)
+    start = bowl.actuations[rng.integers(100, size=8)]
+    jump, held_j = flow_step(bowl, p, a, QUIET)
+    off, held_o = flow_step(bowl, p, a, dataclasses.replace(QUIET, actuation_ramp=False),
+                            actuations=start)
+    np.testing.assert_array_equal(off, jump)
+    np.testing.assert_array_equal(held_o, held_j)
+    ramped, _ = flow_step(bowl, p, a, QUIET, actuations=start)
+    moved = np.any(start != bowl.actuations[a], axis=1)
+    assert np.all(np.linalg.norm(ramped - jump, axis=1)[moved] > 1e-5)
+    np.testing.assert_array_equal(ramped[~moved], jump[~moved])
+
+
+def test_an_opening_on_the_way_drops_the_object():
+    """Start and goal actuations both cage the object, but the map the servos pass on the way
+    does not: the ramp drops it, the instant switch would not."""
+    from env_fixtures import CENTRE, XS, YS
+
+    from t42_env import actuation_pairs
+
+    gap = 2 * 10 + 0  # map (0.3, 0.1): on the way from (0.1, 0.1) to (0.5, 0.1)
+
+    def field(idx, X, Y):
+        energy = np.broadcast_to(0.0 * X, (idx.shape[0], *X.shape[1:]))
+        return energy, np.broadcast_to(idx != gap, energy.shape)
+
+    lib = EnergyMapLibrary.from_field(field, xs=XS, ys=YS, actuations=actuation_pairs(),
+                                      object_radius=0.010)
+    p = CENTRE[None]
+    _, held = flow_step(lib, p, np.array([40]), QUIET, actuations=[[0.1, 0.1]])
+    assert not held[0]
+    _, held = flow_step(lib, p, np.array([40]), dataclasses.replace(QUIET, actuation_ramp=False),
+                        actuations=[[0.1, 0.1]])
+    assert held[0]
+    _, held = flow_step(lib, p, np.array([4]), QUIET, actuations=[[0.1, 0.1]])  # right finger
+    assert held[0]
+
+
+def test_dynamics_keeps_the_actuation_across_steps(bowl):
+    """EnergyFlowDynamics: reset holds the start map's pair; each apply moves the servos by at
+    most rate × T, a dropped object's hand still moves, and the actuation reaches the command."""
+    d = EnergyFlowDynamics(bowl, QUIET)
+    d.reset(np.array([0.0, 0.04]), np.random.default_rng(0))
+    a = d.actuation
+    np.testing.assert_array_equal(a, bowl.actuations[d.action])
+    reach = bowl.hand.actuation_rate * QUIET.control_period
+    for _ in range(5):
+        d.apply(99)
+        assert np.all(np.abs(d.actuation - a) <= reach + 1e-12)
+        a = d.actuation
+    np.testing.assert_array_equal(d.actuation, [1.0, 1.0])
+    with pytest.raises(ValueError, match="actuations must lie within"):
+        flow_step(bowl, np.array([[0.0, 0.04]]), np.array([0]), actuations=[[0.0, 0.5]])

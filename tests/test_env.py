@@ -70,8 +70,17 @@ def test_spaces_and_info_keys(bowl):
     obs, info = env.reset(seed=1)
     assert {"is_success", "dropped", "actuation", "distance"} <= set(info)
     np.testing.assert_array_equal(obs["observation"], obs["achieved_goal"])
+    before = info["actuation"]
+    np.testing.assert_allclose(before, bowl.actuations[info["action"]])
     obs, _reward, _terminated, _truncated, info = env.step(37)
-    np.testing.assert_allclose(info["actuation"], [0.4, 0.8])
+    # The servos ramp toward (0.4, 0.8) at the hand's rate: each finger gets there or moves
+    # exactly rate × T toward it.
+    reach = bowl.hand.actuation_rate * 0.2
+    target = np.array([0.4, 0.8])
+    expect = np.where(np.abs(target - before) <= reach, target,
+                      before + np.sign(target - before) * reach)
+    np.testing.assert_allclose(info["actuation"], expect, rtol=0, atol=1e-12)
+    assert info["action"] == 37
     assert info["distance"] == pytest.approx(
         float(np.linalg.norm(obs["achieved_goal"].astype(float) - obs["desired_goal"])))
 

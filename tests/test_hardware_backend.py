@@ -56,12 +56,13 @@ def test_satisfies_the_dynamics_protocol_and_tracks_the_true_object(dynamics, ha
     assert obs.valid and obs.caged
     np.testing.assert_allclose(obs.position, start, atol=1e-3)
     assert torque(hand) == [1, 1]
-    for action in (47, 47, 47):
+    for action in (47,) * 5:
         obs = dynamics.apply(action)
         assert obs.valid and obs.caged
         # The tracker sees the world's true object to within a millimetre.
         assert np.linalg.norm(obs.position - hand.true_position) < 1e-3
-    # Three periods under map 47 carry the object to its attractor.
+    # Five periods of commanding map 47 carry the object to its attractor (the first two are
+    # mostly the servos' ramp from the loosest caging pair, map 0's).
     np.testing.assert_allclose(hand.true_position, attractor(47), atol=2e-3)
     # The servos hold the goal of action 47 = actuation (0.5, 0.8).
     goals = [hand.emulator.register(i, ct.GOAL_POSITION) for i in hand.calibration.ids]
@@ -179,7 +180,7 @@ def test_circle_tracking_backend_on_a_bare_cylinder(library):
     try:
         assert not hand.camera.object_marker
         obs = dyn.reset(attractor(33), np.random.default_rng(0))
-        for _ in range(3):
+        for _ in range(5):  # two periods of the servos' ramp from map 0's pair, then settling
             obs = dyn.apply(36)
         assert obs.valid and np.linalg.norm(obs.position - hand.true_position) < 1e-3
         np.testing.assert_allclose(obs.position, attractor(36), atol=2e-3)
