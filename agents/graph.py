@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -60,6 +61,8 @@ NEIGHBOUR_DIRECTIONS: NDArray[np.float64] = NEIGHBOUR_OFFSETS / np.linalg.norm(
 _ANGLE_TOL = 1e-9  # rad: a gradient exactly on the ε boundary counts as inside.
 
 FlowFunction = Callable[[NDArray[np.int64], NDArray[np.float64]], tuple[NDArray, NDArray]]
+HeldActuation = Literal["commanded", "loosest"]
+"""Where a flow edge assumes the servos are when its action starts (see ``from_flow``)."""
 """``flow(l, xy) -> (xy_next, caged)``: one control period of motion under map ``l`` from
 positions ``xy`` (N, 2), m, for map indices ``l`` (N,); ``caged`` (N,) says the object is still
 held at the end."""
@@ -207,6 +210,7 @@ class EnergyGradientGraph:
         *,
         node_step: float = DEFAULT_NODE_STEP,
         min_gradient: float = DEFAULT_MIN_GRADIENT,
+        held_actuation: HeldActuation = "commanded",
     ) -> EnergyGradientGraph:
         """The flow graph: from node n_i an edge under map l goes to the node nearest to where one
         control period of ``flow`` takes the object from n_i, when it stays caged and lands on
@@ -216,18 +220,26 @@ class EnergyGradientGraph:
         ``flow`` defaults to the environment's own dynamics without noise
         (:func:`t42_env.dynamics.flow_step` with default :class:`~t42_env.dynamics.FlowParams`:
         friction, speed cap, control period and the servos' ramp included), so the graph and the
-        simulator agree. The actuation is not a node attribute of this graph: each edge starts
-        with the hand at the node's loosest caging actuation (the env's reset rule,
-        :func:`t42_env.dynamics.start_actions`) and ramping toward map l.
+        simulator agree. The actuation is not a node attribute of this graph, so the default
+        flow assumes where the servos are when the action starts (``held_actuation``):
+        ``"commanded"`` — already at map l's pair, so an edge is what *repeating* l does (the
+        servos have arrived; a plan's first step from elsewhere ramps first); ``"loosest"`` —
+        at the node's loosest caging pair (the env's reset rule,
+        :func:`t42_env.dynamics.start_actions`), ramping toward l within the period. The state
+        with the actuation in it is an MDP over (node, actuation), not this graph.
         """
         import time
 
         _check_min_gradient(min_gradient)
+        if held_actuation not in ("commanded", "loosest"):
+            raise ValueError(f"held_actuation must be 'commanded' or 'loosest', got "
+                             f"{held_actuation!r}")
         if flow is None:
             from t42_env.dynamics import flow_step, start_actions
 
             def flow(maps: NDArray[np.int64], xy: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
-                held_by = library.actuations[start_actions(library, xy)]
+                held_by = (None if held_actuation == "commanded"
+                           else library.actuations[start_actions(library, xy)])
                 return flow_step(library, xy, maps, actuations=held_by)
 
         t0 = time.perf_counter()

@@ -323,18 +323,23 @@ def _slide(caged, wall, m, x, y, h, geo, vx, vy):
 
 
 # Entries of the kernels' ``phys`` array (compile-time constants in numba).
-_DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD = range(7)
+_DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING = range(8)
 
 
 @njit(cache=True)
-def _map_force(grad, caged, m, x, y, geo):
-    """Bilinear γ of map m at (x, y) over its caged corners: (Σwγx, Σwγy, Σw), not normalised."""
+def _cell(caged, x, y, geo):
+    """Lower corner (i0, j0) of the grid cell holding (x, y) and the position in it (tx, ty)."""
     fx = (x - geo[0]) / geo[4]
     fy = (y - geo[1]) / geo[5]
     i0 = min(max(math.floor(fx), 0), caged.shape[1] - 2)
     j0 = min(max(math.floor(fy), 0), caged.shape[2] - 2)
-    tx = fx - i0
-    ty = fy - j0
+    return i0, j0, fx - i0, fy - j0
+
+
+@njit(cache=True)
+def _map_force(grad, caged, m, i0, j0, tx, ty):
+    """Bilinear γ of map m in cell (i0, j0) at (tx, ty) over its caged corners:
+    (Σwγx, Σwγy, Σw), not normalised."""
     sx = 0.0
     sy = 0.0
     ws = 0.0
@@ -350,13 +355,16 @@ def _map_force(grad, caged, m, x, y, geo):
 
 
 @njit(cache=True)
-def _fraction(values, a):
-    """Fractional index of actuation a in the increasing value set (clamped to its ends)."""
+def _fraction(values, a, phys):
+    """Fractional index of actuation a in the increasing value set (clamped to its ends):
+    one division for an evenly spaced set, a scan otherwise."""
     n = values.shape[0]
     if a <= values[0]:
         return 0.0
     if a >= values[n - 1]:
         return n - 1.0
+    if phys[_INV_SPACING] > 0.0:
+        return (a - values[0]) * phys[_INV_SPACING]
     k = 0
     while values[k + 1] <= a:
         k += 1
@@ -364,10 +372,11 @@ def _fraction(values, a):
 
 
 @njit(cache=True)
-def _nearest_map(values, al, ar):
+def _nearest_map(values, al, ar, phys):
     """The map whose actuation pair is nearest to (al, ar) (the caged test during a ramp)."""
     n = values.shape[0]
-    return math.floor(_fraction(values, al) + 0.5) * n + math.floor(_fraction(values, ar) + 0.5)
+    return (math.floor(_fraction(values, al, phys) + 0.5) * n
+            + math.floor(_fraction(values, ar, phys) + 0.5))
 
 
 @njit(cache=True)
@@ -386,12 +395,13 @@ def _velocity(grad, caged, values, m, al, ar, x, y, geo, phys, blend):
     between the value set's grid values: the bilinear blend of the four surrounding maps — over
     caged corners only (weights renormalised, as EnergyMapLibrary.gamma), the palm's reaction,
     Coulomb friction, the speed cap."""
+    i0, j0, tx, ty = _cell(caged, x, y, geo)
     if not blend:
-        sx, sy, ws = _map_force(grad, caged, m, x, y, geo)
+        sx, sy, ws = _map_force(grad, caged, m, i0, j0, tx, ty)
     else:
         n = values.shape[0]
-        ul = _fraction(values, al)
-        ur = _fraction(values, ar)
+        ul = _fraction(values, al, phys)
+        ur = _fraction(values, ar, phys)
         il = min(math.floor(ul), n - 2)
         ir = min(math.floor(ur), n - 2)
         tl = ul - il
@@ -407,7 +417,7 @@ def _velocity(grad, caged, values, m, al, ar, x, y, geo, phys, blend):
                 w = wl * (tr if dr == 1 else 1.0 - tr)
                 if w == 0.0:
                     continue
-                fx, fy, fw = _map_force(grad, caged, (il + dl) * n + ir + dr, x, y, geo)
+                fx, fy, fw = _map_force(grad, caged, (il + dl) * n + ir + dr, i0, j0, tx, ty)
                 sx += w * fx
                 sy += w * fy
                 ws += w * fw
@@ -461,7 +471,7 @@ def _flow_object(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar,
     cl = al  # the actuation now; (al, ar) stays the ramp's origin
     cr = ar
     rate = phys[_RATE]
-    held_map = m if (al == tl and ar == tr) else _nearest_map(values, al, ar)
+    held_map = m if (al == tl and ar == tr) else _nearest_map(values, al, ar, phys)
     ok = _held(caged, held_map, x, y, geo)
     if not ok:
         return x, y, ok, end_l, end_r
@@ -475,7 +485,7 @@ def _flow_object(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar,
             t += dt
             el = _ramp(al, tl, rate * t)
             er = _ramp(ar, tr, rate * t)
-            held_map = m if (el == tl and er == tr) else _nearest_map(values, el, er)
+            held_map = m if (el == tl and er == tr) else _nearest_map(values, el, er, phys)
             vx, vy = _velocity(grad, caged, values, m, cl, cr, x, y, geo, phys, True)
             xn, yn, ok = _midpoint(grad, caged, values, held_map, ml, mr, x, y, dt, geo, phys,
                                    vx, vy, True)
@@ -641,11 +651,14 @@ class FlowPlan:
         n_sub = params.n_substeps(library)
         table = _flow_table(library)
         ramp = params.actuation_ramp and table.values.size >= 2
-        phys = np.zeros(7)
-        phys[[_DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD]] = (
+        v = table.values
+        spacing = np.diff(v) if v.size >= 2 else np.ones(1)
+        even = bool(np.allclose(spacing, spacing[0], rtol=0, atol=1e-12))
+        phys = np.zeros(8)
+        phys[[_DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING]] = (
             params.control_period / n_sub, params.mobility, params.max_speed,
             params.friction_force, sigma, library.hand.actuation_rate if ramp else math.inf,
-            params.control_period)
+            params.control_period, 1.0 / spacing[0] if even else 0.0)
         return cls(table, n_sub, phys, table.values if ramp else np.zeros(0),
                    np.ascontiguousarray(library.actuations, dtype=np.float64))
 

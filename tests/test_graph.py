@@ -254,6 +254,38 @@ def test_default_flow_graph_uses_the_env_dynamics():
     assert EnergyGradientGraph.from_flow(uniform_library([0.0], force=0.5)).n_edges == 0
 
 
+def test_flow_edges_follow_the_servo_ramp_from_the_assumed_actuation():
+    """A bowl whose minimum moves with the left command (x = 20 mm × (a_left − 0.55)): with the
+    servos already at l's pair ("commanded") the object slides toward l's minimum; starting from
+    the loosest caging pair (0.1, 0.1: minimum far left) and ramping, it travels less far right.
+    Each edge lands where the env's own flow (flow_step from that actuation) puts the object."""
+    from t42_env.dynamics import flow_step
+
+    pairs = actuation_pairs()
+
+    def field(idx, X, Y):
+        cx = 0.02 * (pairs[idx[:, 0, 0], 0] - 0.55)[:, None, None]
+        return 500.0 * (X - cx) ** 2 + 0.0 * Y, np.ones(np.broadcast_shapes(idx.shape, X.shape),
+                                                       dtype=bool)
+
+    lib = EnergyMapLibrary.from_field(field, xs=XS, ys=YS, actuations=pairs)
+    far_right = 90  # (1.0, 0.1): minimum at x = +9 mm
+    landing = {}
+    for held in ("commanded", "loosest"):
+        g = EnergyGradientGraph.from_flow(lib, node_step=0.002, held_actuation=held)
+        src = int(np.argmin(np.linalg.norm(g.positions - [-0.008, 0.024], axis=1)))
+        start = None if held == "commanded" else [[0.1, 0.1]]
+        out, _ = flow_step(lib, g.positions[src][None], np.array([far_right]), actuations=start)
+        landing[held] = out[0, 0]
+        on_edge = (g.src == src) & g.edge_actions[:, far_right]
+        assert on_edge.sum() == 1
+        dst = g.dst[on_edge][0]
+        assert np.linalg.norm(g.positions[dst] - out[0]) <= 0.001 + 1e-12  # its nearest node
+    assert landing["loosest"] < landing["commanded"] - 0.001
+    with pytest.raises(ValueError, match="held_actuation"):
+        EnergyGradientGraph.from_flow(lib, held_actuation="previous")
+
+
 def test_physical_graph_is_mirror_symmetric(lib18_coarse):
     """M_(a,b)(x, y) = M_(b,a)(−x, y) makes the graph of the physical 18 mm maps its own mirror
     image with mirrored actions (2 mm map grid, so every node is a map node)."""
