@@ -183,7 +183,7 @@ class EnergyGradientGraph:
             raise ValueError(f"epsilon must be in (0, π] rad, got {epsilon!r}")
         _check_min_gradient(min_gradient)
         t0 = time.perf_counter()
-        grid = _NodeGrid(library, node_step)
+        grid = NodeGrid(library, node_step)
         gam, caged = node_gradients(library, grid.positions)  # (L, n, 2), (L, n)
         mag = np.linalg.norm(gam, axis=-1)
         active = caged & np.isfinite(mag) & (mag >= min_gradient)  # (L, n)
@@ -243,7 +243,7 @@ class EnergyGradientGraph:
                 return flow_step(library, xy, maps, actuations=held_by)
 
         t0 = time.perf_counter()
-        grid = _NodeGrid(library, node_step)
+        grid = NodeGrid(library, node_step)
         gam, caged = node_gradients(library, grid.positions)
         mag = np.linalg.norm(gam, axis=-1)
         active = caged & np.isfinite(mag) & (mag >= min_gradient)
@@ -272,7 +272,7 @@ class EnergyGradientGraph:
 
     @classmethod
     def _assemble(
-        cls, grid: _NodeGrid, src_c: NDArray, dst_c: NDArray, actions: NDArray, best: NDArray,
+        cls, grid: NodeGrid, src_c: NDArray, dst_c: NDArray, actions: NDArray, best: NDArray,
         best_cost: NDArray, *, node_step: float, epsilon: float, min_gradient: float,
         library: EnergyMapLibrary, kind: str, t0: float,
     ) -> EnergyGradientGraph:
@@ -438,7 +438,7 @@ def _check_min_gradient(min_gradient: float) -> None:
         raise ValueError(f"min_gradient must be a finite number ≥ 0 N, got {min_gradient!r}")
 
 
-class _NodeGrid:
+class NodeGrid:
     """Candidate nodes: grid points where at least one map cages the object."""
 
     def __init__(self, library: EnergyMapLibrary, node_step: float) -> None:

@@ -43,7 +43,8 @@ def split_observation(
     """Object positions (N, 2) m, goals (N, 2) m and whether the input was a single observation.
 
     Accepts the env's Dict observation with ``observation`` and ``desired_goal`` of shape (2,)
-    (single) or (N, 2) (batched); anything else is a ``ValueError``.
+    (single) or (N, 2) (batched) — an ``observation`` of 4 (``observe_actuation``: position,
+    then actuation) gives its position; anything else is a ``ValueError``.
     """
     if not isinstance(observation, Mapping) or not {"observation", "desired_goal"} <= set(
         observation
@@ -52,6 +53,8 @@ def split_observation(
                          "'observation' and 'desired_goal' (object and goal xy, m), got "
                          f"{type(observation).__name__}")
     p = np.asarray(observation["observation"], dtype=np.float64)
+    if p.ndim >= 1 and p.shape[-1] == 4:
+        p = p[..., :2]  # (x, y, a_left, a_right)
     g = np.asarray(observation["desired_goal"], dtype=np.float64)
     single = p.ndim == 1
     p2, g2 = np.atleast_2d(p), np.atleast_2d(g)

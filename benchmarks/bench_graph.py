@@ -1,4 +1,4 @@
-"""Benchmark of the energy-gradient graph and planner, printed as JSON.
+"""Benchmark of the energy-gradient graph, its planner and the sampled MDP, printed as JSON.
 
 Side by side in one run on the same graph: build time; the full analysis (every shortest-path
 tree + SCC) with scipy.sparse.csgraph vs networkx, and their ratio; median ``next_action``
@@ -104,6 +104,20 @@ def main() -> None:
         t0 = time.perf_counter()
         planner.next_action(start + 1e-4, goal)
         lat.append(time.perf_counter() - t0)
+    # The sampled MDP (issue 13) side by side: its build, one goal's solve, a decision.
+    from agents.mdp import MDPPolicy, SampledMDP
+
+    t0 = time.perf_counter()
+    mdp = SampledMDP.build(lib, node_step=args.node_mm * 1e-3)
+    mdp_build = time.perf_counter() - t0
+    policy = MDPPolicy(mdp)
+    solves, decisions = [], []
+    for start, goal in pts[: max(1, args.queries // 10)]:
+        solves.append(mdp.solve(goal).solve_seconds)
+        policy.values(goal)  # cached from here on, as within an episode
+        t0 = time.perf_counter()
+        policy.action(start, goal)
+        decisions.append(time.perf_counter() - t0)
     print(json.dumps({
         "library": args.library, "radius_mm": args.radius_mm, "node_mm": args.node_mm,
         "largest_scc_fraction": g.strongly_connected_components()[0].size / g.n_nodes,
@@ -116,8 +130,12 @@ def main() -> None:
         "next_action_first_call_median_us": float(np.median(first) * 1e6),
         "next_action_median_us": float(np.median(lat) * 1e6),
         "next_action_p90_us": float(np.percentile(lat, 90) * 1e6),
+        "mdp": {"rows": mdp.n_rows, "samples": mdp.samples, "build_seconds": mdp_build,
+                "solve_per_goal_median_seconds": float(np.median(solves)),
+                "decision_median_ms": float(np.median(decisions) * 1e3)},
         "targets": {"build_seconds": 1.0, "analysis_seconds": 3.0, "analysis_speedup": 20.0,
-                    "next_action_median_us": 200.0},
+                    "next_action_median_us": 200.0, "mdp_build_seconds": 30.0,
+                    "mdp_decision_median_ms": 1.0},
     }))
 
 

@@ -108,12 +108,16 @@ def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GR
 
 
 def baseline_agents(setup: RadiusSetup, *, seed: int = 0) -> dict[str, Any]:
-    """The non-learning agents: graph (paper), graph-flow, greedy, random."""
+    """The non-learning agents: graph (paper), graph-flow, mdp (the sampled MDP's closed-loop
+    planner), greedy, random."""
+    from agents.mdp import MDPPolicy
+
     lib = setup.library
-    flow = GraphPlannerPolicy.from_library(lib, kind="flow", node_step=max(0.002,
-                                                                           lib.grid_spacing))
-    return {"graph": setup.graph_policy, "graph-flow": flow, "greedy": GreedyGradientPolicy(lib),
-            "random": RandomPolicy(lib.n_maps, seed=seed)}
+    step = max(0.002, lib.grid_spacing)
+    flow = GraphPlannerPolicy.from_library(lib, kind="flow", node_step=step)
+    return {"graph": setup.graph_policy, "graph-flow": flow,
+            "mdp": MDPPolicy.from_library(lib, node_step=step, seed=seed),
+            "greedy": GreedyGradientPolicy(lib), "random": RandomPolicy(lib.n_maps, seed=seed)}
 
 
 def rl_agents(
@@ -420,7 +424,10 @@ def _reading(results: dict[str, Any]) -> list[str]:
     lines.append(
         "- `graph-flow` plans on edges made of the env's own noise-free one-period flow "
         "(EnergyGradientGraph.from_flow) and executes the edge's action, so plan and execution "
-        "agree up to noise and off-node starts. `greedy` has no failure mode of its own: it "
+        "agree up to noise and off-node starts. `mdp` samples every (node, action) pair's "
+        "noisy one-period outcomes (agents/mdp.py), solves each goal by value iteration for the "
+        "probability of reaching it, and re-checks its best actions from the observed position "
+        "and the servos' actuation at every step. `greedy` has no failure mode of its own: it "
         "keeps pushing toward the goal until it reaches it, drops the object or times out.")
     return lines
 

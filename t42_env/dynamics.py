@@ -288,25 +288,43 @@ def _flow_table(library: EnergyMapLibrary) -> _FlowTable:
 
 
 @njit(cache=True)
+def _node(x, y, geo, nx, ny):
+    """(i, j) of the grid node nearest to (x, y), or (−1, −1) off the grid (the one rule of the
+    kernels; np.rint rounds half to even, exactly as the library's nearest-node look-up)."""
+    if not (geo[0] <= x <= geo[2] and geo[1] <= y <= geo[3]):
+        return -1, -1
+    i = min(max(int(np.rint((x - geo[0]) / geo[4])), 0), nx - 1)
+    j = min(max(int(np.rint((y - geo[1]) / geo[5])), 0), ny - 1)
+    return i, j
+
+
+@njit(cache=True)
 def _held(caged, m, x, y, geo):
     """Inside the grid and the nearest node is caged under map m (as EnergyMapLibrary.is_caged)."""
-    if not (geo[0] <= x <= geo[2] and geo[1] <= y <= geo[3]):
-        return False
-    # np.rint rounds half to even, exactly as the library's nearest-node look-up.
-    i = min(max(int(np.rint((x - geo[0]) / geo[4])), 0), caged.shape[1] - 1)
-    j = min(max(int(np.rint((y - geo[1]) / geo[5])), 0), caged.shape[2] - 1)
-    return caged[m, i, j]
+    i, j = _node(x, y, geo, caged.shape[1], caged.shape[2])
+    return i >= 0 and caged[m, i, j]
 
 
 @njit(cache=True)
 def _walled(wall, x, y, geo):
     """Inside the grid and the nearest node is a wall: a place the object cannot be because the
     palm or a finger at its open joint limit is there (EnergyMapLibrary.feasible is False)."""
-    if not (geo[0] <= x <= geo[2] and geo[1] <= y <= geo[3]):
-        return False
-    i = min(max(int(np.rint((x - geo[0]) / geo[4])), 0), wall.shape[0] - 1)
-    j = min(max(int(np.rint((y - geo[1]) / geo[5])), 0), wall.shape[1] - 1)
-    return wall[i, j]
+    i, j = _node(x, y, geo, wall.shape[0], wall.shape[1])
+    return i >= 0 and wall[i, j]
+
+
+@njit(cache=True)
+def _start_action_at(start, x, y, geo):
+    """The loosest caging map at the node nearest to (x, y), −1 if none or off the grid."""
+    i, j = _node(x, y, geo, start.shape[0], start.shape[1])
+    return start[i, j] if i >= 0 else -1
+
+
+@njit(cache=True)
+def _start_actions_kernel(start, pos, geo, out):
+    """:func:`_start_action_at` for each of N positions."""
+    for k in range(pos.shape[0]):
+        out[k] = _start_action_at(start, pos[k, 0], pos[k, 1], geo)
 
 
 @njit(cache=True)
@@ -707,23 +725,21 @@ def start_action(library: EnergyMapLibrary, position: ArrayLike) -> int:
     """The actuation the hand holds at reset: the loosest (smallest a_left + a_right, then
     lowest index) among the maps that cage the object at ``position`` (nearest node); raises
     ``ValueError`` if none does."""
-    p = np.asarray(position, dtype=float).reshape(1, 2)
-    l_start = int(start_actions(library, p)[0])
+    x, y = (float(v) for v in np.asarray(position, dtype=float).reshape(2))
+    t = _flow_table(library)
+    l_start = int(_start_action_at(t.start_actions, x, y, t.geometry))
     if l_start < 0:
-        raise ValueError(f"position {p[0].tolist()} m is not caged under any map")
+        raise ValueError(f"position {[x, y]} m is not caged under any map")
     return l_start
 
 
 def start_actions(library: EnergyMapLibrary, positions: ArrayLike) -> NDArray[np.int64]:
     """:func:`start_action` for positions (N, 2), m: −1 where no map cages (or off the grid)."""
-    p = np.asarray(positions, dtype=float)
+    p = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 2)
     t = _flow_table(library)
-    x0, y0, x1, y1, dx, dy = t.geometry[:6].tolist()
-    inside = (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
-    # np.rint rounds half to even, exactly as the library's nearest-node look-up.
-    i = np.clip(np.rint((p[:, 0] - x0) / dx).astype(np.int64), 0, t.start_actions.shape[0] - 1)
-    j = np.clip(np.rint((p[:, 1] - y0) / dy).astype(np.int64), 0, t.start_actions.shape[1] - 1)
-    return np.where(inside, t.start_actions[i, j], -1)
+    out = np.empty(p.shape[0], dtype=np.int64)
+    _start_actions_kernel(t.start_actions, p, t.geometry, out)
+    return out
 
 
 def caged_nodes(library: EnergyMapLibrary) -> NDArray[np.int64]:
