@@ -134,25 +134,31 @@ def make_task_set(
     reachable: bool = True,
     planner: GraphPlanner | None = None,
     goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
+    goal_sampler: Callable[[np.random.Generator, NDArray], NDArray | None] | None = None,
 ) -> TaskSet:
     """Draw ``n_tasks`` (start, goal) pairs from one generator seeded ``seed``: starts uniform
     over the caged workspace (the env's sampler), goals uniform caged farther than η
-    (``reachable=False``) or from :class:`ReachableGoalSampler` (``reachable=True``, needs
-    ``planner``; a start with no reachable goal is redrawn)."""
+    (``reachable=False``), from :class:`ReachableGoalSampler` (``reachable=True`` with
+    ``planner``: the paper's graph) or from ``goal_sampler(rng, start)`` (``reachable=True``,
+    e.g. :class:`agents.mdp.WorldGoalSampler`: reachable in the env's own dynamics); a start
+    with no reachable goal is redrawn."""
     if not (isinstance(n_tasks, int | np.integer) and n_tasks >= 1):
         raise ValueError(f"n_tasks must be a positive integer, got {n_tasks!r}")
-    if reachable and planner is None:
+    if reachable and planner is None and goal_sampler is None:
         raise ValueError("a reachable task set needs the planner whose graph defines "
-                         "reachability")
+                         "reachability, or a goal_sampler")
     rng = np.random.default_rng(seed)
-    sampler = (ReachableGoalSampler(planner, goal_tolerance=goal_tolerance)
-               if reachable and planner is not None else None)
+    sampler = None  # (rng, start) -> goal | None
+    if reachable and goal_sampler is not None:
+        sampler = goal_sampler
+    elif reachable and planner is not None:
+        sampler = ReachableGoalSampler(planner, goal_tolerance=goal_tolerance).sample
     starts, goals = np.zeros((n_tasks, 2)), np.zeros((n_tasks, 2))
     for k in range(n_tasks):
         for _ in range(MAX_START_DRAWS):
             s = sample_caged_position(library, rng)
             g = (sample_task(library, rng, goal_tolerance=goal_tolerance, start=s)[1]
-                 if sampler is None else sampler.sample(rng, s))
+                 if sampler is None else sampler(rng, s))
             if g is not None:
                 break
         else:

@@ -201,6 +201,33 @@ class SampledMDP:
         return bool(self.solve(goal, goal_tolerance=goal_tolerance, discount=1.0,
                                max_iterations=self.n_nodes).value[node] > 0.0)
 
+    def reachable_nodes(self, start: ArrayLike) -> NDArray[np.bool_]:
+        """Nodes (n,) that some sequence of actions can carry the object to from ``start``'s
+        node with probability > 0: breadth-first over every sample's landing (held)."""
+        from scipy.sparse import csgraph
+
+        order = csgraph.breadth_first_order(self._transitions, self.node_of(
+            np.asarray(start, dtype=float)), directed=True, return_predecessors=False)
+        seen = np.zeros(self.n_nodes, dtype=bool)
+        seen[order] = True
+        return seen
+
+    @property
+    def _transitions(self) -> Any:
+        """(n, n) CSR: s → t when a sample from s lands (held) at node t."""
+        graph = self.__dict__.get("_graph")
+        if graph is None:
+            from scipy import sparse
+
+            src = np.repeat(np.repeat(np.arange(self.n_nodes), np.diff(self.row_start)),
+                            self.samples)
+            dst = self.landing_node.ravel()
+            ok = dst >= 0
+            graph = sparse.csr_matrix((np.ones(int(ok.sum())), (src[ok], dst[ok])),
+                                      shape=(self.n_nodes, self.n_nodes))
+            object.__setattr__(self, "_graph", graph)
+        return graph
+
     def node_of(self, xy: NDArray[np.float64]) -> int:
         """The node nearest to ``xy`` (m): on the node grid, else the nearest node at all."""
         node, _ = self.grid.nearest(xy.reshape(1, 2))
@@ -215,6 +242,30 @@ class SampledMDP:
             tree = cKDTree(self.grid.positions)
             object.__setattr__(self, "_kd", tree)
         return tree
+
+
+class WorldGoalSampler:
+    """``goal_sampler(rng, start) -> goal`` (m) whose goals are reachable *in the world the agent
+    acts in* — the sampled MDP of the env's own dynamics — not in the paper's gradient graph: a
+    node :meth:`SampledMDP.reachable_nodes` finds from the start, farther than η, jittered by up
+    to a quarter node step (its landings, within 1.4 mm of the node, then fall inside η = 3 mm
+    of the goal). ``None`` when the start reaches nothing."""
+
+    def __init__(self, mdp: SampledMDP, *, goal_tolerance: float = DEFAULT_GOAL_TOLERANCE
+                 ) -> None:
+        self.mdp = mdp
+        self.goal_tolerance = float(goal_tolerance)
+
+    def __call__(self, rng: np.random.Generator, start: ArrayLike) -> NDArray[np.float64] | None:
+        s = np.asarray(start, dtype=float)
+        pos = self.mdp.grid.positions
+        far = np.hypot(pos[:, 0] - s[0], pos[:, 1] - s[1]) > self.goal_tolerance
+        nodes = np.flatnonzero(self.mdp.reachable_nodes(s) & far)
+        if nodes.size == 0:
+            return None
+        p = pos[nodes[rng.integers(nodes.size)]]
+        g = p + rng.uniform(-0.25, 0.25, size=2) * self.mdp.grid.step
+        return g if bool(self.mdp.library.contains(g)) else p
 
 
 @njit(cache=True)

@@ -111,3 +111,23 @@ def test_policy_reaches_lattice_goals_in_closed_loop(bowl, bowl_mdp):
                     seeds=np.arange(int(far.sum())), reachable=True, seed=1)
     metrics, episodes = evaluate(MDPPolicy(bowl_mdp), tasks, bowl)
     assert metrics.success_rate == 1.0, [e.status for e in episodes]
+
+
+def test_world_reachable_task_sets(bowl, bowl_mdp):
+    """Goals drawn by WorldGoalSampler are reachable in the MDP (V > 0 from the start: its
+    landings fall within η); the rim, which the bowls never carry an object to, is not
+    reachable; a task set built with it is one seed: the same seed, the same tasks."""
+    from agents.evaluation import make_task_set
+    from agents.mdp import WorldGoalSampler
+
+    sampler = WorldGoalSampler(bowl_mdp)
+    tasks = make_task_set(bowl, 6, seed=2, goal_sampler=sampler)
+    c = bowl_centres()
+    for s, g in zip(tasks.starts, tasks.goals, strict=True):
+        assert bowl_mdp.goal_reachable(s, g)
+        assert np.linalg.norm(g - s) > 0.003
+    again = make_task_set(bowl, 6, seed=2, goal_sampler=sampler)
+    np.testing.assert_array_equal(again.goals, tasks.goals)
+    reach = bowl_mdp.reachable_nodes(c[0])
+    rim = bowl_mdp.node_of(c[99] + [0.008, 0.008])
+    assert reach[bowl_mdp.node_of(c[55])] and not reach[rim]
