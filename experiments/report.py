@@ -108,19 +108,24 @@ def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GR
     return RadiusSetup(radius_mm, lib, policy, reach, free)
 
 
-BASELINES = ("graph", "graph-flow", "greedy", "random")
+BASELINES = ("graph", "graph-flow", "mdp", "greedy", "random")
 """The non-learning agents, by the names their rows carry."""
 
 
 def baseline_agent(name: str, graph_policy: GraphPlannerPolicy, *, seed: int = 0) -> Any:
-    """The baseline ``name`` (one of :data:`BASELINES`) on ``graph_policy``'s library:
-    "graph" is ``graph_policy`` itself, "graph-flow" a flow graph on the same node step."""
+    """The baseline ``name`` (one of :data:`BASELINES`) on ``graph_policy``'s library and
+    node step: "graph" is ``graph_policy`` itself (the paper), "graph-flow" a flow graph,
+    "mdp" the sampled MDP's closed-loop planner."""
     lib = graph_policy.library
+    step = graph_policy.planner.graph.node_step
     if name == "graph":
         return graph_policy
     if name == "graph-flow":
-        return GraphPlannerPolicy.from_library(lib, kind="flow",
-                                               node_step=graph_policy.planner.graph.node_step)
+        return GraphPlannerPolicy.from_library(lib, kind="flow", node_step=step)
+    if name == "mdp":
+        from agents.mdp import MDPPolicy
+
+        return MDPPolicy.from_library(lib, node_step=step, seed=seed)
     if name == "greedy":
         return GreedyGradientPolicy(lib)
     if name == "random":
@@ -130,7 +135,7 @@ def baseline_agent(name: str, graph_policy: GraphPlannerPolicy, *, seed: int = 0
 
 def baseline_agents(setup: RadiusSetup, *, seed: int = 0,
                     names: Sequence[str] = BASELINES) -> dict[str, Any]:
-    """The non-learning agents ``names`` (default: graph (paper), graph-flow, greedy,
+    """The non-learning agents ``names`` (default: graph (paper), graph-flow, mdp, greedy,
     random)."""
     return {n: baseline_agent(n, setup.graph_policy, seed=seed) for n in names}
 
@@ -607,7 +612,10 @@ def _reading(results: dict[str, Any]) -> list[str]:
     lines.append(
         "- `graph-flow` plans on edges made of the env's own noise-free one-period flow "
         "(EnergyGradientGraph.from_flow) and executes the edge's action, so plan and execution "
-        "agree up to noise and off-node starts. `greedy` has no failure mode of its own: it "
+        "agree up to noise and off-node starts. `mdp` samples every (node, action) pair's "
+        "noisy one-period outcomes (agents/mdp.py), solves each goal by value iteration for the "
+        "probability of reaching it, and re-checks its best actions from the observed position "
+        "and the servos' actuation at every step. `greedy` has no failure mode of its own: it "
         "keeps pushing toward the goal until it reaches it, drops the object or times out.")
     return lines
 

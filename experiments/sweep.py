@@ -51,7 +51,7 @@ from experiments.inputs import MM_PER_M, error_text, float_range, grid_mm
 from experiments.parallel import ResultStore, parameter_key, run_tasks
 from t42_env.hand import HandParams
 
-SWEEP_VERSION = 1
+SWEEP_VERSION = 2
 """Bump when what a point computes changes (then every stored row is recomputed)."""
 DEFAULT_EPISODES = 50
 SPEC_KEYS = ("grid", "points", "fixed", "agents", "episodes", "task_seed", "task_set",
