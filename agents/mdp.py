@@ -52,6 +52,8 @@ DEFAULT_DISCOUNT = 0.97
 γ¹⁰ ≈ 0.74 — enough to prefer short paths, small enough not to trade much probability for speed."""
 DEFAULT_LOOKAHEAD = 8
 """Actions (best by Q at the node) re-simulated from the observed position at each decision."""
+DEFAULT_ROLLOUTS = 8
+"""Noisy runs per candidate action at each decision (8 candidates × 8 runs: one kernel call)."""
 DEFAULT_PATIENCE = 3
 """Decisions in a row with no way to the goal (V = 0) before the policy gives up."""
 CHUNK = 65_536
@@ -311,9 +313,17 @@ class MDPPolicy(_Policy):
         discount: float = DEFAULT_DISCOUNT,
         lookahead: int = DEFAULT_LOOKAHEAD,
         patience: int = DEFAULT_PATIENCE,
+        within_reach: bool = True,
+        rollouts: int = DEFAULT_ROLLOUTS,
+        seed: int = 0,
         cache: int = 64,
     ) -> None:
+        if not (isinstance(rollouts, int | np.integer) and rollouts >= 1):
+            raise ValueError(f"rollouts must be a positive integer, got {rollouts!r}")
         self.mdp = mdp
+        self.within_reach = bool(within_reach)
+        self.rollouts = int(rollouts)
+        self._rng = np.random.default_rng(seed)
         self.library = mdp.library
         self.n_actions = int(mdp.library.n_maps)
         self.goal_tolerance = float(goal_tolerance)
@@ -363,19 +373,34 @@ class MDPPolicy(_Policy):
         q = sol.q[rows]
         if q.size == 0 or q.max() <= 0.0:
             return None
-        order = np.argsort(-q, kind="stable")[: self.lookahead]
+        order = np.argsort(-q, kind="stable")
         actions = self.mdp.row_action[rows][order]
+        if actuation is not None and self.within_reach:
+            # Only commands the servos reach within the period: afterwards the hand holds
+            # exactly the pair the model's samples assume.
+            reach = self.library.hand.actuation_rate * self.mdp.params.control_period + 1e-9
+            ok = np.all(np.abs(self.library.actuations[actions] - np.asarray(actuation)) <= reach,
+                        axis=1)
+            if ok.any() and q[order][ok].max() > 0.0:
+                actions = actions[ok]
+        actions = actions[: self.lookahead]
         # The one step that matters now, from where the object and the servos really are: the
         # servos' ramp from the current actuation can cross maps that let the object go.
+        # ``rollouts`` noisy runs each (the env's process noise, from the policy's own seeded
+        # generator): a step that lands on the goal on average but overshoots into a region
+        # with no way back half the time is worth half.
+        k = self.rollouts
+        n = actions.size * k
         start = None if actuation is None else np.repeat(
-            np.asarray(actuation, dtype=float).reshape(1, 2), actions.size, axis=0)
-        out, held = flow_step(self.library, np.repeat(p[None], actions.size, axis=0), actions,
-                              self.mdp.params, actuations=start)
+            np.asarray(actuation, dtype=float).reshape(1, 2), n, axis=0)
+        out, held = flow_step(self.library, np.repeat(p[None], n, axis=0),
+                              np.repeat(actions, k), self.mdp.params,
+                              rng=self._rng.standard_normal((n, 2)), actuations=start)
         node, _ = self.mdp.grid.nearest(out)
         later = np.where(node >= 0, sol.value[np.maximum(node, 0)], 0.0)
         reached = np.hypot(out[:, 0] - g[0], out[:, 1] - g[1]) <= self.goal_tolerance
         score = np.where(held, np.where(reached, 1.0, self.discount * later), 0.0)
-        return int(actions[int(np.argmax(score))])  # ties: the better Q first
+        return int(actions[int(np.argmax(score.reshape(-1, k).mean(axis=1)))])  # ties: better Q
 
     def predict(
         self,
