@@ -313,7 +313,6 @@ class MDPPolicy(_Policy):
         discount: float = DEFAULT_DISCOUNT,
         lookahead: int = DEFAULT_LOOKAHEAD,
         patience: int = DEFAULT_PATIENCE,
-        within_reach: bool = True,
         rollouts: int = DEFAULT_ROLLOUTS,
         seed: int = 0,
         cache: int = 64,
@@ -321,7 +320,6 @@ class MDPPolicy(_Policy):
         if not (isinstance(rollouts, int | np.integer) and rollouts >= 1):
             raise ValueError(f"rollouts must be a positive integer, got {rollouts!r}")
         self.mdp = mdp
-        self.within_reach = bool(within_reach)
         self.rollouts = int(rollouts)
         self._rng = np.random.default_rng(seed)
         self.library = mdp.library
@@ -373,17 +371,8 @@ class MDPPolicy(_Policy):
         q = sol.q[rows]
         if q.size == 0 or q.max() <= 0.0:
             return None
-        order = np.argsort(-q, kind="stable")
+        order = np.argsort(-q, kind="stable")[: self.lookahead]
         actions = self.mdp.row_action[rows][order]
-        if actuation is not None and self.within_reach:
-            # Only commands the servos reach within the period: afterwards the hand holds
-            # exactly the pair the model's samples assume.
-            reach = self.library.hand.actuation_rate * self.mdp.params.control_period + 1e-9
-            ok = np.all(np.abs(self.library.actuations[actions] - np.asarray(actuation)) <= reach,
-                        axis=1)
-            if ok.any() and q[order][ok].max() > 0.0:
-                actions = actions[ok]
-        actions = actions[: self.lookahead]
         # The one step that matters now, from where the object and the servos really are: the
         # servos' ramp from the current actuation can cross maps that let the object go.
         # ``rollouts`` noisy runs each (the env's process noise, from the policy's own seeded
