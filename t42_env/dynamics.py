@@ -614,6 +614,7 @@ class EnergyFlowDynamics:
 # ---------------------------------------------------------------------------- backends
 BACKENDS: dict[str, str] = {
     "hardware": "hardware.backend:make_hardware_dynamics",
+    "mujoco": "t42_env.twin.backend:make_mujoco_dynamics",
 }
 """Non-simulated backends, ``name → "module:factory"``, imported only when asked for. The
 factory is called as ``factory(library=..., control_period=..., **backend_kwargs)`` and returns

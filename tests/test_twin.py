@@ -1,0 +1,257 @@
+"""The MuJoCo twin (t42_env.twin) against the energy model it must agree with where both apply.
+
+The cross-checks (issue 12, item 4) run the twin without finger–finger contact where they
+compare with the energy model, which has none (the twin's fingers do meet: measured in the
+README, not hidden here).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+from t42_env import HandParams, actuation_pairs
+from t42_env.dynamics import BACKENDS, Dynamics, FlowParams, make_dynamics, start_action
+from t42_env.energy import finger_equilibrium, hand_equilibrium
+from t42_env.hand import LEFT
+from t42_env.twin.backend import MujocoDynamics, TwinHand
+from t42_env.twin.model import TwinParams, tendon_offset, twin_mjcf
+
+RADIUS = 0.018
+"""m: the paper's smallest object."""
+NO_FINGER_CONTACT = TwinParams(finger_contacts=False)
+"""The twin as the energy model sees the hand: fingers that do not collide with each other."""
+
+
+def energy_gamma(hand: HandParams, p: np.ndarray, a: np.ndarray, step: float = 1e-4) -> np.ndarray:
+    """γ = −∇M (N) of the energy model at p (m) by central differences of step ``step`` (m)."""
+    pts = p + np.array([[step, 0], [-step, 0], [0, step], [0, -step]])
+    e = hand_equilibrium(hand, RADIUS, pts, a).energy
+    return -np.array([e[0] - e[1], e[2] - e[3]]) / (2 * step)
+
+
+def close_from_open(twin: TwinHand, a: np.ndarray, hold: float = 0.5) -> None:
+    """Fingers start open at rest, the servos ramp from 0 to ``a`` and then hold it."""
+    o = twin.hand.open_configuration
+    position = None if twin.pinned else (0.0, 0.3)  # a free object far beyond the fingertips
+    twin.set_state(o, o, (0.0, 0.0), position)
+    twin.run(a, 1.0)
+    twin.settle(hold)
+
+
+# ---------------------------------------------------------------------------- the model
+def test_model_is_built_from_hand_params(hand: HandParams) -> None:
+    """Tendon length, servo force and joint spring torques of the compiled model are the energy
+    model's θ(q), dU/dΔθ and −∂E_spring/∂q at random states (the MJCF and HandParams are one
+    source of truth)."""
+    twin = TwinHand(hand, RADIUS, NO_FINGER_CONTACT)
+    m, d = twin.model, twin.data
+    rng = np.random.default_rng(5)
+    act = hand.actuator
+    for _ in range(20):
+        q = np.column_stack([rng.uniform(hand.proximal_min_angle, hand.proximal_max_angle, 2),
+                             rng.uniform(hand.distal_min_angle, hand.distal_max_angle, 2)])
+        a = rng.uniform(0, 1, 2)
+        twin.set_state(q[0], q[1], a, (0.0, 0.3))
+        theta = hand.tendon_angle(q[:, 0], q[:, 1])
+        np.testing.assert_allclose(d.ten_length - tendon_offset(hand), theta, atol=1e-12)
+        backdrive = hand.actuator_angle(a) - theta
+        h = 1e-7
+        torque = (act.energy(backdrive + h) - act.energy(backdrive - h)) / (2 * h)
+        np.testing.assert_allclose(d.actuator_force, torque, atol=1e-5)
+        for k, (q1, q2) in enumerate(q):
+            dof = twin._finger_v[2 * k: 2 * k + 2]
+            grad = np.array([
+                (hand.spring_energy(q1 + h, q2) - hand.spring_energy(q1 - h, q2)) / (2 * h),
+                (hand.spring_energy(q1, q2 + h) - hand.spring_energy(q1, q2 - h)) / (2 * h)])
+            np.testing.assert_allclose(d.qfrc_spring[dof], -grad, atol=1e-6)
+    # Joint ranges are the hand's limits.
+    for name, (lo, hi) in {
+        "left_proximal": (hand.proximal_min_angle, hand.proximal_max_angle),
+        "right_distal": (hand.distal_min_angle, hand.distal_max_angle),
+    }.items():
+        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+        np.testing.assert_allclose(m.jnt_range[j], (lo, hi))
+
+
+def test_finger_geometry_matches_kinematics(hand: HandParams) -> None:
+    """The capsules' end points in MuJoCo are the planar kinematics' base, joint and tip."""
+    from t42_env.hand import RIGHT, finger_points
+
+    twin = TwinHand(hand, RADIUS)
+    q_l, q_r = np.array([0.3, 0.5]), np.array([-0.4, 1.1])
+    twin.set_state(q_l, q_r, (0.2, 0.2), (0.0, 0.3))
+    m, d = twin.model, twin.data
+    for side, q, name in ((LEFT, q_l, "left"), (RIGHT, q_r, "right")):
+        base, joint, tip = finger_points(hand, side, q[0], q[1])
+        for geom, (start, end) in ((f"{name}_proximal", (base, joint)),
+                                   (f"{name}_distal", (joint, tip))):
+            g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, geom)
+            axis = d.geom_xmat[g].reshape(3, 3)[:, 2]  # a capsule's axis is its local z
+            ends = d.geom_xpos[g] + np.outer([-1.0, 1.0], m.geom_size[g, 1] * axis)
+            # Which end is which depends on the frame fromto builds; the segment is the same.
+            if np.linalg.norm(ends[0, :2] - start) > np.linalg.norm(ends[1, :2] - start):
+                ends = ends[::-1]
+            np.testing.assert_allclose(ends[:, :2], [start, end], atol=1e-12)
+            assert m.geom_size[g, 0] == hand.link_half_thickness
+
+
+def test_rigid_servo_model_is_refused() -> None:
+    """The twin builds the compliant servo only; the paper's rigid servo fails clearly."""
+    with pytest.raises(ValueError, match="servo_spring"):
+        twin_mjcf(HandParams.t42_parallel_estimate(), RADIUS)
+
+
+def test_params_are_validated() -> None:
+    with pytest.raises(ValueError, match="timestep"):
+        TwinParams(timestep=0.002, contact_timeconst=0.001)
+    with pytest.raises(ValueError, match="finger_friction"):
+        TwinParams(finger_friction=-1.0)
+    assert TwinParams().frictionless().finger_friction == 0.0
+
+
+# ---------------------------------------------------------------------------- cross-checks
+def test_free_finger_settles_at_closed_form(hand: HandParams) -> None:
+    """A finger touching nothing settles at HandParams.free_finger_configuration within 0.5°
+    where that lies inside the joint limits, and at the energy model's constrained equilibrium
+    (an object far away) where a limit binds."""
+    twin = TwinHand(hand, RADIUS, NO_FINGER_CONTACT)
+    far = np.array([[0.0, 0.3]])  # beyond the fingertips' reach (L1 + L2 = 0.11 m)
+    lo = np.array([hand.proximal_min_angle, hand.distal_min_angle])
+    hi = np.array([hand.proximal_max_angle, hand.distal_max_angle])
+    inside = 0
+    for a in np.linspace(0.1, 1.0, 10):
+        close_from_open(twin, np.array([a, a]), hold=1.5)
+        closed = hand.free_finger_configuration(a)
+        if np.all((closed > lo) & (closed < hi)):
+            inside += 1
+            expected = closed
+        else:
+            expected = finger_equilibrium(hand, LEFT, RADIUS, far, [a]).q[0, 0]
+        np.testing.assert_allclose(np.degrees(twin.q_left), np.degrees(expected), atol=0.5)
+        np.testing.assert_allclose(twin.q_right, twin.q_left, atol=1e-9)  # mirror symmetry
+    assert 3 <= inside < 10  # both cases were exercised
+
+
+def test_pinned_object_feels_energy_gradient(hand: HandParams) -> None:
+    """Friction off, object pinned, no finger–finger contact: the fingers, closed from open,
+    push the object with the energy model's γ = −∇M within 1° and 2 %, and settle in its
+    equilibrium configuration within 0.5° (random caged positions and actuations)."""
+    rng = np.random.default_rng(12)
+    pairs = actuation_pairs()
+    params = NO_FINGER_CONTACT.frictionless()
+    checked = 0
+    while checked < 6:
+        p = np.array([rng.uniform(-0.03, 0.03), rng.uniform(RADIUS, 0.09)])
+        a = pairs[rng.integers(len(pairs))]
+        eq = hand_equilibrium(hand, RADIUS, p[None], a)
+        gamma = energy_gamma(hand, p, a)
+        if not eq.caged[0] or np.linalg.norm(gamma) < 0.5:
+            continue  # only where the fingers hold and push it
+        twin = TwinHand(hand, RADIUS, params, pinned_at=(p[0], p[1]))
+        close_from_open(twin, a)
+        force = twin.finger_force()
+        angle = np.degrees(np.arctan2(gamma[0] * force[1] - gamma[1] * force[0], gamma @ force))
+        assert abs(angle) < 1.0, (p, a, gamma, force)
+        assert np.linalg.norm(force) == pytest.approx(np.linalg.norm(gamma), rel=0.02)
+        q_twin = np.concatenate([twin.q_left, twin.q_right])
+        q_model = np.concatenate([eq.q_left[0], eq.q_right[0]])
+        np.testing.assert_allclose(np.degrees(q_twin), np.degrees(q_model), atol=0.5)
+        checked += 1
+
+
+def test_untouched_object_feels_no_force(hand: HandParams) -> None:
+    """Where no finger reaches the pinned object, its net finger force is exactly zero (as the
+    energy model's γ there)."""
+    twin = TwinHand(hand, RADIUS, NO_FINGER_CONTACT.frictionless(), pinned_at=(0.0, 0.1))
+    close_from_open(twin, np.array([0.2, 0.2]))
+    assert np.all(twin.finger_force() == 0.0)
+
+
+# ---------------------------------------------------------------------------- the backend
+@pytest.fixture(scope="module")
+def library():
+    from env_fixtures import real_library
+
+    return real_library()
+
+
+def test_backend_is_registered_and_is_dynamics(library) -> None:
+    assert "mujoco" in BACKENDS
+    dyn = make_dynamics("mujoco", library, FlowParams(), finger_friction=0.5)
+    assert isinstance(dyn, Dynamics)
+    assert isinstance(dyn, MujocoDynamics)
+    assert dyn.twin.params.finger_friction == 0.5
+    frictionless = make_dynamics("mujoco", library, FlowParams(), frictionless=True)
+    assert frictionless.twin.params.table_friction == 0.0
+
+
+def test_servos_ramp_at_servo_speed(library) -> None:
+    """Each servo moves toward its command at HandParams.actuation_rate, independently; a jump
+    longer than a period goes on from where it stopped with the next action."""
+    dyn = MujocoDynamics(library)
+    rng = np.random.default_rng(0)
+    start = np.array([0.0, 0.05])
+    dyn.reset(start, rng)
+    a0 = dyn.actuation
+    np.testing.assert_allclose(a0, library.actuations[start_action(library, start)])
+    rate = library.hand.actuation_rate
+    step = rate * dyn.control_period
+    target = library.actuations[library.map_index((1.0, a0[1] + 0.1))]
+    expected = a0.copy()
+    for _ in range(4):
+        dyn.apply(library.map_index(target))
+        expected = expected + np.clip(target - expected, -step, step)
+        np.testing.assert_allclose(dyn.actuation, expected, atol=1e-9)
+    assert np.allclose(dyn.actuation, target)
+
+
+def test_same_seed_same_trajectory(library) -> None:
+    """Two twins fed the same seed and actions observe the same positions, bit for bit."""
+    actions = np.random.default_rng(1).integers(0, library.n_maps, 8)
+    runs = []
+    for _ in range(2):
+        dyn = MujocoDynamics(library)
+        obs = [dyn.reset(np.array([0.0, 0.05]), np.random.default_rng(7)).position]
+        obs += [dyn.apply(int(a)).position for a in actions]
+        runs.append(np.array(obs))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    other = MujocoDynamics(library)
+    o = other.reset(np.array([0.0, 0.05]), np.random.default_rng(8)).position
+    assert not np.array_equal(o, runs[0][0])  # the noise does come from the rng
+
+
+def test_object_stays_caged_at_rest(library) -> None:
+    """Holding the start actuation (the loosest caging one), the object stays caged and the
+    hand settles: it does not drift away (default friction)."""
+    rng = np.random.default_rng(3)
+    nodes = np.flatnonzero(library.caged_any.ravel())
+    dyn = MujocoDynamics(library, observation_noise=0.0)
+    xs, ys = np.meshgrid(library.xs, library.ys, indexing="ij")
+    for k in rng.choice(nodes, 4, replace=False):
+        p = np.array([xs.ravel()[k], ys.ravel()[k]])
+        dyn.reset(p, rng)
+        for _ in range(5):
+            obs = dyn.apply(dyn.action)
+            assert obs.caged, p
+        before = dyn.position
+        dyn.apply(dyn.action)
+        assert np.linalg.norm(dyn.position - before) < 1e-4  # at rest after 1 s
+
+
+def test_gym_env_runs_on_the_twin(library) -> None:
+    """gym.make(..., backend="mujoco") runs the task: same spaces, finite observations, the
+    twin's true position is what the env renders from."""
+    env = gym.make("T42Caging-v0", library=library, backend="mujoco")
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    for a in (0, 55, 99, 11):
+        obs, _, terminated, _, info = env.step(a)
+        assert env.observation_space.contains(obs)
+        if terminated:
+            break
+    dyn = env.unwrapped.dynamics
+    assert np.linalg.norm(dyn.position - obs["observation"]) < 0.01 or info["dropped"]
+    env.close()
