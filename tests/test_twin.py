@@ -255,3 +255,21 @@ def test_gym_env_runs_on_the_twin(library) -> None:
     dyn = env.unwrapped.dynamics
     assert np.linalg.norm(dyn.position - obs["observation"]) < 0.01 or info["dropped"]
     env.close()
+
+
+def test_compare_runs_agents_in_each_world(capsys) -> None:
+    """``t42 compare --backend sim mujoco`` evaluates the same agents on the same tasks in both
+    worlds, one row per agent and world."""
+    import json
+
+    from experiments.cli import main
+
+    assert main(["compare", "--radius-mm", "18", "--grid-mm", "2", "--episodes", "1",
+                 "--no-rl", "--json", "--backend", "sim", "mujoco"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["worlds"] == ["sim", "mujoco"]
+    rows = out["rows"]
+    assert [r["world"] for r in rows] == ["sim"] * 4 + ["mujoco"] * 4
+    names = [r["agent"].split(" @ ")[0] for r in rows]
+    assert names[:4] == names[4:] == ["graph", "graph-flow", "greedy", "random"]
+    assert all(r["episodes"] == 1 for r in rows)

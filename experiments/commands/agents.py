@@ -18,6 +18,15 @@ from experiments.inputs import (
 
 DEFAULT_MODELS = "models"
 
+WORLDS: dict[str, dict[str, object]] = {
+    "sim": {},
+    "mujoco": {"backend": "mujoco"},
+    "mujoco-frictionless": {"backend": "mujoco", "frictionless": True},
+}
+"""``t42 compare --backend`` worlds → env keyword arguments: the energy-flow simulator, the
+MuJoCo twin with its sourced friction (finger μ = 1.16, table and palm 0.3), and the twin with
+no friction at all."""
+
 
 def _budget(args: argparse.Namespace) -> int:
     from agents.rl import BIG_TIMESTEPS, QUICK_TIMESTEPS
@@ -62,12 +71,18 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                               progress_bar=show)
         agents.update(models)
     tasks = setup.unrestricted if args.unrestricted else setup.reachable
-    rows = [evaluate(a, tasks, setup.library, name=n, progress=show)[0].row()
-            for n, a in agents.items()]
+    worlds = list(dict.fromkeys(args.backend))
+    rows = []
+    for world in worlds:  # the same agents on the same tasks in each world
+        for n, a in agents.items():
+            label = n if worlds == ["sim"] else f"{n} @ {world}"
+            row = evaluate(a, tasks, setup.library, name=label, progress=show,
+                           env_kwargs=WORLDS[world])[0].row()
+            rows.append({**row, "world": world})
     if args.json:
         print(json.dumps({"radius_mm": args.radius_mm, "episodes": args.episodes,
                           "task_set": "unrestricted" if args.unrestricted else "reachable",
-                          "seed": args.seed, "rows": rows}))
+                          "seed": args.seed, "worlds": worlds, "rows": rows}))
     else:
         print(format_table(rows))
     return 0
@@ -155,6 +170,10 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
                    help="any caged goal instead of graph-reachable goals")
     p.add_argument("--no-rl", action="store_true", help="skip the RL agents")
     p.add_argument("--json", action="store_true", help="one JSON object with a row per agent")
+    p.add_argument("--backend", nargs="+", choices=list(WORLDS), default=["sim"],
+                   help="world(s) to run the agents in: the energy-flow simulator (sim), the "
+                        "MuJoCo twin (mujoco) and the twin without friction "
+                        "(mujoco-frictionless); rows per agent and world (sim)")
     p.set_defaults(func=_cmd_compare)
 
     p = subparsers.add_parser("report", help="Markdown report with every figure and table")
