@@ -1,9 +1,11 @@
 """Hardware in the loop on the emulated hand.
 
 :class:`EmulatedHand` is the world: a :class:`~hardware.emulator.DynamixelEmulator` whose two
-servos are the T42's tendons, the simulator's own energy-flow physics
-(:class:`~t42_env.dynamics.EnergyFlowDynamics`) moving the object whenever the goal positions
-are written (one control period per command), and a :class:`~hardware.synthetic_camera.
+servos are the T42's tendons, an object *plant* moving the object whenever the goal positions
+are written (one control period per command) — the simulator's own energy-flow physics
+(:class:`~t42_env.dynamics.EnergyFlowDynamics`, ``plant="flow"``) or the MuJoCo twin
+(:class:`~t42_env.twin.backend.MujocoDynamics`, ``plant="mujoco"``: a world the planner was not
+built from) — and a :class:`~hardware.synthetic_camera.
 SyntheticCamera` that renders the result with ArUco markers. The code under test — the real
 ``dynamixel_sdk`` driver, the ArUco tracker and :class:`~hardware.backend.HardwareDynamics` —
 only sees the pty and the frames, exactly as on the real hand.
@@ -19,6 +21,7 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -29,9 +32,12 @@ from hardware.emulator import DynamixelEmulator, ServoPlant
 from hardware.servos import HardwareError, ServoLimits
 from hardware.synthetic_camera import SyntheticCamera
 from t42_env.actions import actuation_to_action
-from t42_env.dynamics import DEFAULT_CONTROL_PERIOD, EnergyFlowDynamics, FlowParams
+from t42_env.dynamics import DEFAULT_CONTROL_PERIOD, Dynamics, EnergyFlowDynamics, FlowParams
 from t42_env.hand import LEFT, RIGHT, finger_points
 from t42_env.maps import EnergyMapLibrary
+
+if TYPE_CHECKING:
+    from t42_env.twin.model import TwinParams
 
 Policy = Callable[[NDArray[np.float64], NDArray[np.float64]], int | None]
 """(observed object xy, goal xy) in m → action index, or None to give up."""
@@ -65,20 +71,26 @@ def plants_for(calibration: Calibration) -> dict[int, ServoPlant]:
     return plants
 
 
-def _warm_up(flow: EnergyFlowDynamics) -> None:
-    """Run the flow once so its JIT compilation happens now, not inside the emulator thread
+PLANTS = ("flow", "mujoco")
+"""Object physics of the emulated hand: the energy flow the planner plans on, or the twin."""
+
+
+def _warm_up(plant: Dynamics) -> None:
+    """Run the plant once so its JIT compilation happens now, not inside the emulator thread
     (where a seconds-long first call would stall the bus and look like lost packets)."""
-    lib = flow.library
+    lib = plant.library  # type: ignore[attr-defined]
     l, i, j = np.argwhere(lib.caged)[0]
-    flow.reset(np.array([lib.xs[i], lib.ys[j]]), np.random.default_rng(0))
-    flow.apply(int(l))
+    plant.reset(np.array([lib.xs[i], lib.ys[j]]), np.random.default_rng(0))
+    plant.apply(int(l))
 
 
 class EmulatedHand:
-    """The emulated T42: bus emulator + energy-flow object physics + synthetic camera.
+    """The emulated T42: bus emulator + object physics (``plant``) + synthetic camera.
 
     ``calibration``: the rig's calibration (default :func:`emulated_calibration`); the
-    emulated plants follow it. ``flow_params``: the object physics (control period included).
+    emulated plants follow it. ``plant``: ``"flow"`` (energy flow, ``flow_params``: its
+    parameters, control period included) or ``"mujoco"`` (the twin, ``twin``: its
+    :class:`~t42_env.twin.model.TwinParams`; the camera draws its actual fingers).
     Camera options: ``noise_sigma`` grey levels, ``blur_sigma`` px, ``jitter_px`` px.
     ``drop_rate`` / ``corrupt_rate``: chance of each servo reply being lost / corrupted.
     ``object_marker=False``: a bare cylinder (track it with ``object_mode="circle"``).
@@ -92,6 +104,8 @@ class EmulatedHand:
         calibration: Calibration | None = None,
         flow_params: FlowParams | None = None,
         control_period: float = DEFAULT_CONTROL_PERIOD,
+        plant: str = "flow",
+        twin: TwinParams | None = None,
         time_scale: float = EMULATED_TIME_SCALE,
         noise_sigma: float = 2.0,
         blur_sigma: float = 0.6,
@@ -107,12 +121,10 @@ class EmulatedHand:
         self.library = library
         self.calibration = calibration if calibration is not None else emulated_calibration()
         seeds = np.random.SeedSequence(seed).spawn(3)
-        self.flow = EnergyFlowDynamics(
-            library, flow_params if flow_params is not None else FlowParams(
-                control_period=control_period)
-        )
+        self.plant_name = plant
+        self.plant = _make_plant(plant, library, flow_params, control_period, twin)
         self._rng = np.random.default_rng(seeds[0])
-        _warm_up(self.flow)
+        _warm_up(self.plant)
         self._lock = threading.Lock()
         self.placed = False
         self.steps = 0
@@ -140,18 +152,18 @@ class EmulatedHand:
     def true_position(self) -> NDArray[np.float64]:
         """Where the object really is, m (NaN before placement)."""
         with self._lock:
-            return self.flow.position.copy()
+            return self.plant.position.copy()
 
     @property
     def caged(self) -> bool:
         """Whether the object is still held."""
         with self._lock:
-            return bool(self.placed and self.flow.caged)
+            return bool(self.placed and self.plant.caged)
 
     def place(self, position: ArrayLike) -> None:
         """Put the object at ``position`` (m) in the hand (the operator's job on a real rig)."""
         with self._lock:
-            self.flow.reset(np.asarray(position, dtype=float), self._rng)
+            self.plant.reset(np.asarray(position, dtype=float), self._rng)
             self.placed = True
 
     def actuation_action(self, goals: dict[int, int]) -> int:
@@ -166,26 +178,31 @@ class EmulatedHand:
         # Called by the emulator thread after every goal write: one control period of flow.
         action = self.actuation_action(goals)
         with self._lock:
-            if self.placed and self.flow.caged:
-                self.flow.apply(action)
+            if self.placed and self.plant.caged:
+                self.plant.apply(action)
                 self.steps += 1
 
     def _scene(self) -> tuple[NDArray[np.float64] | None, list[NDArray[np.float64]]]:
+        lib = self.library
+        twin = getattr(self.plant, "twin", None)
         with self._lock:
             if not self.placed:
                 return None, []
-            p = self.flow.position.copy()
-            caged = self.flow.caged
-            action = self.flow.action
-        lib = self.library
+            p = self.plant.position.copy()
+            caged = self.plant.caged
+            action = self.plant.action
+            # The twin draws its own fingers; the flow the map's equilibrium at the nearest node.
+            if twin is not None:
+                configs = (twin.q_left, twin.q_right)
+            else:
+                i = int(np.abs(lib.xs - p[0]).argmin())
+                j = int(np.abs(lib.ys - p[1]).argmin())
+                configs = (lib.q_left[action, i, j], lib.q_right[action, i, j])
         if not caged:
             # A dropped object slides out past the fingertips, off the caging workspace.
             return np.array([p[0], lib.ys[-1] + 2 * lib.object_radius]), []
-        i = int(np.abs(lib.xs - p[0]).argmin())
-        j = int(np.abs(lib.ys - p[1]).argmin())
         fingers = []
-        for side, q in ((LEFT, lib.q_left), (RIGHT, lib.q_right)):
-            q1, q2 = q[action, i, j]
+        for side, (q1, q2) in zip((LEFT, RIGHT), configs, strict=True):
             if np.isfinite(q1) and np.isfinite(q2):
                 base, joint, tip = finger_points(lib.hand, side, q1, q2)
                 fingers.append(np.stack([base, joint, tip]))
@@ -213,7 +230,7 @@ class EmulatedHand:
                                   object_radius=self.library.object_radius),
             self.camera, self.library,
             control_period=control_period if control_period is not None
-            else self.flow.control_period,
+            else self.plant.control_period,
             placer=self.place, closers=(self.close,), **kwargs,  # type: ignore[arg-type]
         )
 
@@ -226,6 +243,22 @@ class EmulatedHand:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _make_plant(
+    plant: str, library: EnergyMapLibrary, flow_params: FlowParams | None,
+    control_period: float, twin: TwinParams | None,
+) -> Dynamics:
+    if plant == "flow":
+        return EnergyFlowDynamics(library, flow_params if flow_params is not None else
+                                  FlowParams(control_period=control_period))
+    if plant == "mujoco":
+        from t42_env.twin.backend import MujocoDynamics
+        from t42_env.twin.model import DEFAULT_TWIN
+
+        period = flow_params.control_period if flow_params is not None else control_period
+        return MujocoDynamics(library, period, twin if twin is not None else DEFAULT_TWIN)
+    raise ValueError(f"plant must be one of {list(PLANTS)}, got {plant!r}")
 
 
 # ---------------------------------------------------------------------------- policies
@@ -365,6 +398,7 @@ def run_hil(
     fault_at: tuple[int, int] | None = None,
     tasks: list[tuple[ArrayLike, ArrayLike]] | None = None,
     object_mode: str = "marker",
+    plant: str = "flow",
 ) -> dict[str, object]:
     """Episodes on the emulated hand; returns the report (JSON-ready).
 
@@ -375,6 +409,8 @@ def run_hil(
     many of each); ``faults`` lists the hardware-fault messages.
     ``tasks``: explicit (start, goal) pairs (m) instead of ``episodes`` drawn ones.
     ``object_mode``: track the object by its marker or (``"circle"``) as a bare disk.
+    ``plant``: the emulated hand's object physics, ``"flow"`` or ``"mujoco"`` (the twin); the
+    report's ``sim_success_rate`` is always the plain energy-flow simulator's.
     """
     if tasks is not None:
         episodes = len(tasks)
@@ -405,7 +441,7 @@ def run_hil(
     results: list[Episode] = []
     hand = EmulatedHand(library, noise_sigma=noise_sigma, blur_sigma=blur_sigma,
                         jitter_px=jitter_px, drop_rate=drop_rate, corrupt_rate=corrupt_rate,
-                        object_marker=object_mode == "marker", seed=seed)
+                        object_marker=object_mode == "marker", seed=seed, plant=plant)
     dyn = hand.dynamics(object_mode=object_mode)
     try:
         for k, (s, g) in enumerate(tasks):
@@ -421,6 +457,7 @@ def run_hil(
     errs = np.concatenate([e.tracking_errors for e in results]) if results else np.zeros(0)
     return {
         "policy": name,
+        "plant": plant,
         "object_mode": object_mode,
         "episodes": episodes,
         "seed": seed,

@@ -273,3 +273,22 @@ def test_compare_runs_agents_in_each_world(capsys) -> None:
     names = [r["agent"].split(" @ ")[0] for r in rows]
     assert names[:4] == names[4:] == ["graph", "graph-flow", "greedy", "random"]
     assert all(r["episodes"] == 1 for r in rows)
+
+
+def test_emulated_hand_drives_the_twin(library) -> None:
+    """``plant="mujoco"``: the real SDK on the pty and the ArUco tracker on frames rendered
+    from the twin's state; the tracker sees where the twin put the object."""
+    from hardware.hil import EmulatedHand, greedy_policy, run_episode
+
+    start = np.array([0.0, 0.05])
+    goal = np.array([0.004, 0.045])
+    with EmulatedHand(library, plant="mujoco", seed=0) as hand:
+        assert isinstance(hand.plant, MujocoDynamics)
+        dyn = hand.dynamics()
+        try:
+            ep = run_episode(dyn, hand, greedy_policy(library), start, goal, max_steps=4)
+        finally:
+            dyn.close()
+    assert ep.steps >= 1 and ep.status in ("success", "max_steps", "dropped")
+    assert ep.tracking_errors.size >= 1
+    assert np.median(ep.tracking_errors) < 0.002  # m: the camera sees the twin's object

@@ -130,7 +130,7 @@ def _hil(args: argparse.Namespace) -> int:
             drop_rate=args.drop_rate, corrupt_rate=args.corrupt_rate, noise_sigma=args.noise,
             blur_sigma=args.blur, jitter_px=args.jitter,
             fault_at=tuple(args.fault_at) if args.fault_at else None,
-            object_mode=args.object,
+            object_mode=args.object, plant=args.plant,
         )
     except HardwareError as exc:
         raise ValueError(str(exc)) from exc
@@ -229,5 +229,8 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
                    help="track the object's ArUco marker or (circle) the bare cylinder")
     h.add_argument("--synthetic", action="store_true",
                    help="synthetic attractor library instead of the physical energy maps")
+    h.add_argument("--plant", choices=("flow", "mujoco"), default="flow",
+                   help="object physics of the emulated hand: the energy flow the planner plans "
+                        "on (flow) or the MuJoCo twin (mujoco)")
     h.add_argument("--json", action="store_true", help="print one JSON object")
     h.set_defaults(func=_hil)
