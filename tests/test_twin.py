@@ -292,3 +292,23 @@ def test_emulated_hand_drives_the_twin(library) -> None:
     assert ep.steps >= 1 and ep.status in ("success", "max_steps", "dropped")
     assert ep.tracking_errors.size >= 1
     assert np.median(ep.tracking_errors) < 0.002  # m: the camera sees the twin's object
+
+
+def test_twin_replays_recorded_motion_windows(hand: HandParams) -> None:
+    """The twin replays real recorded windows (those of the energy model's direction scores):
+    each starts from a placeable position, and its predicted displacement is finite and of the
+    recorded order (mm to cm, not metres)."""
+    from t42_env.fidelity import actuation_estimate, command_scale, motion_windows
+    from t42_env.recordings import DEFAULT_HELD_OUT, load_recordings, split_recordings
+    from t42_env.twin.fidelity import twin_motion_scores
+
+    _, held = split_recordings(load_recordings(), DEFAULT_HELD_OUT)
+    rec = max(held, key=lambda r: r.n_steps)
+    windows = motion_windows(rec, actuation_estimate(hand, rec), scale=command_scale(hand))
+    out = twin_motion_scores(hand, [rec], max_windows=3)
+    assert out["n_windows"] == min(3, windows.i0.size) > 0
+    assert out["unplaceable"] == 0
+    assert 0.0 <= out["caged_at_end_share"] <= 1.0
+    assert 0.0 < out["displacement_error_median_mm"] < 50.0
+    row = out["direction"]["all"]
+    assert row["n_x"] + row["n_y"] <= 2 * out["n_windows"]

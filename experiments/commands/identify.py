@@ -109,7 +109,23 @@ def fidelity_report(args: argparse.Namespace) -> dict[str, object]:
             }
         report["hands"][name] = {"scores": s, "graphs": graphs,
                                  "where_the_object_lives": _heights(hand, held)}
+        if getattr(args, "twin", False):
+            report["hands"][name]["twin"] = _twin_scores(hand, held)
     return report
+
+
+def _twin_scores(hand: HandParams, held: Sequence[Recording]) -> dict[str, object]:
+    """The MuJoCo twin's replay of the held-out motion windows (t42_env.twin.fidelity), or why
+    this hand has no twin."""
+    from t42_env.twin.model import servo_actuator
+
+    try:
+        servo_actuator(hand)
+    except ValueError as exc:
+        return {"skipped": str(exc)}
+    from t42_env.twin.fidelity import twin_motion_scores
+
+    return twin_motion_scores(hand, held)
 
 
 def _heights(hand: HandParams, recordings: Sequence[Recording], radius: float = 0.0175
@@ -161,6 +177,11 @@ def _cmd_fidelity(args: argparse.Namespace) -> int:
         for r_mm, g in r["graphs"].items():
             print(f"   {r_mm} mm graph: {g['nodes']} nodes, largest SCC {g['largest_scc']} "
                   f"({g['largest_scc_share']:.2f}), next {g['next_scc']}")
+        if "twin" in r and "direction" in r["twin"]:
+            t, d = r["twin"], r["twin"]["direction"]["all"]
+            print(f"   MuJoCo twin: direction x/y {d['x']}/{d['y']} over {t['n_windows']} "
+                  f"windows; displacement error median {t['displacement_error_median_mm']} mm; "
+                  f"caged at the end {t['caged_at_end_share']}")
     return 0
 
 
@@ -203,6 +224,8 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
     p.add_argument("--radii-mm", type=radius_mm, nargs="+", default=[18.0, 22.0, 27.0],
                    help="object radii whose gradient graphs are analysed (mm)")
     p.add_argument("--every", type=int_range(1), default=1, help="score every k-th row (1)")
+    p.add_argument("--twin", action="store_true",
+                   help="also replay the motion windows on the MuJoCo twin (≈ 1 min)")
     p.add_argument("-o", "--output", default=None, help="also write the report here (JSON)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_fidelity)

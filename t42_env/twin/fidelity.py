@@ -1,0 +1,88 @@
+"""How well the MuJoCo twin predicts the recorded motion, next to the energy model.
+
+The same windows as :func:`t42_env.fidelity.score`'s direction-of-motion scores
+(:func:`~t42_env.fidelity.motion_windows`: one action held over 3 s, the object clearly moving),
+with the same absolute-actuation calibration (:func:`~t42_env.fidelity.actuation_estimate`) and
+the same table (:func:`~t42_env.fidelity._direction_table`). Each window is *replayed* on the
+twin: the object at the recorded start position, the fingers at the energy model's equilibrium
+for the estimated actuation (as the backend's reset), then the servos follow the recorded
+command row by row (10 Hz) for the window; the twin's displacement is the prediction.
+
+Unlike the energy model's scores, this one predicts a displacement, not only a direction, so
+the report also gives the median error of the predicted displacement and how often the twin
+still cages the object at the window's end (the real one stayed caged in every window).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+
+from t42_env.energy import caged, hand_equilibrium
+from t42_env.fidelity import (
+    CLEAR_MOTION,
+    MOTION_WINDOW,
+    _direction_table,
+    actuation_estimate,
+    command_scale,
+    motion_windows,
+)
+from t42_env.hand import HandParams
+from t42_env.recordings import ACTUATION_PER_STEP, RECORDER_RATE_HZ, Recording
+from t42_env.twin.backend import TwinHand
+from t42_env.twin.model import DEFAULT_TWIN, TwinParams
+
+
+def twin_motion_scores(
+    hand: HandParams,
+    recordings: Iterable[Recording],
+    params: TwinParams = DEFAULT_TWIN,
+    *,
+    max_windows: int | None = None,
+) -> dict[str, object]:
+    """Direction-of-motion table of the twin on ``recordings`` (JSON-ready), plus
+    ``n_windows``, ``displacement_error_median_mm`` (|predicted − real| over the windows the
+    twin could start), ``caged_at_end_share`` and ``unplaceable`` (windows whose start the
+    model cannot hold: a miss in the table). ``max_windows``: stop after that many (tests)."""
+    scale = command_scale(hand)
+    acts, real, pred = [], [], []
+    errors: list[float] = []
+    held: list[bool] = []
+    unplaceable = 0
+    for rec in recordings:
+        twin = TwinHand(hand, rec.object_radius, params)
+        win = motion_windows(rec, actuation_estimate(hand, rec), scale=scale)
+        per_row = ACTUATION_PER_STEP * scale * win.action  # model actuation per recorded row
+        for k in range(win.i0.size):
+            if max_windows is not None and len(acts) >= max_windows:
+                break
+            p = win.position[k]
+            a0 = np.clip(win.actuation_start[k], 0.0, 1.0)
+            eq = hand_equilibrium(hand, rec.object_radius, p[None], a0)
+            acts.append(win.action[k])
+            real.append(win.displacement[k])
+            if not eq.feasible[0]:
+                unplaceable += 1
+                pred.append(np.full(2, np.nan))
+                continue
+            twin.set_state(eq.q_left[0], eq.q_right[0], a0, p)
+            for row in range(1, MOTION_WINDOW + 1):
+                twin.run(a0 + row * per_row[k], 1.0 / RECORDER_RATE_HZ)
+            d = twin.object_position - p
+            pred.append(d)
+            errors.append(float(np.linalg.norm(d - win.displacement[k])))
+            held.append(bool(caged(hand, rec.object_radius, twin.object_position, twin.q_left,
+                                   twin.q_right)))
+    table = _direction_table(np.asarray(acts).reshape(-1, 2), np.asarray(real).reshape(-1, 2),
+                             np.asarray(pred).reshape(-1, 2), clear=CLEAR_MOTION)
+    return {
+        "n_windows": len(acts),
+        "direction": table,
+        "displacement_error_median_mm": 1e3 * float(np.median(errors)) if errors else None,
+        "caged_at_end_share": float(np.mean(held)) if held else None,
+        "unplaceable": unplaceable,
+    }
+
+
+__all__ = ["twin_motion_scores"]
