@@ -14,31 +14,23 @@ import pytest
 
 from t42_env import HandParams, actuation_pairs
 from t42_env.dynamics import BACKENDS, Dynamics, FlowParams, make_dynamics, start_action
-from t42_env.energy import finger_equilibrium, hand_equilibrium
+from t42_env.energy import finger_equilibrium
 from t42_env.hand import LEFT
 from t42_env.twin.backend import MujocoDynamics, TwinHand
+from t42_env.twin.checks import (
+    FAR_AWAY,
+    close_from_open,
+    energy_gamma,
+    finger_overlap,
+    force_check,
+    sample_caged,
+)
 from t42_env.twin.model import TwinParams, tendon_offset, twin_mjcf
 
 RADIUS = 0.018
 """m: the paper's smallest object."""
 NO_FINGER_CONTACT = TwinParams(finger_contacts=False)
 """The twin as the energy model sees the hand: fingers that do not collide with each other."""
-
-
-def energy_gamma(hand: HandParams, p: np.ndarray, a: np.ndarray, step: float = 1e-4) -> np.ndarray:
-    """γ = −∇M (N) of the energy model at p (m) by central differences of step ``step`` (m)."""
-    pts = p + np.array([[step, 0], [-step, 0], [0, step], [0, -step]])
-    e = hand_equilibrium(hand, RADIUS, pts, a).energy
-    return -np.array([e[0] - e[1], e[2] - e[3]]) / (2 * step)
-
-
-def close_from_open(twin: TwinHand, a: np.ndarray, hold: float = 0.5) -> None:
-    """Fingers start open at rest, the servos ramp from 0 to ``a`` and then hold it."""
-    o = twin.hand.open_configuration
-    position = None if twin.pinned else (0.0, 0.3)  # a free object far beyond the fingertips
-    twin.set_state(o, o, (0.0, 0.0), position)
-    twin.run(a, 1.0)
-    twin.settle(hold)
 
 
 # ---------------------------------------------------------------------------- the model
@@ -54,7 +46,7 @@ def test_model_is_built_from_hand_params(hand: HandParams) -> None:
         q = np.column_stack([rng.uniform(hand.proximal_min_angle, hand.proximal_max_angle, 2),
                              rng.uniform(hand.distal_min_angle, hand.distal_max_angle, 2)])
         a = rng.uniform(0, 1, 2)
-        twin.set_state(q[0], q[1], a, (0.0, 0.3))
+        twin.set_state(q[0], q[1], a, FAR_AWAY)
         theta = hand.tendon_angle(q[:, 0], q[:, 1])
         np.testing.assert_allclose(d.ten_length - tendon_offset(hand), theta, atol=1e-12)
         backdrive = hand.actuator_angle(a) - theta
@@ -82,7 +74,7 @@ def test_finger_geometry_matches_kinematics(hand: HandParams) -> None:
 
     twin = TwinHand(hand, RADIUS)
     q_l, q_r = np.array([0.3, 0.5]), np.array([-0.4, 1.1])
-    twin.set_state(q_l, q_r, (0.2, 0.2), (0.0, 0.3))
+    twin.set_state(q_l, q_r, (0.2, 0.2), FAR_AWAY)
     m, d = twin.model, twin.data
     for side, q, name in ((LEFT, q_l, "left"), (RIGHT, q_r, "right")):
         base, joint, tip = finger_points(hand, side, q[0], q[1])
@@ -118,7 +110,7 @@ def test_free_finger_settles_at_closed_form(hand: HandParams) -> None:
     where that lies inside the joint limits, and at the energy model's constrained equilibrium
     (an object far away) where a limit binds."""
     twin = TwinHand(hand, RADIUS, NO_FINGER_CONTACT)
-    far = np.array([[0.0, 0.3]])  # beyond the fingertips' reach (L1 + L2 = 0.11 m)
+    far = np.array([FAR_AWAY])
     lo = np.array([hand.proximal_min_angle, hand.distal_min_angle])
     hi = np.array([hand.proximal_max_angle, hand.distal_max_angle])
     inside = 0
@@ -140,26 +132,54 @@ def test_pinned_object_feels_energy_gradient(hand: HandParams) -> None:
     push the object with the energy model's γ = −∇M within 1° and 2 %, and settle in its
     equilibrium configuration within 0.5° (random caged positions and actuations)."""
     rng = np.random.default_rng(12)
-    pairs = actuation_pairs()
     params = NO_FINGER_CONTACT.frictionless()
-    checked = 0
-    while checked < 6:
-        p = np.array([rng.uniform(-0.03, 0.03), rng.uniform(RADIUS, 0.09)])
-        a = pairs[rng.integers(len(pairs))]
-        eq = hand_equilibrium(hand, RADIUS, p[None], a)
-        gamma = energy_gamma(hand, p, a)
-        if not eq.caged[0] or np.linalg.norm(gamma) < 0.5:
-            continue  # only where the fingers hold and push it
-        twin = TwinHand(hand, RADIUS, params, pinned_at=(p[0], p[1]))
-        close_from_open(twin, a)
-        force = twin.finger_force()
-        angle = np.degrees(np.arctan2(gamma[0] * force[1] - gamma[1] * force[0], gamma @ force))
-        assert abs(angle) < 1.0, (p, a, gamma, force)
-        assert np.linalg.norm(force) == pytest.approx(np.linalg.norm(gamma), rel=0.02)
-        q_twin = np.concatenate([twin.q_left, twin.q_right])
-        q_model = np.concatenate([eq.q_left[0], eq.q_right[0]])
-        np.testing.assert_allclose(np.degrees(q_twin), np.degrees(q_model), atol=0.5)
-        checked += 1
+    for _ in range(6):
+        p, a = sample_caged(hand, RADIUS, rng, actuation_pairs())
+        check = force_check(hand, RADIUS, p, a, params)
+        assert abs(check.angle_deg) < 1.0, check
+        assert check.ratio == pytest.approx(1.0, abs=0.02), check
+        assert check.q_error_deg < 0.5, check
+        assert not check.fingers_touch
+
+
+def test_energy_gamma_is_the_library_gradient(lib18_coarse) -> None:
+    """The fine central difference the cross-checks use and the library's grid gradient agree
+    where the map is smooth over a grid cell (interior caged nodes)."""
+    lib = lib18_coarse
+    rng = np.random.default_rng(2)
+    l_idx, i_idx, j_idx = np.nonzero(lib.caged[:, 2:-2, 2:-2])
+    compared = 0
+    for k in rng.permutation(l_idx.size):
+        l, i, j = int(l_idx[k]), int(i_idx[k]) + 2, int(j_idx[k]) + 2
+        if not lib.caged[l, i - 2:i + 3, j - 2:j + 3].all():
+            continue
+        p = np.array([lib.xs[i], lib.ys[j]])
+        fine = energy_gamma(lib.hand, lib.object_radius, p, lib.actuations[l])
+        coarse = lib.gradient[l, :, i, j]
+        # Central differences of step 2 mm and 0.1 mm; ∇M varies on the scale of a finger's
+        # contact point moving, so a few per cent of |γ| + 0.1 N apart is smooth.
+        if np.linalg.norm(fine) > 1.0:
+            assert np.linalg.norm(fine - coarse) < 0.1 * np.linalg.norm(fine) + 0.1
+            compared += 1
+        if compared == 10:
+            break
+    assert compared == 10
+
+
+def test_finger_contact_is_a_measured_difference(hand: HandParams, lib18_coarse) -> None:
+    """With finger–finger contact on (the default twin), wherever the twin's fingers do not
+    touch, the force is the energy model's; the energy model's equilibria that overlap the
+    fingers exist and are counted (the README reports the share)."""
+    rng = np.random.default_rng(4)
+    params = TwinParams().frictionless()
+    for _ in range(4):
+        p, a = sample_caged(hand, RADIUS, rng, actuation_pairs())
+        check = force_check(hand, RADIUS, p, a, params)
+        if not check.fingers_touch:
+            assert abs(check.angle_deg) < 1.0 and check.ratio == pytest.approx(1.0, abs=0.02)
+    overlap = finger_overlap(lib18_coarse)
+    assert 0.0 < overlap["overlapping_share"] < 1.0
+    assert overlap["deepest_overlap_m"] > 0.0
 
 
 def test_untouched_object_feels_no_force(hand: HandParams) -> None:

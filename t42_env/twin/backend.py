@@ -95,6 +95,8 @@ class TwinHand:
         self._object_geom = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, OBJECT_GEOM)
         self._finger_geoms = {mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n)
                               for n in FINGER_GEOMS}
+        self._left_bodies = {mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, n)
+                             for n in FINGER_GEOMS[:2]}  # bodies are named as their geoms
         self._rate = float(hand.actuation_rate)
         self._force6 = np.zeros(6)
 
@@ -180,6 +182,15 @@ class TwinHand:
         self.run(self.actuation, duration)
 
     # ------------------------------------------------------------------ forces
+    def fingers_touch(self) -> bool:
+        """Whether a link of one finger is in contact with a link of the other."""
+        left = {g for g in self._finger_geoms if self.model.geom_bodyid[g] in self._left_bodies}
+        for i in range(self.data.ncon):
+            g = {int(self.data.contact[i].geom[0]), int(self.data.contact[i].geom[1])}
+            if g <= self._finger_geoms and len(g & left) == 1:
+                return True
+        return False
+
     def finger_force(self) -> NDArray[np.float64]:
         """Net contact force (x, y) of the fingers on the object, N (after a step)."""
         m, d = self.model, self.data
