@@ -332,3 +332,19 @@ def test_twin_replays_recorded_motion_windows(hand: HandParams) -> None:
     assert 0.0 < out["displacement_error_median_mm"] < 50.0
     row = out["direction"]["all"]
     assert row["n_x"] + row["n_y"] <= 2 * out["n_windows"]
+
+
+def test_twin_gap_command(capsys) -> None:
+    """``t42 twin-gap --json``: the force check without finger contact agrees; the report
+    carries the measured differences."""
+    import json
+
+    from experiments.cli import main
+
+    assert main(["twin-gap", "--samples", "2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    apart = out["no_finger_contact"]
+    assert apart["n"] == 2 and apart["angle_deg_max"] < 1.0
+    assert apart["force_rel_error_max"] < 0.02
+    assert 0.0 <= out["with_finger_contact"]["fingers_touch_share"] <= 1.0
+    assert 0.0 < out["energy_model_finger_overlap"]["overlapping_share"] < 1.0
