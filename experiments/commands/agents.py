@@ -22,10 +22,14 @@ WORLDS: dict[str, dict[str, object]] = {
     "sim": {},
     "mujoco": {"backend": "mujoco"},
     "mujoco-frictionless": {"backend": "mujoco", "frictionless": True},
+    "mujoco-no-finger-contact": {"backend": "mujoco", "finger_contacts": False},
+    "mujoco-frictionless-no-finger-contact": {"backend": "mujoco", "frictionless": True,
+                                              "finger_contacts": False},
 }
 """``t42 compare --backend`` worlds → env keyword arguments: the energy-flow simulator, the
-MuJoCo twin with its sourced friction (finger μ = 1.16, table and palm 0.3), and the twin with
-no friction at all."""
+MuJoCo twin with its sourced friction (finger μ = 1.16, table and palm 0.3), the twin with no
+friction at all, and both without finger–finger contact (the energy model has none): the last
+one is the twin as close to the energy model's assumptions as it goes."""
 
 
 def _budget(args: argparse.Namespace) -> int:
@@ -172,8 +176,8 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
     p.add_argument("--json", action="store_true", help="one JSON object with a row per agent")
     p.add_argument("--backend", nargs="+", choices=list(WORLDS), default=["sim"],
                    help="world(s) to run the agents in: the energy-flow simulator (sim), the "
-                        "MuJoCo twin (mujoco) and the twin without friction "
-                        "(mujoco-frictionless); rows per agent and world (sim)")
+                        "MuJoCo twin (mujoco), the twin without friction and/or without "
+                        "finger–finger contact; rows per agent and world (sim)")
     p.set_defaults(func=_cmd_compare)
 
     p = subparsers.add_parser("report", help="Markdown report with every figure and table")
