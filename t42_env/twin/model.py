@@ -91,16 +91,19 @@ class TwinParams:
     distal_mass: float = 0.010
     """kg. *Estimate*: the distal link with its pad."""
     servo_damping: float = 0.03
-    """c, N·m·s/rad of spool: the servo's derivative gain. *Estimate*, chosen for a free finger
-    that settles without ringing (≈ critical damping of the spring–link system); not
-    identified."""
+    """c, N·m·s/rad of spool: the servo's velocity feedback. *Estimate*, a light numerical
+    damping, not identified: a free finger following the servo ramp overshoots its equilibrium
+    by ≈ 1.6° (q1, a = 0.236 → 0.6), and an instant set-point step (which the ramp never
+    commands) would ring with ≈ 30° overshoot. The XM430's back-EMF alone would give
+    τ_stall/ω_no-load ≈ 0.85 N·m·s/rad, but that is what limits its speed, already modelled by
+    the ramp at ``HandParams.servo_speed``: adding it here would count the limit twice."""
     joint_damping: float = 0.001
     """N·m·s/rad at each finger joint: bearing and flexure losses. *Estimate* (small)."""
     contact_timeconst: float = 0.001
     """s, contact ``solref`` time constant: stiff contacts (steady penetration ≈ 0.01 mm at a few
-    newtons). At 2 ms the penetration (≈ 0.05 mm) already shifts the net finger force by up to
-    5 % near contact transitions (``tests/test_twin.py``). *Numerical choice*, not a material
-    property."""
+    newtons). At 2 ms the penetration (≈ 0.04 mm) shifted the net finger force on a pinned
+    object by up to 2.6 % from the energy model's γ near contact transitions (0.1–1 % at 1 ms;
+    ``t42 twin-gap``). *Numerical choice*, not a material property."""
     contact_impedance: tuple[float, float, float] = (0.95, 0.99, 0.001)
     """``solimp`` (d_min, d_max, width m). *Numerical choice* (MuJoCo's default d_max is 0.95;
     0.99 halves the steady penetration again). Contacts and joint limits share ``solref`` and
