@@ -105,8 +105,8 @@ class TwinParams:
     object by up to 2.6 % from the energy model's γ near contact transitions (0.1–1 % at 1 ms;
     ``t42 twin-gap``). *Numerical choice*, not a material property."""
     contact_impedance: tuple[float, float, float] = (0.95, 0.99, 0.001)
-    """``solimp`` (d_min, d_max, width m). *Numerical choice* (MuJoCo's default d_max is 0.95;
-    0.99 halves the steady penetration again). Contacts and joint limits share ``solref`` and
+    """``solimp`` (d_min, d_max, width m). *Numerical choice*: harder than MuJoCo's default
+    (d_max 0.95), so less steady penetration. Contacts and joint limits share ``solref`` and
     ``solimp``."""
     noslip_iterations: int = 10
     """Iterations of MuJoCo's no-slip post-pass. *Numerical choice*: MuJoCo's soft friction
