@@ -341,10 +341,18 @@ def test_twin_gap_command(capsys) -> None:
 
     from experiments.cli import main
 
-    assert main(["twin-gap", "--samples", "2", "--json"]) == 0
+    assert main(["twin-gap", "--samples", "2", "--grid-mm", "2", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     apart = out["no_finger_contact"]
     assert apart["n"] == 2 and apart["angle_deg_max"] < 1.0
     assert apart["force_rel_error_max"] < 0.02
     assert 0.0 <= out["with_finger_contact"]["fingers_touch_share"] <= 1.0
     assert 0.0 < out["energy_model_finger_overlap"]["overlapping_share"] < 1.0
+
+
+def test_fidelity_twin_skips_a_hand_it_cannot_build() -> None:
+    """``t42 fidelity --twin`` on the rigid-servo parallel estimate says why there is no twin."""
+    from experiments.commands.identify import _twin_scores
+
+    out = _twin_scores(HandParams.t42_parallel_estimate(), [])
+    assert "servo_spring" in out["skipped"]

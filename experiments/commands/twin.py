@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from experiments.inputs import positive_int, radius_mm, random_seed
+from experiments.inputs import grid_mm, positive_int, radius_mm, random_seed
 
 
 def _stats(checks: list) -> dict[str, object]:
@@ -42,9 +42,10 @@ def _cmd_twin_gap(args: argparse.Namespace) -> int:
              for p, a in samples]
     touching = [force_check(hand, r, p, a, TwinParams().frictionless()) for p, a in samples]
     meet = [c for c in touching if c.fingers_touch]
-    lib, _ = EnergyMapLibrary.cached(hand, r, progress=False)
+    lib, _ = EnergyMapLibrary.cached(hand, r, grid_spacing=args.grid_mm * 1e-3, progress=False)
     report = {
-        "radius_mm": args.radius_mm, "samples": args.samples, "seed": args.seed,
+        "radius_mm": args.radius_mm, "grid_mm": args.grid_mm, "samples": args.samples,
+        "seed": args.seed,
         "no_finger_contact": _stats(apart),
         "with_finger_contact": {
             "fingers_touch_share": len(meet) / len(touching) if touching else 0.0,
@@ -77,6 +78,8 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
     p = subparsers.add_parser("twin-gap", help="MuJoCo twin vs energy model: forces on a "
                                                "pinned object, finger overlap")
     p.add_argument("--radius-mm", type=radius_mm, default=18.0, help="object radius, mm (18)")
+    p.add_argument("--grid-mm", type=grid_mm, default=1.0,
+                   help="grid of the library whose finger overlap is counted, mm (1)")
     p.add_argument("--samples", type=positive_int, default=25,
                    help="random caged (position, actuation) pairs (25)")
     p.add_argument("--seed", type=random_seed, default=0)
