@@ -356,3 +356,16 @@ def test_fidelity_twin_skips_a_hand_it_cannot_build() -> None:
 
     out = _twin_scores(HandParams.t42_parallel_estimate(), [])
     assert "servo_spring" in out["skipped"]
+
+
+def test_sync_vector_env_runs_one_twin_per_sub_env(library) -> None:
+    """``gym.make_vec(..., vectorization_mode="sync", backend="mujoco")``: one twin per sub-env,
+    each with its own state."""
+    envs = gym.make_vec("T42Caging-v0", num_envs=2, vectorization_mode="sync", library=library,
+                        backend="mujoco")
+    envs.reset(seed=3)
+    twins = [e.unwrapped.dynamics.twin for e in envs.envs]
+    assert twins[0] is not twins[1] and twins[0].model is not twins[1].model
+    obs, *_ = envs.step(np.array([55, 11]))
+    assert obs["observation"].shape == (2, 2) and np.all(np.isfinite(obs["observation"]))
+    envs.close()
