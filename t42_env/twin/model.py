@@ -28,8 +28,8 @@ is not:
 * **Joint springs** with rest angles (``springref``) and hard joint limits (``range``).
 * **Object**: an upright cylinder of radius R standing on the table (plane z = 0) under
   gravity, with slide joints x, y, z and a hinge about z: it slides, spins and rolls along
-  the fingers, but cannot tip (an approximation: the fingers push at its mid-height, where a
-  real cylinder does not tip either). Table friction is contact friction (elliptic cone).
+  the fingers, but cannot tip (an approximation; the fingers push at its mid-height). Table
+  friction is contact friction (elliptic cone).
 * **Palm**: a box whose face is the line y = 0 (a wall for the object, not for the fingers,
   whose base capsules overlap it by construction).
 * **Contacts**: finger–object, palm–object, table–object and finger–finger (fingertips meet;
