@@ -274,6 +274,14 @@ def test_gym_env_runs_on_the_twin(library) -> None:
             break
     dyn = env.unwrapped.dynamics
     assert np.linalg.norm(dyn.position - obs["observation"]) < 0.01 or info["dropped"]
+    # Gymnasium's checker (spaces, seeding determinism) passes without a warning.
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
     env.close()
 
 
