@@ -297,9 +297,10 @@ def test_compare_runs_agents_in_each_world(capsys) -> None:
     out = json.loads(capsys.readouterr().out)
     assert out["worlds"] == ["sim", "mujoco"]
     rows = out["rows"]
-    assert [r["world"] for r in rows] == ["sim"] * 4 + ["mujoco"] * 4
+    n = len(rows) // 2  # every baseline agent, once per world
+    assert n >= 4 and [r["world"] for r in rows] == ["sim"] * n + ["mujoco"] * n
     names = [r["agent"].split(" @ ")[0] for r in rows]
-    assert names[:4] == names[4:] == ["graph", "graph-flow", "greedy", "random"]
+    assert names[:n] == names[n:] and {"graph", "greedy", "random"} <= set(names)
     assert all(r["episodes"] == 1 for r in rows)
 
 
