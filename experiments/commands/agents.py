@@ -19,6 +19,19 @@ from experiments.inputs import (
 
 DEFAULT_MODELS = "models"
 
+WORLDS: dict[str, dict[str, object]] = {
+    "sim": {},
+    "mujoco": {"backend": "mujoco"},
+    "mujoco-frictionless": {"backend": "mujoco", "frictionless": True},
+    "mujoco-no-finger-contact": {"backend": "mujoco", "finger_contacts": False},
+    "mujoco-frictionless-no-finger-contact": {"backend": "mujoco", "frictionless": True,
+                                              "finger_contacts": False},
+}
+"""``t42 compare --backend`` worlds → env keyword arguments: the energy-flow simulator, the
+MuJoCo twin with its sourced friction (finger μ = 1.16, table and palm 0.3), the twin with no
+friction at all, and both without finger–finger contact (the energy model has none): the last
+one is the twin as close to the energy model's assumptions as it goes."""
+
 
 def _budget(args: argparse.Namespace) -> int:
     from agents.rl import BIG_TIMESTEPS, QUICK_TIMESTEPS
@@ -96,14 +109,22 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                               progress_bar=show)
         agents.update(models)
     tasks = setup.unrestricted if args.unrestricted else setup.reachable
-    per_seed = [evaluate(a, tasks, setup.library, name=n, progress=show)[0].row()
-                for n, a in agents.items()]
-    rows = seed_rows(per_seed, seeds) if len(seeds) > 1 else per_seed
+    worlds = list(dict.fromkeys(args.backend))
+    rows, per_seed = [], []
+    for world in worlds:  # the same agents on the same tasks in each world
+        world_rows = [{**evaluate(a, tasks, setup.library, name=n, progress=show,
+                                  env_kwargs=WORLDS[world])[0].row(), "world": world}
+                      for n, a in agents.items()]
+        per_seed += world_rows
+        if len(seeds) > 1:  # each RL algorithm's seeds as one row: mean, interval across seeds
+            world_rows = seed_rows(world_rows, seeds)
+        rows += [{**r, "agent": r["agent"] if worlds == ["sim"] else f"{r['agent']} @ {world}"}
+                 for r in world_rows]
     if args.json:
         extra = {"rl_seeds": seeds, "per_seed_rows": per_seed} if len(seeds) > 1 else {}
         print(json.dumps({"radius_mm": args.radius_mm, "episodes": args.episodes,
                           "task_set": "unrestricted" if args.unrestricted else "reachable",
-                          "seed": args.seed, "rows": rows, **extra}))
+                          "seed": args.seed, "worlds": worlds, "rows": rows, **extra}))
     else:
         print(format_table(rows))
     return 0
@@ -200,6 +221,10 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
                    help="any caged goal instead of graph-reachable goals")
     p.add_argument("--no-rl", action="store_true", help="skip the RL agents")
     p.add_argument("--json", action="store_true", help="one JSON object with a row per agent")
+    p.add_argument("--backend", nargs="+", choices=list(WORLDS), default=["sim"],
+                   help="world(s) to run the agents in: the energy-flow simulator (sim), the "
+                        "MuJoCo twin (mujoco), the twin without friction and/or without "
+                        "finger–finger contact; rows per agent and world (sim)")
     seeds(p, "RL agents: train or load")
     p.set_defaults(func=_cmd_compare)
 
