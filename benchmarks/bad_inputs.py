@@ -163,6 +163,19 @@ CASES: list[Case] = [
     Case("hil --drop-rate 0.9", (*HIL, "--drop-rate", "0.9"), mention=("--drop-rate",)),
     Case("hil fault exits non-zero", (*HIL, "--episodes", "2", "--policy", "greedy",
                                       "--fault-at", "1", "0"), exit=1, check="fault_reported"),
+    # --- t42 sweep, RL seeds (issue 14)
+    Case("sweep spec missing", ("sweep", "nope.yaml", "--workers", "1"),
+         mention=("nope.yaml", "cannot read")),
+    Case("sweep unknown field",
+         code="from experiments.sweep import parse_spec\n"
+              "parse_spec({'grid': {'finger_mm': [1, 2]}})",
+         mention=("unknown parameter 'finger_mm'",)),
+    Case("sweep negative base separation",
+         code="from experiments.sweep import parse_spec\n"
+              "parse_spec({'grid': {'base_half_separation_mm': [26, -1]}})",
+         mention=("base_half_separation_mm': -1", "HandParams.base_half_separation")),
+    Case("train --seeds with -o", ("train", "ppo", "--seeds", "2", "-o", "m"),
+         mention=("--seeds",)),
     # --- library API (items 4, 5, 6)
     Case("open_camera(-1)", code="from hardware.backend import open_camera\nopen_camera(-1)",
          mention=("camera",)),
