@@ -39,7 +39,14 @@ from scipy.spatial import cKDTree
 
 from agents.graph import DEFAULT_NODE_STEP, NodeGrid
 from agents.policies import GreedyGradientPolicy, _Policy, _shape_actions, split_observation
-from t42_env.dynamics import FlowParams, flow_step, njit, ramp_actuations, start_actions
+from t42_env.dynamics import (
+    FlowParams,
+    FlowPlan,
+    flow_step,
+    njit,
+    ramp_actuations,
+    start_actions,
+)
 from t42_env.env import DEFAULT_GOAL_TOLERANCE
 from t42_env.maps import EnergyMapLibrary
 
@@ -51,7 +58,9 @@ DEFAULT_DISCOUNT = 0.97
 """γ per control period: at equal success probability, a 10-step path beats a 20-step one by
 γ¹⁰ ≈ 0.74 — enough to prefer short paths, small enough not to trade much probability for speed."""
 DEFAULT_LOOKAHEAD = 8
-"""Actions (best by Q at the node) re-simulated from the observed position at each decision."""
+"""Actions (best by Q at the node) re-simulated from the observed position at each decision
+(6 instead of 8, with 6 rollouts: 0.71–0.72 instead of 0.75–0.78 on 100 reachable 18 mm
+tasks, two policy seeds each)."""
 DEFAULT_ROLLOUTS = 8
 """Noisy runs per candidate action at each decision (8 candidates × 8 runs: one kernel call)."""
 DEFAULT_PATIENCE = 3
@@ -322,6 +331,8 @@ class MDPPolicy(_Policy):
         self.mdp = mdp
         self.rollouts = int(rollouts)
         self._rng = np.random.default_rng(seed)
+        # The env's flow, built once (a decision runs lookahead × rollouts periods).
+        self._plan = FlowPlan.build(mdp.library, mdp.params, mdp.params.process_noise)
         self.library = mdp.library
         self.n_actions = int(mdp.library.n_maps)
         self.goal_tolerance = float(goal_tolerance)
@@ -380,11 +391,12 @@ class MDPPolicy(_Policy):
         # with no way back half the time is worth half.
         k = self.rollouts
         n = actions.size * k
-        start = None if actuation is None else np.repeat(
-            np.asarray(actuation, dtype=float).reshape(1, 2), n, axis=0)
-        out, held = flow_step(self.library, np.repeat(p[None], n, axis=0),
-                              np.repeat(actions, k), self.mdp.params,
-                              rng=self._rng.standard_normal((n, 2)), actuations=start)
+        act = np.repeat(actions, k)
+        start = (self._plan.pairs[act] if actuation is None else np.repeat(
+            np.asarray(actuation, dtype=float).reshape(1, 2), n, axis=0))
+        out, held, _ = self._plan.run(np.repeat(p[None], n, axis=0), act,
+                                      self._rng.standard_normal((n, 2)),
+                                      np.ascontiguousarray(start))
         node, _ = self.mdp.grid.nearest(out)
         later = np.where(node >= 0, sol.value[np.maximum(node, 0)], 0.0)
         reached = np.hypot(out[:, 0] - g[0], out[:, 1] - g[1]) <= self.goal_tolerance
