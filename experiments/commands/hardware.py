@@ -130,7 +130,10 @@ def _hil(args: argparse.Namespace) -> int:
             drop_rate=args.drop_rate, corrupt_rate=args.corrupt_rate, noise_sigma=args.noise,
             blur_sigma=args.blur, jitter_px=args.jitter,
             fault_at=tuple(args.fault_at) if args.fault_at else None,
-            object_mode=args.object, plant=args.plant,
+            object_mode=args.object,
+            # The twin is the default world: a world the planner was not built from. A synthetic
+            # library has no physical hand for it, so it keeps the energy flow.
+            plant=args.plant or ("flow" if args.synthetic else "mujoco"),
         )
     except HardwareError as exc:
         raise ValueError(str(exc)) from exc
@@ -229,8 +232,9 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
                    help="track the object's ArUco marker or (circle) the bare cylinder")
     h.add_argument("--synthetic", action="store_true",
                    help="synthetic attractor library instead of the physical energy maps")
-    h.add_argument("--plant", choices=("flow", "mujoco"), default="flow",
-                   help="object physics of the emulated hand: the energy flow the planner plans "
-                        "on (flow) or the MuJoCo twin (mujoco)")
+    h.add_argument("--plant", choices=("flow", "mujoco"), default=None,
+                   help="object physics of the emulated hand: the MuJoCo twin (mujoco, the "
+                        "default) or the energy flow the planner plans on (flow, the default "
+                        "with --synthetic)")
     h.add_argument("--json", action="store_true", help="print one JSON object")
     h.set_defaults(func=_hil)
