@@ -73,6 +73,14 @@ class Actuator(ABC):
         joint range.
         """
 
+    @abstractmethod
+    def saturating_quadratic(self) -> tuple[float, float]:
+        """(K, τ): this model as U(Δθ) = ½·K·Δθ² up to Δθ = τ/K, then τ·Δθ − ½·τ²/K (N·m/rad,
+        N·m; K = ∞ is the pure torque limit). The compiled finger–finger contact search
+        (:mod:`t42_env.contact`) evaluates U in this form; a model outside the family must bring
+        its own kernel there.
+        """
+
 
 def _require_positive(owner: str, name: str, value: float) -> None:
     if not (np.isfinite(value) and value > 0):
@@ -123,6 +131,10 @@ class TorqueLimitedServo(Actuator):
         cap = _torque_cap(beta, stiffness, rest, self.torque)
         return np.maximum(rest, np.minimum(cap, alpha / beta))
 
+    def saturating_quadratic(self) -> tuple[float, float]:
+        """(∞, τ): rigid up to τ."""
+        return np.inf, self.torque
+
 
 @dataclass(frozen=True)
 class ServoSpring(Actuator):
@@ -172,6 +184,10 @@ class ServoSpring(Actuator):
         q_quad = (stiffness * rest + beta * k * alpha) / (stiffness + beta * beta * k)
         q_sat = (alpha - tau / k) / beta
         return np.maximum(rest, np.minimum(cap, np.maximum(q_quad, q_sat)))
+
+    def saturating_quadratic(self) -> tuple[float, float]:
+        """(K, τ)."""
+        return self.stiffness, self.torque
 
 
 ACTUATOR_MODELS: dict[str, type[Actuator]] = {

@@ -40,6 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from t42_env.actions import DEFAULT_ACTUATION_VALUES
+from t42_env.contact import couple_grid
 from t42_env.geometry import point_in_polygon, segment_segment_closest, wrap_angle
 from t42_env.hand import LEFT, RIGHT, HandParams, finger_points
 from t42_env.objects import ObjectShape, as_object
@@ -76,23 +78,28 @@ class FingerEquilibrium:
 @dataclass(frozen=True)
 class MapsResult:
     """All maps on a grid: ``energy`` (L, nx, ny) J (NaN where not caged), ``caged`` (L, nx, ny),
-    ``q_left``/``q_right`` (L, nx, ny, 2) rad (NaN where the object cannot be placed)."""
+    ``q_left``/``q_right`` (L, nx, ny, 2) rad (NaN where the object cannot be placed);
+    ``finger_contact`` (L, nx, ny): the fingers touch each other (their own equilibria would
+    interpenetrate; the coupled one is stored)."""
 
     energy: Array
     caged: NDArray[np.bool_]
     q_left: Array
     q_right: Array
+    finger_contact: NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
 class HandEquilibrium:
-    """The whole hand at positions (n,) for one actuation pair."""
+    """The whole hand at positions (n,) for one actuation pair; ``finger_contact``: the fingers
+    touch each other (the coupled equilibrium of :mod:`t42_env.contact`)."""
 
     q_left: Array
     q_right: Array
     energy: Array
     caged: NDArray[np.bool_]
     feasible: NDArray[np.bool_]
+    finger_contact: NDArray[np.bool_]
 
 
 # ---------------------------------------------------------------------------- one finger
@@ -435,24 +442,42 @@ def caged(
 
 
 # ---------------------------------------------------------------------------- the whole hand
+def closing_path(actuation: float, values: ArrayLike = DEFAULT_ACTUATION_VALUES) -> Array:
+    """The actuator values a finger passes through while closing to ``actuation``: the value
+    set's values below it, then it (sorted ascending) — the candidate starts of the coupled
+    finger–finger solve (:mod:`t42_env.contact`), the same ones a library of ``values`` uses."""
+    v = np.asarray(values, dtype=float)
+    return np.append(v[v < actuation - 1e-12], actuation)
+
+
 def hand_equilibrium(
     hand: HandParams, radius: float | ObjectShape, xy: ArrayLike, actuation: ArrayLike
 ) -> HandEquilibrium:
     """Equilibrium of both fingers, total energy (J) and caged flag for positions ``xy`` (n, 2)
     and one actuation pair ``actuation`` = (a_left, a_right); ``radius`` is the disk's radius
-    (m) or a shape."""
+    (m) or a shape. Where the fingers' own equilibria interpenetrate, the coupled one
+    (:mod:`t42_env.contact`) replaces them, as in :func:`compute_maps`."""
     a = np.asarray(actuation, dtype=float)
     if a.shape != (2,):
         raise ValueError(f"actuation must be a pair (a_left, a_right), got shape {a.shape}")
     p = np.atleast_2d(np.asarray(xy, dtype=float))
     obj = as_object(radius)
-    left = finger_equilibrium(hand, LEFT, obj, p, a[:1])
-    right = finger_equilibrium(hand, RIGHT, obj, p, a[1:])
+    path_l, path_r = closing_path(float(a[0])), closing_path(float(a[1]))
+    left = finger_equilibrium(hand, LEFT, obj, p, path_l)
+    right = finger_equilibrium(hand, RIGHT, obj, p, path_r)
     feasible = left.feasible & right.feasible
-    ql, qr = left.q[0], right.q[0]
+    solve = np.zeros((path_l.size, path_r.size, p.shape[0]), dtype=bool)
+    solve[-1, -1] = feasible
+    ql, qr, e_c, contact = couple_grid(
+        hand, obj, p, left.q, right.q, hand.actuator_angle(path_l), hand.actuator_angle(path_r),
+        solve,
+    )
+    ql, qr, e_c, contact = ql[-1, -1], qr[-1, -1], e_c[-1, -1], contact[-1, -1]
     is_caged = caged(hand, obj, p, ql, qr) & feasible
-    energy = np.where(feasible, left.energy[0] + right.energy[0], np.nan)
-    return HandEquilibrium(q_left=ql, q_right=qr, energy=energy, caged=is_caged, feasible=feasible)
+    energy = np.where(contact, e_c, left.energy[-1] + right.energy[-1])
+    energy = np.where(feasible, energy, np.nan)
+    return HandEquilibrium(q_left=ql, q_right=qr, energy=energy, caged=is_caged,
+                           feasible=feasible, finger_contact=contact)
 
 
 def compute_maps(
@@ -477,7 +502,8 @@ def compute_maps(
     nx, ny = X.shape
     v = np.asarray(actuation_values, dtype=float)
     left = finger_equilibrium(hand, LEFT, obj, p, v, progress=progress)
-    if np.allclose(xs, -xs[::-1], atol=1e-12):
+    symmetric = bool(np.allclose(xs, -xs[::-1], atol=1e-12))
+    if symmetric:
         # The right finger at (x, y) is the left finger at (−x, y), same joint angles.
         def mirrored(a: Array) -> Array:
             return a.reshape(a.shape[0], nx, ny, *a.shape[2:])[:, ::-1].reshape(a.shape)
@@ -492,20 +518,43 @@ def compute_maps(
         right = finger_equilibrium(hand, RIGHT, obj, p, v, progress=progress)
     n = v.size
     feasible = left.feasible & right.feasible
-    # Only where the object can be at all; elsewhere nothing is caged.
-    ok = np.flatnonzero(feasible)
-    is_caged = np.zeros((n, n, p.shape[0]), dtype=bool)
-    is_caged[:, :, ok] = caged(
-        hand, obj, p[ok][None, None], left.q[:, None][:, :, ok], right.q[None, :][:, :, ok]
+    # Finger–finger contact couples the fingers where their own equilibria interpenetrate. On a
+    # symmetric grid only half the cells are solved — (i < j), and (i = j) at x ≤ 0 — and the
+    # rest are their mirror images, which keeps M_(a,b)(x, y) = M_(b,a)(−x, y) exact.
+    solve = np.broadcast_to(feasible, (n, n, p.shape[0])).copy()
+    if symmetric:
+        upper = np.arange(n)[:, None] < np.arange(n)[None, :]
+        diagonal = np.eye(n, dtype=bool)[..., None] & (p[:, 0] <= 0.0)[None, None]
+        solve &= upper[..., None] | diagonal
+    theta = hand.actuator_angle(v)
+    q_left, q_right, e_coupled, contact = couple_grid(
+        hand, obj, p, left.q, right.q, theta, theta, solve,
+        refine=lambda xy, ql, qr: caged(hand, obj, xy, ql, qr),
     )
-    energy = left.energy[:, None] + right.energy[None, :]
+    energy = np.where(contact, e_coupled, left.energy[:, None] + right.energy[None, :])
+    # Only where the object can be at all (and, on a symmetric grid, in the solved half: the
+    # test is mirror-symmetric too); elsewhere nothing is caged.
+    i, j, k = np.nonzero(solve)
+    is_caged = np.zeros((n, n, p.shape[0]), dtype=bool)
+    is_caged[i, j, k] = caged(hand, obj, p[k], q_left[i, j, k], q_right[i, j, k])
+    if symmetric:
+        def mirror(a: Array) -> Array:
+            """Cell (i, j, (x, y)) from cell (j, i, (−x, y))."""
+            g = a.reshape(n, n, nx, ny, *a.shape[3:])
+            return np.swapaxes(g, 0, 1)[:, :, ::-1].reshape(a.shape)
+
+        fill = ~solve
+        q_left, q_right = (np.where(fill[..., None], mirror(q_right), q_left),
+                           np.where(fill[..., None], mirror(q_left), q_right))
+        energy = np.where(fill, mirror(energy), energy)
+        contact = np.where(fill, mirror(contact), contact)
+        is_caged = np.where(fill, mirror(is_caged), is_caged)
     energy = np.where(is_caged, energy, np.nan)
     shape = (n * n, nx, ny)
-    q_left = np.broadcast_to(left.q[:, None], (n, n, *left.q.shape[1:]))
-    q_right = np.broadcast_to(right.q[None, :], (n, n, *right.q.shape[1:]))
     return MapsResult(
         energy=energy.reshape(shape),
         caged=is_caged.reshape(shape),
-        q_left=q_left.reshape(*shape, 2).copy(),
-        q_right=q_right.reshape(*shape, 2).copy(),
+        q_left=q_left.reshape(*shape, 2),
+        q_right=q_right.reshape(*shape, 2),
+        finger_contact=(contact & feasible).reshape(shape),
     )

@@ -30,13 +30,15 @@ from t42_env.files import atomic_write, exclusive_lock, file_id, sweep_stale_tem
 from t42_env.hand import HandParams
 from t42_env.objects import Disk
 
-MODEL_VERSION = "t42-energy-2"
-"""Bumped whenever the energy model changes its numbers, so old cache files are not reused."""
+MODEL_VERSION = "t42-energy-3"
+"""Bumped whenever the energy model changes its numbers, so old cache files are not reused
+(3: finger–finger contact, :mod:`t42_env.contact`)."""
 
 DEFAULT_GRID_SPACING = 0.001
 """Map grid spacing, m (1 mm: the issue's resolution target)."""
 
-_ARRAYS = ("xs", "ys", "actuations", "energy", "gradient", "caged", "q_left", "q_right")
+_ARRAYS = ("xs", "ys", "actuations", "energy", "gradient", "caged", "q_left", "q_right",
+           "finger_contact")
 
 
 def default_cache_dir() -> Path:
@@ -111,7 +113,10 @@ class EnergyMapLibrary:
     Attributes (SI): ``xs`` (nx,), ``ys`` (ny,) grid axes, m; ``actuations`` (L, 2);
     ``energy`` (L, nx, ny), J, NaN where not caged; ``gradient`` (L, 2, nx, ny), γ = −∇M, N;
     ``caged`` (L, nx, ny) bool; ``q_left``, ``q_right`` (L, nx, ny, 2) equilibrium joint angles,
-    rad (NaN where the object cannot be placed); ``hand``; ``object_radius``, m.
+    rad (NaN where the object cannot be placed) — never inside each other; ``finger_contact``
+    (L, nx, ny) bool: the fingers touch each other there (their own equilibria would
+    interpenetrate; the coupled equilibrium of :mod:`t42_env.contact` is stored); ``hand``;
+    ``object_radius``, m.
     """
 
     hand: HandParams
@@ -124,6 +129,7 @@ class EnergyMapLibrary:
     caged: NDArray[np.bool_]
     q_left: NDArray[np.float64]
     q_right: NDArray[np.float64]
+    finger_contact: NDArray[np.bool_]
     build_seconds: float = 0.0
 
     def __post_init__(self) -> None:
@@ -136,6 +142,7 @@ class EnergyMapLibrary:
             "caged": (n_maps, nx, ny),
             "q_left": (n_maps, nx, ny, 2),
             "q_right": (n_maps, nx, ny, 2),
+            "finger_contact": (n_maps, nx, ny),
         }
         for name, shape in expect.items():
             if getattr(self, name).shape != shape:
@@ -179,6 +186,7 @@ class EnergyMapLibrary:
             caged=result.caged,
             q_left=result.q_left,
             q_right=result.q_right,
+            finger_contact=result.finger_contact,
             build_seconds=time.perf_counter() - t0,
         )
 
@@ -494,6 +502,7 @@ class EnergyMapLibrary:
             caged=caged,
             q_left=q_open,
             q_right=q_open.copy(),
+            finger_contact=np.zeros(energy.shape, dtype=bool),
         )
 
 

@@ -7,6 +7,9 @@ Used by the tests and the benchmark to check :mod:`t42_env.energy`:
 * :func:`finger_energy_bruteforce` rasterises one finger's configuration space with the object
   present, flood-fills it from the open configuration (admissible = connected to open) and takes
   the least energy over that component — the definition, evaluated on a grid.
+* :func:`hand_energy_bruteforce` does the same for both fingers together in their 4-D
+  configuration space, where the fingers must also stay clear of each other (finger–finger
+  contact, :mod:`t42_env.contact`).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
+from t42_env.geometry import segment_segment_closest
 from t42_env.hand import LEFT, RIGHT, HandParams, finger_points
 from t42_env.objects import ObjectShape, as_object
 
@@ -124,3 +128,95 @@ def finger_energy_bruteforce(
         q_any_free=np.array([Q1[kf], Q2[kf]]),
         feasible=True,
     )
+
+
+@dataclass(frozen=True)
+class BruteForceHand:
+    """Result of :func:`hand_energy_bruteforce`: the least energy (J) of both fingers over the
+    admissible hand configurations, its configurations (rad), the largest energy change (J) to a
+    grid neighbour there (the reference's own resolution), and the separable minimum (J) that
+    ignores finger–finger contact."""
+
+    energy: float
+    q_left: NDArray[np.float64]
+    q_right: NDArray[np.float64]
+    resolution: float
+    energy_separable: float
+    feasible: bool
+
+
+def hand_energy_bruteforce(
+    hand: HandParams,
+    radius: float | ObjectShape,
+    xy: ArrayLike,
+    actuation: ArrayLike,
+    *,
+    step: float = np.radians(2.0),
+) -> BruteForceHand:
+    """Least energy of the whole hand with finger–finger contact, by definition, on a 4-D
+    q-grid of ``step`` rad: the configurations (q_L, q_R) where each finger is clear of the
+    object (a disk's radius, m, or a shape) at ``xy`` (2,) and the two fingers' links are at
+    least 2h apart (for the two proximal links min(2h, 2b): the palm joins the bases), flood
+    filled in 4-D from both fingers open; the minimum of E_L + E_R over that component, for
+    ``actuation`` = (a_left, a_right)."""
+    p = np.asarray(xy, dtype=float)
+    a = np.asarray(actuation, dtype=float)
+    obj = as_object(radius)
+    h = hand.link_half_thickness
+    q1 = np.arange(hand.proximal_min_angle, hand.proximal_max_angle + step / 2, step)
+    q2 = np.arange(np.ceil(hand.distal_min_angle / step), hand.distal_max_angle / step + 0.5) * step
+    open_j = int(np.argmin(np.abs(q2)))
+    Q1, Q2 = np.meshgrid(q1, q2, indexing="ij")
+    nan2 = np.array([np.nan, np.nan])
+    if p[1] < obj.palm_height:
+        return BruteForceHand(np.nan, nan2, nan2, np.nan, np.nan, False)
+    fingers = []
+    for side, act in ((LEFT, a[0]), (RIGHT, a[1])):
+        base, joint, tip = finger_points(hand, side, Q1, Q2)
+        clear = np.minimum(obj.capsule_clearance(p, base, joint, h),
+                           obj.capsule_clearance(p, joint, tip, h))
+        theta = float(hand.actuator_angle(act))
+        e = hand.spring_energy(Q1, Q2) + hand.actuator_energy(theta - hand.tendon_angle(Q1, Q2))
+        fingers.append((clear >= 0.0, e, base, joint, tip))
+    (free_l, e_l, *pts_l), (free_r, e_r, *pts_r) = fingers
+    if not (free_l[0, open_j] and free_r[0, open_j]):
+        return BruteForceHand(np.nan, nan2, nan2, np.nan, np.nan, False)
+    # The fingers' mutual clearance, for every pair of configurations each clear of the object.
+    il, ir = np.flatnonzero(free_l), np.flatnonzero(free_r)
+    gap_pp = min(2.0 * h, 2.0 * hand.base_half_separation)
+    flat_l = [v.reshape(-1, 2) for v in pts_l]
+    flat_r = [v.reshape(-1, 2) for v in pts_r]
+    apart = np.zeros((free_l.size, free_r.size), dtype=bool)
+    for start in range(0, il.size, 256):
+        rows = il[start : start + 256]
+        lb, lj, lt = (v[rows][:, None] for v in flat_l)
+        rb, rj, rt = (v[ir][None] for v in flat_r)
+        ok = segment_segment_closest(lb, lj, rb, rj)[0] >= gap_pp
+        for a1, b1, a2, b2 in ((lb, lj, rj, rt), (lj, lt, rb, rj), (lj, lt, rj, rt)):
+            ok &= segment_segment_closest(a1, b1, a2, b2)[0] >= 2.0 * h
+        apart[np.ix_(rows, ir)] = ok
+    free = apart.reshape(*free_l.shape, *free_r.shape)
+    labels, _ = ndimage.label(free)
+    component = labels == labels[0, open_j, 0, open_j]
+    total = e_l[:, :, None, None] + e_r[None, None]
+    e_adm = np.where(component, total, np.inf)
+    k = np.unravel_index(np.argmin(e_adm), e_adm.shape)
+    # The reference's resolution: the largest energy change to a face neighbour of its minimum.
+    steps = []
+    for axis in range(4):
+        for d in (-1, 1):
+            m = list(k)
+            m[axis] += d
+            if 0 <= m[axis] < total.shape[axis]:
+                steps.append(abs(float(total[tuple(m)] - total[k])))
+    e_sep = sum(finger_energy_bruteforce(hand, side, obj, p, act, step=step).energy
+                for side, act in ((LEFT, a[0]), (RIGHT, a[1])))
+    return BruteForceHand(
+        energy=float(e_adm[k]),
+        q_left=np.array([Q1[k[0], k[1]], Q2[k[0], k[1]]]),
+        q_right=np.array([Q1[k[2], k[3]], Q2[k[2], k[3]]]),
+        resolution=max(steps),
+        energy_separable=e_sep,
+        feasible=True,
+    )
+
