@@ -24,7 +24,12 @@ cuts into the other finger or the object is pulled back onto the contact by Newt
 violated margins (:func:`_restore`), so the search follows the contact in directions none of its
 moves points along. Which finger ends up over the other is a choice a local search cannot make,
 so three first contacts are refined — both fingers closing together, the left closed to its own
-equilibrium and the right stopping against it, and the reverse — and the least energy wins.
+equilibrium and the right stopping against it, and the reverse — and a fourth start: the
+fingers' coupled minimum with no object (a coarse global search over both fingers' joint grids,
+once per actuation pair), where it clears the object and each finger reaches it from its own
+equilibrium. The least energy wins. (Without that fourth start, fingers that meet without
+touching the object landed in position-dependent local minima up to 1 J apart on the
+parallel-finger preset, where the exact answer is one constant.)
 Steps are far shorter than the object (≥ 2(R + h)) and the links (2h) are wide, so no move jumps
 through an obstacle. The 4-D flood fill of :func:`t42_env.reference.hand_energy_bruteforce` is
 the definition it is tested against.
@@ -76,6 +81,9 @@ answer; a successful move is repeated, so longer slides cost no more polls)."""
 LINE_SAMPLES = 16
 """Samples of the start → separate-equilibria line that look for its first blocked point
 (spaced ≤ 1/16 of the way: far less than the object's and the links' widths for every pair)."""
+FREE_GRID = (31, 19)
+"""(q1, q2) samples per finger of the object-free coupled search (5° steps on the T42's ranges);
+the compass refines its best pair."""
 RESTORE_ROUNDS = 3
 """Newton rounds that bring a compass move that cut into a contact back onto it."""
 LINE_BISECTIONS = 12
@@ -461,30 +469,106 @@ def _closing_paths(q_l: Array, q_r: Array, open_q: Array, i: int, j: int, n: int
         cand_r[k + 1, 0], cand_r[k + 1, 1] = q_r[k, n, 0], q_r[k, n, 1]
 
 
+@njit(cache=True)
+def _free_pair(p: Array, theta_l: float, theta_r: float, grid: Array, directions: Array,
+               q_out: Array) -> float:
+    """The two fingers' coupled minimum with no object (so it is the same at every position):
+    the least-energy non-interpenetrating pair of configurations on ``grid`` (G, 2) rad for
+    each finger — pairs in ascending energy, pruned once they cannot win — refined by the
+    compass search. Returns its energy, J, and writes its angles into ``q_out``."""
+    far = 1e3  # an object a kilometre away touches nothing
+    g = grid.shape[0]
+    e_l = np.empty(g)
+    e_r = np.empty(g)
+    for k in range(g):
+        e_l[k] = _finger_energy(p, grid[k, 0], grid[k, 1], theta_l)
+        e_r[k] = _finger_energy(p, grid[k, 0], grid[k, 1], theta_r)
+    order_l, order_r = np.argsort(e_l), np.argsort(e_r)
+    best = np.inf
+    q = np.empty(4)
+    for a in order_l:
+        if e_l[a] + e_r[order_r[0]] >= best:
+            break
+        for b in order_r:
+            if e_l[a] + e_r[b] >= best:
+                break
+            q[0], q[1], q[2], q[3] = grid[a, 0], grid[a, 1], grid[b, 0], grid[b, 1]
+            if _finger_gap(p, q) >= -GAP_TOLERANCE:
+                best = e_l[a] + e_r[b]
+                q_out[:] = q
+                break
+    if best == np.inf:
+        q_out[:] = np.nan
+        return np.nan
+    return _refine(p, far, far, theta_l, theta_r, directions, q_out)
+
+
+@njit(cache=True, parallel=True)
+def _free_pairs(p: Array, theta_l: Array, theta_r: Array, grid: Array, directions: Array,
+                q_out: Array, e_out: Array) -> None:
+    """:func:`_free_pair` for every pair of commands (i, j) into q_out[i, j], e_out[i, j]."""
+    n_r = theta_r.shape[0]
+    for k in prange(theta_l.shape[0] * n_r):
+        i, j = k // n_r, k % n_r
+        e_out[i, j] = _free_pair(p, theta_l[i], theta_r[j], grid, directions, q_out[i, j])
+
+
+@njit(cache=True)
+def _reachable_from(p: Array, side: float, q_from: Array, q1: float, q2: float, ox: float,
+                    oy: float) -> bool:
+    """The straight joint-space path of finger ``side`` from the admissible ``q_from`` (2,) to
+    (q1, q2) stays clear of the disk at (ox, oy) (sampled as the line search samples): then
+    (q1, q2) is connected to the open configuration too."""
+    for k in range(LINE_SAMPLES + 1):
+        s = k / LINE_SAMPLES
+        if not _object_clear(p, side, q_from[0] + s * (q1 - q_from[0]),
+                             q_from[1] + s * (q2 - q_from[1]), ox, oy):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _object_clear(p: Array, side: float, q1: float, q2: float, ox: float, oy: float) -> bool:
+    bx, jx, jy, tx, ty = _points(p, side, q1, q2)
+    r = p[_RIN] - GAP_TOLERANCE
+    return (_point_segment(ox, oy, bx, 0.0, jx, jy) >= r
+            and _point_segment(ox, oy, jx, jy, tx, ty) >= r)
+
+
 @njit(cache=True, parallel=True)
 def _refine_cells(
     p: Array, xy: Array, q_l: Array, q_r: Array, theta_l: Array, theta_r: Array,
-    open_q: Array, cells: NDArray[np.int64], directions: Array, q_out: Array, e_out: Array,
+    open_q: Array, cells: NDArray[np.int64], directions: Array, q_free: Array,
+    q_out: Array, e_out: Array,
 ) -> None:
-    """The coupled minimum of cells (i, j, n) = ``cells[k]``: from three first contacts — both
-    fingers closing together, the left finger closed to its own equilibrium and the right one
-    stopping against it, and the reverse (which finger ends up over the other is a choice the
-    local search cannot make) — a compass search each; the least energy wins (q_out[k] (4,),
-    e_out[k])."""
+    """The coupled minimum of cells (i, j, n) = ``cells[k]``: a compass search from each of
+    three first contacts — both fingers closing together, the left finger closed to its own
+    equilibrium and the right one stopping against it, and the reverse (which finger ends up
+    over the other is a choice the local search cannot make) — and from the object-free coupled
+    minimum q_free[i, j] where that is clear of the object and each finger reaches it from its
+    own equilibrium; the least energy wins (q_out[k] (4,), e_out[k])."""
     for k in prange(cells.shape[0]):
         i, j, n = cells[k, 0], cells[k, 1], cells[k, 2]
+        ox, oy = xy[n, 0], xy[n, 1]
         cand_l = np.empty((i + 2, 2))
         cand_r = np.empty((j + 2, 2))
         _closing_paths(q_l, q_r, open_q, i, j, n, cand_l, cand_r)
         q = np.empty(4)
         e_out[k] = np.inf
-        for start in range(3):
-            cl = cand_l[i + 1 :] if start == 1 else cand_l
-            cr = cand_r[j + 1 :] if start == 2 else cand_r
-            e = _first_contact(p, xy[n, 0], xy[n, 1], cl, cr, theta_l[i], theta_r[j], q)
-            if np.isnan(e):
-                continue
-            e = _refine(p, xy[n, 0], xy[n, 1], theta_l[i], theta_r[j], directions, q)
+        for start in range(4):
+            if start < 3:
+                cl = cand_l[i + 1 :] if start == 1 else cand_l
+                cr = cand_r[j + 1 :] if start == 2 else cand_r
+                e = _first_contact(p, ox, oy, cl, cr, theta_l[i], theta_r[j], q)
+                if np.isnan(e):
+                    continue
+            else:
+                q[:] = q_free[i, j]
+                if not (q[0] == q[0] and _admissible(p, q, ox, oy)
+                        and _reachable_from(p, -1.0, cand_l[i + 1], q[0], q[1], ox, oy)
+                        and _reachable_from(p, 1.0, cand_r[j + 1], q[2], q[3], ox, oy)):
+                    continue
+            e = _refine(p, ox, oy, theta_l[i], theta_r[j], directions, q)
             if e < e_out[k]:
                 e_out[k] = e
                 q_out[k, :] = q
@@ -496,6 +580,14 @@ def _refine_cells(
 def _gaps(p: Array, q: Array, out: Array) -> None:
     for k in range(q.shape[0]):
         out[k] = _finger_gap(p, q[k]) if q[k, 0] == q[k, 0] and q[k, 2] == q[k, 2] else np.nan
+
+
+def _free_grid(hand: HandParams) -> Array:
+    """One finger's configurations on a coarse grid over its joint ranges (G, 2), rad: the
+    global search of the object-free coupled minimum (:func:`_free_pair`)."""
+    q1 = np.linspace(hand.proximal_min_angle, hand.proximal_max_angle, FREE_GRID[0])
+    q2 = np.linspace(hand.distal_min_angle, hand.distal_max_angle, FREE_GRID[1])
+    return np.stack(np.meshgrid(q1, q2, indexing="ij"), axis=-1).reshape(-1, 2)
 
 
 # ---------------------------------------------------------------------------- public API
@@ -560,8 +652,11 @@ def couple_grid(
     cells = np.stack([i, j, k], axis=-1).astype(np.int64)
     q = np.empty((cells.shape[0], 4))
     e = np.empty(cells.shape[0])
+    q_free = np.empty((n_l, n_r, 4))
+    _free_pairs(p, theta_left, theta_right, _free_grid(hand), _DIRECTIONS, q_free,
+                np.empty((n_l, n_r)))
     _refine_cells(p, xy, np.ascontiguousarray(q_left, float), np.ascontiguousarray(q_right, float),
-                  theta_left, theta_right, open_q, cells, _DIRECTIONS, q, e)
+                  theta_left, theta_right, open_q, cells, _DIRECTIONS, q_free, q, e)
     q_out[i, j, k] = q
     e_out[i, j, k] = e
     ql = np.where(contact[..., None], q_out[..., :2], q_left[:, None])

@@ -43,6 +43,9 @@ class LinearSpring(Actuator):
         k = self.stiffness
         return np.maximum(rest, (stiffness * rest + beta * k * alpha) / (stiffness + beta**2 * k))
 
+    def saturating_quadratic(self):
+        return self.stiffness, np.inf  # never saturates
+
 
 @pytest.fixture()
 def linear_spring_registered(monkeypatch: pytest.MonkeyPatch) -> str:

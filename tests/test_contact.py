@@ -166,3 +166,22 @@ def test_arch_of_touching_fingers_cages(hand: HandParams):
     gap = interpenetration(hand, eq.q_left[0], eq.q_right[0])
     assert -1e-6 <= gap <= 1e-3
     assert caged_flood_fill(hand, R18, xy[0], eq.q_left[0], eq.q_right[0], cell=4e-4)
+
+
+@pytest.mark.parametrize("changes", [{}, {"actuator_model": "torque_limited"},
+                                     {"joint_springs": False}])
+def test_compiled_finger_energy_is_the_hands(hand: HandParams, rng, changes):
+    """The kernel's finger energy (the actuator in its saturating-quadratic form) equals
+    HandParams.spring_energy + actuator_energy, on random configurations and commands."""
+    from t42_env.contact import _finger_energy, kernel_parameters
+    from t42_env.objects import Disk
+
+    h = hand.replace(**changes)
+    p = kernel_parameters(h, Disk(R18))
+    q = rng.uniform([h.proximal_min_angle, 0.0], [h.proximal_max_angle, h.distal_max_angle],
+                    (200, 2))
+    theta = rng.uniform(0.0, h.actuator_travel, 200)
+    ref = h.spring_energy(q[:, 0], q[:, 1]) + h.actuator_energy(
+        theta - h.tendon_angle(q[:, 0], q[:, 1]))
+    got = [_finger_energy(p, q[k, 0], q[k, 1], theta[k]) for k in range(200)]
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)

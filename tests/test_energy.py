@@ -53,25 +53,29 @@ def test_energy_non_negative(lib18_coarse: EnergyMapLibrary):
 
 
 def test_zero_gradient_where_no_finger_touches():
-    """Where neither finger touches the object at a node and its four neighbours, M is the two
-    free fingers' energy, a constant: γ = 0 exactly. On the parallel-finger preset, whose
-    fingers close a loop around a free object; the T42's base joints are too close for that
-    (a closing finger crosses the centre line before its tip meets the other finger's)."""
-    lib = EnergyMapLibrary.build(HandParams.t42_parallel_estimate(), R18, grid_spacing=0.002)
-    hand, r = lib.hand, lib.object_radius
-    X, Y = np.meshgrid(lib.xs, lib.ys, indexing="ij")
+    """Where a finger touches the object at neither a node nor its four neighbours, its energy
+    is its free-finger energy, a constant: its γ = 0 exactly (per finger: FingerField). The
+    hand's map M adds finger–finger contact, and fingers that close a loop around a free object
+    always touch each other — the loop then has to keep the object inside, which makes M depend
+    on the position even where neither finger touches the object (tests/test_contact.py; before
+    finger–finger contact this test found such nodes only because the fingers passed through
+    each other)."""
+    from t42_env.finger_fields import FingerField
+
+    hand = HandParams.t42_parallel_estimate()  # the preset whose free fingers cage an object
+    field = FingerField.build(hand, R18, grid_spacing=0.002, values=(0.1, 0.3, 0.5, 0.7))
+    X, Y = np.meshgrid(field.xs, field.ys, indexing="ij")
     xy = np.stack([X, Y], axis=-1)[None]
-    free = (finger_clearance(hand, LEFT, r, xy, lib.q_left) > 1e-6) & (
-        finger_clearance(hand, RIGHT, r, xy, lib.q_right) > 1e-6
-    )
-    free &= lib.caged
+    # Clear by 1 mm: a finger the object stops can end up to ≈ 0.2 mm short of it (the solver
+    # samples q1 in columns), which is contact, not a free finger.
+    free = finger_clearance(hand, LEFT, R18, xy, field.q) > 1e-3
     inner = free[:, 1:-1, 1:-1] & free[:, :-2, 1:-1] & free[:, 2:, 1:-1]
     inner &= free[:, 1:-1, :-2] & free[:, 1:-1, 2:]
-    assert inner.sum() >= 10, "the test needs nodes where no finger touches"
-    g = lib.gradient[:, :, 1:-1, 1:-1].transpose(0, 2, 3, 1)[inner]
+    assert inner.sum() >= 10, "the test needs nodes where the finger touches nothing"
+    g = field.gradient[:, :, 1:-1, 1:-1].transpose(0, 2, 3, 1)[inner]
     np.testing.assert_allclose(g, 0.0, atol=1e-9)
-    # …and somewhere a finger does touch, the gradient is far from zero.
-    assert np.nanmax(np.abs(lib.gradient)) > 1.0
+    # …and somewhere the finger does touch, the gradient is far from zero.
+    assert np.nanmax(np.abs(field.gradient)) > 1.0
 
 
 @pytest.mark.parametrize(
@@ -171,14 +175,17 @@ def test_caged_false_when_fingers_open(hand: HandParams):
 
 
 def test_library_gradient_matches_fine_finite_differences(lib18_coarse: EnergyMapLibrary, rng):
-    """γ on the grid vs central differences (0.1 mm) of an independent pointwise evaluation."""
+    """γ on the grid vs central differences (0.1 mm) of an independent pointwise evaluation,
+    where the fingers do not touch each other (a finger–finger contact's coupled minimum comes
+    from a search whose mJ-level resolution 0.1 mm differences would amplify to tens of N)."""
     lib = lib18_coarse
     errors = []
     while len(errors) < 60:
         l = int(rng.integers(lib.n_maps))
         i = int(rng.integers(2, lib.xs.size - 2))
         j = int(rng.integers(2, lib.ys.size - 2))
-        if not lib.caged[l, i - 2 : i + 3, j - 2 : j + 3].all():
+        window = (l, slice(i - 2, i + 3), slice(j - 2, j + 3))
+        if not lib.caged[window].all() or lib.finger_contact[window].any():
             continue
         p = np.array([lib.xs[i], lib.ys[j]])
         d = 1e-4
@@ -283,6 +290,7 @@ def test_gradient_is_the_frictionless_contact_force(lib18_coarse: EnergyMapLibra
         & one_link
         & (finger_clearance(hand, RIGHT, r, xy, lib.q_right) > 1e-4)
         & lib.caged
+        & ~lib.finger_contact  # the other finger pushes on this one: not the object alone
     )
     n = _contact_normals(hand, LEFT, xy, lib.q_left)
     theta_a = hand.actuator_angle(lib.actuations[:, 0])[:, None, None]
