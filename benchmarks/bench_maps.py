@@ -2,7 +2,10 @@
 
     python benchmarks/bench_maps.py [--radius-mm 18] [--grid-mm 1] [--reference-points 24]
 
-The library build (``EnergyMapLibrary.build``) is timed end to end with its peak traced memory.
+The library build (``EnergyMapLibrary.build``) is timed end to end with its peak traced memory,
+after the numba kernels are loaded (compiled on a first run) on a tiny grid, with the share of
+(node, pair) cells where the fingers touch each other (finger–finger contact) and the machine's
+load (the machine is shared: CPU seconds over all threads are reported next to wall seconds).
 The reference evaluates the definition directly: per object position and actuator value, a
 flood fill of the finger's configuration space on a 1° grid and a minimum over the admissible
 component (``t42_env.reference.finger_energy_bruteforce``), plus a raster flood fill for each
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 import tracemalloc
@@ -28,18 +32,33 @@ from t42_env.reference import caged_flood_fill, finger_energy_bruteforce
 
 def time_build(hand: HandParams, radius: float, spacing: float) -> dict:
     tracemalloc.start()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     lib = EnergyMapLibrary.build(hand, radius, grid_spacing=spacing)
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
+    feasible = np.broadcast_to(lib.feasible, lib.caged.shape)
     return {
         "seconds": round(seconds, 3),
+        "cpu_seconds_all_threads": round(cpu, 3),
+        "load_average_1min": round(os.getloadavg()[0], 2),
         "peak_memory_mb": round(peak / 2**20, 1),
         "grid_shape": [int(lib.xs.size), int(lib.ys.size)],
         "n_maps": lib.n_maps,
         "caged_nodes": int(lib.caged.sum()),
+        # Finger–finger contact: (node, pair) cells where the fingers touch each other.
+        "finger_contact_share_of_feasible_cells": round(
+            float(lib.finger_contact.sum() / max(feasible.sum(), 1)), 4),
+        "finger_contact_share_of_caged_cells": round(
+            float((lib.finger_contact & lib.caged).sum() / max(lib.caged.sum(), 1)), 4),
     }
+
+
+def warm_up(hand: HandParams, radius: float) -> float:
+    """Load (or compile, on a first run) the numba kernels on a tiny grid; returns seconds."""
+    t0 = time.perf_counter()
+    EnergyMapLibrary.build(hand, radius, grid_spacing=0.008)
+    return time.perf_counter() - t0
 
 
 def time_reference(hand: HandParams, radius: float, spacing: float, n_points: int) -> dict:
@@ -79,6 +98,7 @@ def main() -> None:
     args = ap.parse_args()
     hand = HandParams.t42()
     radius, spacing = args.radius_mm / 1000, args.grid_mm / 1000
+    kernels = warm_up(hand, radius)
     build = time_build(hand, radius, spacing)
     ref = time_reference(hand, radius, spacing, args.reference_points)
     print(
@@ -88,6 +108,7 @@ def main() -> None:
                 "radius_mm": args.radius_mm,
                 "grid_mm": args.grid_mm,
                 "machine": {"python": platform.python_version(), "cpus": _cpus()},
+                "kernel_warm_up_seconds": round(kernels, 2),
                 "library_build": build,
                 "bruteforce_reference": ref,
                 "speedup_vs_reference": round(
@@ -102,8 +123,6 @@ def main() -> None:
 
 
 def _cpus() -> int:
-    import os
-
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 

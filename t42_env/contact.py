@@ -554,6 +554,7 @@ def _refine_cells(
         cand_r = np.empty((j + 2, 2))
         _closing_paths(q_l, q_r, open_q, i, j, n, cand_l, cand_r)
         q = np.empty(4)
+        seen = np.full((4, 4), np.nan)  # the starts so far: a repeated one is refined once
         e_out[k] = np.inf
         for start in range(4):
             if start < 3:
@@ -568,6 +569,14 @@ def _refine_cells(
                         and _reachable_from(p, -1.0, cand_l[i + 1], q[0], q[1], ox, oy)
                         and _reachable_from(p, 1.0, cand_r[j + 1], q[2], q[3], ox, oy)):
                     continue
+            repeated = False
+            for m in range(start):
+                if (abs(seen[m, 0] - q[0]) < 1e-12 and abs(seen[m, 1] - q[1]) < 1e-12
+                        and abs(seen[m, 2] - q[2]) < 1e-12 and abs(seen[m, 3] - q[3]) < 1e-12):
+                    repeated = True
+            seen[start] = q
+            if repeated:
+                continue
             e = _refine(p, ox, oy, theta_l[i], theta_r[j], directions, q)
             if e < e_out[k]:
                 e_out[k] = e
@@ -664,4 +673,22 @@ def couple_grid(
     return ql, qr, e_out, contact
 
 
-__all__ = ["contact_gap_threshold", "couple_grid", "interpenetration", "kernel_parameters"]
+def free_fingers(hand: HandParams, actuation: Array) -> tuple[Array, Array]:
+    """Both fingers' equilibrium (q_left, q_right), rad, with nothing between them, for the
+    pair ``actuation`` (2,): the free-finger closed form clipped to the joint ranges where the
+    two stay apart, else their coupled minimum (:func:`_free_pair`: they touch)."""
+    lo = np.array([hand.proximal_min_angle, hand.distal_min_angle])
+    hi = np.array([hand.proximal_max_angle, hand.distal_max_angle])
+    a = np.asarray(actuation, dtype=float)
+    q = np.clip(hand.free_finger_configuration(a), lo, hi)  # (2 fingers, 2 joints)
+    if interpenetration(hand, q[0], q[1]) >= -GAP_TOLERANCE:
+        return q[0], q[1]
+    p = kernel_parameters(hand, Disk(1e-3))
+    theta = hand.actuator_angle(a)
+    out = np.empty(4)
+    _free_pair(p, float(theta[0]), float(theta[1]), _free_grid(hand), _DIRECTIONS, out)
+    return out[:2], out[2:]
+
+
+__all__ = ["contact_gap_threshold", "couple_grid", "free_fingers", "interpenetration",
+           "kernel_parameters"]

@@ -1,12 +1,19 @@
 """One finger's energy, force and configuration over the workspace, for a fine range of commands.
 
-The hand's energy is the sum of two finger energies, each depending on its own actuator only
-(:mod:`t42_env.energy`): M_(aL, aR)(p) = E_L(p; aL) + E_R(p; aR). A :class:`FingerField` holds the
+Where the fingers do not touch each other, the hand's energy is the sum of two finger energies,
+each depending on its own actuator only (:mod:`t42_env.energy`):
+M_(aL, aR)(p) = E_L(p; aL) + E_R(p; aR). A :class:`FingerField` holds the
 left finger's E, γ = −∇E and equilibrium configuration q on a grid of object positions × a grid
 of actuator values; the right finger is its mirror image (E_R(x, y; a) = E_L(−x, y; a), same
 joint angles). Interpolated (bilinear in position, linear in the command) it answers what the
 100-map library cannot: the force and the finger configuration at *any* actuation pair, such
 as the ones a real servo passes through, or the ones the recorded hand held.
+
+**Only where the fingers do not touch each other.** The fields are separable by construction:
+where the two fingers' own equilibria would interpenetrate, the hand's true equilibrium is the
+coupled one of :mod:`t42_env.contact` (what the library stores), and this module's energy, force,
+configuration and caged test are the separable approximation — the fingers drawn inside each
+other. :meth:`FingerField.finger_contact` says where that is, so a caller can tell.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from t42_env.contact import GAP_TOLERANCE, interpenetration
 from t42_env.energy import caged, finger_equilibrium
 from t42_env.hand import LEFT, RIGHT, HandParams
 from t42_env.maps import (
@@ -144,10 +152,21 @@ class FingerField:
         return np.stack([self.finger_configuration(LEFT, p, act[..., 0]),
                          self.finger_configuration(RIGHT, p, act[..., 1])], axis=-2)
 
+    def finger_contact(self, xy: ArrayLike, actuation: ArrayLike, *,
+                       configuration: Array | None = None) -> NDArray[np.bool_]:
+        """Where the fingers' own equilibria interpenetrate at positions xy (..., 2) and pairs
+        (..., 2): there the hand's equilibrium couples the fingers (:mod:`t42_env.contact`) and
+        this field's separable answers are approximations."""
+        p = np.asarray(xy, dtype=float)
+        q = self.hand_configuration(p, actuation) if configuration is None else configuration
+        gap = interpenetration(self.hand, q[..., 0, :], q[..., 1, :])
+        return np.isfinite(gap) & (gap < -GAP_TOLERANCE)
+
     def is_caged(self, xy: ArrayLike, actuation: ArrayLike, *,
                  configuration: Array | None = None) -> NDArray[np.bool_]:
         """Whether the object at xy (..., 2) is caged by the hand holding pairs (..., 2);
-        ``configuration`` is :meth:`hand_configuration` there, if the caller has it already."""
+        ``configuration`` is :meth:`hand_configuration` there, if the caller has it already.
+        Separable: where :meth:`finger_contact`, the fingers tested may overlap."""
         p = np.asarray(xy, dtype=float)
         q = self.hand_configuration(p, actuation) if configuration is None else configuration
         ql, qr = q[..., 0, :], q[..., 1, :]

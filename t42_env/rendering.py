@@ -3,7 +3,8 @@
 Top view in the hand frame (+y up the image). The applied map is shaded (dark = low energy)
 with iso-energy contour lines, grey where the object would not be caged; the fingers are drawn
 as capsules at the equilibrium the library stores for the object's nearest node, or — where
-that is unknown (synthetic libraries, NaN) — at the free-finger closed form.
+that is unknown (synthetic libraries, NaN) — at the free-finger closed form. Either way the
+two fingers touch but never overlap (finger–finger contact, :mod:`t42_env.contact`).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from t42_env.contact import free_fingers
 from t42_env.hand import LEFT, RIGHT, HandParams, finger_points
 from t42_env.maps import EnergyMapLibrary
 
@@ -84,10 +86,8 @@ def finger_configuration(
 def _free_configuration(hand: HandParams, actuation: NDArray) -> list[NDArray[np.float64]]:
     if not hand.joint_springs:
         return [hand.rest_configuration] * 2
-    q = hand.free_finger_configuration(actuation)  # (2 fingers, 2 joints)
-    lo = np.array([hand.proximal_min_angle, hand.distal_min_angle])
-    hi = np.array([hand.proximal_max_angle, hand.distal_max_angle])
-    return [np.clip(q[0], lo, hi), np.clip(q[1], lo, hi)]
+    # The free fingers' equilibrium, kept apart where they would close into each other.
+    return list(free_fingers(hand, actuation))
 
 
 def render_frame(

@@ -185,3 +185,20 @@ def test_compiled_finger_energy_is_the_hands(hand: HandParams, rng, changes):
         theta - h.tendon_angle(q[:, 0], q[:, 1]))
     got = [_finger_energy(p, q[k, 0], q[k, 1], theta[k]) for k in range(200)]
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+
+
+def test_free_fingers_touch_but_never_overlap(hand: HandParams):
+    """With nothing between them, fingers closed hard meet (their closed forms would overlap)
+    and the drawing's fallback keeps them apart, touching; loosely closed ones stay the closed
+    form."""
+    from t42_env.contact import GAP_TOLERANCE, free_fingers
+
+    lo = [hand.proximal_min_angle, hand.distal_min_angle]
+    hi = [hand.proximal_max_angle, hand.distal_max_angle]
+    closed = np.clip(hand.free_finger_configuration(np.array([1.0, 1.0])), lo, hi)
+    assert interpenetration(hand, closed[0], closed[1]) < 0
+    ql, qr = free_fingers(hand, np.array([1.0, 1.0]))
+    assert -GAP_TOLERANCE <= interpenetration(hand, ql, qr) < 1e-3
+    loose = np.array([0.1, 0.1])
+    np.testing.assert_allclose(np.stack(free_fingers(hand, loose)),
+                               np.clip(hand.free_finger_configuration(loose), lo, hi))
