@@ -5,6 +5,8 @@ the commanded actuation), with what the real hand did:
 
 - **caged**: the share of real object positions the model cages, under the actuation the hand
   held (and, looser, under any of the 100 maps of the library);
+- **finger contact**: the share of those positions where the model's fingers touch each other
+  (the scores below use the separable finger fields, an approximation there);
 - **finger angles**: the median error of the model's equilibrium joint angles at the real
   position and actuation;
 - **direction of motion**: over windows where the object clearly moved under one constant
@@ -158,6 +160,10 @@ class FidelityScores:
     finger_angle_median_deg: dict[str, float]
     finger_angle_median_all_deg: float
     motion: dict[str, dict[str, object]] = field(default_factory=dict)
+    finger_contact_share: float = float("nan")
+    """Share of the scored positions where the fingers touch each other in the model (their
+    separable equilibria interpenetrate): there the scores use the separable approximation of
+    :class:`~t42_env.finger_fields.FingerField`, not the coupled equilibrium."""
 
     def as_dict(self) -> dict[str, object]:
         """A JSON-ready dict."""
@@ -167,6 +173,7 @@ class FidelityScores:
             "finger_angle_median_deg": self.finger_angle_median_deg,
             "finger_angle_median_all_deg": self.finger_angle_median_all_deg,
             "motion": self.motion,
+            "finger_contact_share": self.finger_contact_share,
         }
 
 
@@ -209,6 +216,7 @@ def score(
     """
     fields = {} if fields is None else fields
     caged_hits: list[Array] = []
+    contact: list[Array] = []
     errors: list[Array] = []
     w_act: list[Array] = []
     w_disp: list[Array] = []
@@ -225,6 +233,7 @@ def score(
         a = act[rows]
         q_model = ff.hand_configuration(p, a)
         caged_hits.append(ff.is_caged(p, a, configuration=q_model))
+        contact.append(ff.finger_contact(p, a, configuration=q_model))
         q_real = rec.q[rows]
         errors.append(np.abs(q_model - q_real))
         win = motion_windows(rec, act, scale=command_scale(hand))
@@ -253,6 +262,7 @@ def score(
         finger_angle_median_all_deg=float(np.degrees(np.nanmedian(err))) if len(err)
         else float("nan"),
         motion=motion,
+        finger_contact_share=float(np.concatenate(contact).mean()) if contact else float("nan"),
     )
 
 
