@@ -84,6 +84,9 @@ LINE_SAMPLES = 16
 FREE_GRID = (31, 19)
 """(q1, q2) samples per finger of the object-free coupled search (5° steps on the T42's ranges);
 the compass refines its best pair."""
+CELL_GRID = (16, 10)
+"""(q1, q2) samples per finger of the per-cell global start (:func:`_grid_start`: ≈ 10° steps on
+the T42's ranges)."""
 RESTORE_ROUNDS = 3
 """Newton rounds that bring a compass move that cut into a contact back onto it."""
 LINE_BISECTIONS = 12
@@ -535,10 +538,47 @@ def _object_clear(p: Array, side: float, q1: float, q2: float, ox: float, oy: fl
             and _point_segment(ox, oy, jx, jy, tx, ty) >= r)
 
 
+@njit(cache=True)
+def _grid_start(p: Array, ox: float, oy: float, grid: Array, from_l: Array, from_r: Array,
+                open_q: Array, theta_l: float, theta_r: float, q_out: Array) -> bool:
+    """A global start: the least-energy pair of coarse ``grid`` (G, 2) configurations, each clear
+    of the disk at (ox, oy) and reachable (a straight, object-clear joint-space path) from that
+    finger's own equilibrium ``from_l`` / ``from_r`` or from open, that does not
+    interpenetrate. Writes it into ``q_out``; False if there is none."""
+    g = grid.shape[0]
+    e_l = np.full(g, np.inf)
+    e_r = np.full(g, np.inf)
+    for k in range(g):
+        q1, q2 = grid[k, 0], grid[k, 1]
+        if _object_clear(p, -1.0, q1, q2, ox, oy) and (
+                _reachable_from(p, -1.0, from_l, q1, q2, ox, oy)
+                or _reachable_from(p, -1.0, open_q, q1, q2, ox, oy)):
+            e_l[k] = _finger_energy(p, q1, q2, theta_l)
+        if _object_clear(p, 1.0, q1, q2, ox, oy) and (
+                _reachable_from(p, 1.0, from_r, q1, q2, ox, oy)
+                or _reachable_from(p, 1.0, open_q, q1, q2, ox, oy)):
+            e_r[k] = _finger_energy(p, q1, q2, theta_r)
+    order_l, order_r = np.argsort(e_l), np.argsort(e_r)
+    best = np.inf
+    q = np.empty(4)
+    for a in order_l:
+        if not e_l[a] + e_r[order_r[0]] < best:
+            break
+        for b in order_r:
+            if not e_l[a] + e_r[b] < best:
+                break
+            q[0], q[1], q[2], q[3] = grid[a, 0], grid[a, 1], grid[b, 0], grid[b, 1]
+            if _finger_gap(p, q) >= -GAP_TOLERANCE:
+                best = e_l[a] + e_r[b]
+                q_out[:] = q
+                break
+    return best < np.inf
+
+
 @njit(cache=True, parallel=True)
 def _refine_cells(
     p: Array, xy: Array, q_l: Array, q_r: Array, theta_l: Array, theta_r: Array,
-    open_q: Array, cells: NDArray[np.int64], directions: Array, q_free: Array,
+    open_q: Array, cells: NDArray[np.int64], directions: Array, q_free: Array, grid: Array,
     q_out: Array, e_out: Array,
 ) -> None:
     """The coupled minimum of cells (i, j, n) = ``cells[k]``: a compass search from each of
@@ -554,21 +594,24 @@ def _refine_cells(
         cand_r = np.empty((j + 2, 2))
         _closing_paths(q_l, q_r, open_q, i, j, n, cand_l, cand_r)
         q = np.empty(4)
-        seen = np.full((4, 4), np.nan)  # the starts so far: a repeated one is refined once
+        seen = np.full((5, 4), np.nan)  # the starts so far: a repeated one is refined once
         e_out[k] = np.inf
-        for start in range(4):
+        for start in range(5):
             if start < 3:
                 cl = cand_l[i + 1 :] if start == 1 else cand_l
                 cr = cand_r[j + 1 :] if start == 2 else cand_r
                 e = _first_contact(p, ox, oy, cl, cr, theta_l[i], theta_r[j], q)
                 if np.isnan(e):
                     continue
-            else:
+            elif start == 3:
                 q[:] = q_free[i, j]
                 if not (q[0] == q[0] and _admissible(p, q, ox, oy)
                         and _reachable_from(p, -1.0, cand_l[i + 1], q[0], q[1], ox, oy)
                         and _reachable_from(p, 1.0, cand_r[j + 1], q[2], q[3], ox, oy)):
                     continue
+            elif not _grid_start(p, ox, oy, grid, cand_l[i + 1], cand_r[j + 1], open_q,
+                                 theta_l[i], theta_r[j], q):
+                continue
             repeated = False
             for m in range(start):
                 if (abs(seen[m, 0] - q[0]) < 1e-12 and abs(seen[m, 1] - q[1]) < 1e-12
@@ -591,11 +634,13 @@ def _gaps(p: Array, q: Array, out: Array) -> None:
         out[k] = _finger_gap(p, q[k]) if q[k, 0] == q[k, 0] and q[k, 2] == q[k, 2] else np.nan
 
 
-def _free_grid(hand: HandParams) -> Array:
+def _free_grid(hand: HandParams, shape: tuple[int, int] | None = None) -> Array:
     """One finger's configurations on a coarse grid over its joint ranges (G, 2), rad: the
-    global search of the object-free coupled minimum (:func:`_free_pair`)."""
-    q1 = np.linspace(hand.proximal_min_angle, hand.proximal_max_angle, FREE_GRID[0])
-    q2 = np.linspace(hand.distal_min_angle, hand.distal_max_angle, FREE_GRID[1])
+    global searches of the coupled minimum (:func:`_free_pair`, :func:`_grid_start`);
+    ``shape`` (q1, q2 samples) defaults to :data:`FREE_GRID`."""
+    n1, n2 = FREE_GRID if shape is None else shape
+    q1 = np.linspace(hand.proximal_min_angle, hand.proximal_max_angle, n1)
+    q2 = np.linspace(hand.distal_min_angle, hand.distal_max_angle, n2)
     return np.stack(np.meshgrid(q1, q2, indexing="ij"), axis=-1).reshape(-1, 2)
 
 
@@ -665,7 +710,8 @@ def couple_grid(
     _free_pairs(p, theta_left, theta_right, _free_grid(hand), _DIRECTIONS, q_free,
                 np.empty((n_l, n_r)))
     _refine_cells(p, xy, np.ascontiguousarray(q_left, float), np.ascontiguousarray(q_right, float),
-                  theta_left, theta_right, open_q, cells, _DIRECTIONS, q_free, q, e)
+                  theta_left, theta_right, open_q, cells, _DIRECTIONS, q_free,
+                  _free_grid(hand, CELL_GRID), q, e)
     q_out[i, j, k] = q
     e_out[i, j, k] = e
     ql = np.where(contact[..., None], q_out[..., :2], q_left[:, None])

@@ -14,9 +14,12 @@ outward limit, the distal link straight) in the finger's free configuration spac
 object present — never a finger that has passed through the object. The outward limit may lie
 past parallel (q1 < 0): the object can push a finger open against its spring.
 
-The fingers touch only the object, so the hand's energy is the sum of two finger energies, each
-depending on its own actuator: 10 + 10 finger solves give all 100 maps, and the right finger is
-the mirror image of the left one. Only the caged test couples the fingers.
+Each finger is solved on its own, depending on its own actuator only: 10 + 10 finger solves
+give every finger configuration of the 100 maps, and the right finger is the mirror image of the
+left one. Where the two fingers stay clear of each other the hand's energy is the sum of the two
+finger energies; where their own equilibria interpenetrate, the coupled equilibrium of
+:mod:`t42_env.contact` (finger–finger contact) replaces them. The caged test couples the fingers
+too.
 
 The object's geometry comes from its shape component (:mod:`t42_env.objects`; the public
 functions take a radius, meaning a :class:`~t42_env.objects.Disk`, or a shape), the actuator's
@@ -494,7 +497,10 @@ def compute_maps(
 
     Map l = n·i + j has the left actuator at values[i] and the right one at values[j]. The left
     finger is solved once per value; on a grid symmetric in x the right finger is its mirror image
-    (M_(a,b)(x, y) = M_(b,a)(−x, y)), otherwise it is solved too.
+    (M_(a,b)(x, y) = M_(b,a)(−x, y)), otherwise it is solved too. Cells whose two finger
+    equilibria interpenetrate get the coupled one (:mod:`t42_env.contact`), refined to its
+    minimum where the object is caged (elsewhere the map is undefined and the fingers' first
+    contact is kept).
     """
     obj = as_object(radius)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
