@@ -33,8 +33,8 @@ from that finger's own equilibrium or from open (:func:`_grid_start`, :data:`CEL
 each finger gets there around the object is checked, not that the pair gets there without
 passing through each other). The least energy wins. The global starts matter where the
 fingers meet curled over the object: on the parallel-finger preset the local starts alone
-missed the brute-force minimum by up to 0.9 J. They do not make the search global: it can still miss a minimum the coarse grid does
-not see (0.14 J on one checked point of that preset).
+missed the brute-force minimum by up to 0.9 J. They do not make the search global: it can still
+miss a minimum the coarse grid does not see (0.14 J on one checked point of that preset).
 Steps are far shorter than the object (≥ 2(R + h)) and the links (2h) are wide, so no move jumps
 through an obstacle. The 4-D flood fill of :func:`t42_env.reference.hand_energy_bruteforce` is
 the definition it is tested against.
