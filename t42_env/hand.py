@@ -92,6 +92,16 @@ class HandParams:
     of 7.79·10⁻⁴ rad of spool per load count with the load-to-torque estimate
     :data:`t42_env.recordings.TORQUE_PER_LOAD_COUNT` (it includes the tendon's stretch). The
     first estimate, 19 (XM430-W350 default P gain), was stiffer."""
+    finger_contact: bool = False
+    """Resolve finger–finger contact (:mod:`t42_env.contact`): where the two fingers' own
+    equilibria would interpenetrate (28 % of the caged 18 mm cells), solve their coupled
+    equilibrium with the links at least 2h apart (touching fingertips form an arch that cages).
+    *Experimental, off by default*: the coupled search is local, and a finer search still moves
+    contact-cell energies by 1.5 mJ median (up to 92 mJ), shrinks the 18 mm graph's largest SCC
+    from 376 to 269 nodes (2 mm grid) and leaves spurious upward forces on the parallel preset
+    (78 N where none exist); it also makes the cold 18 mm build ≈ 7× slower (59 s).
+    ``benchmarks/contact_sensitivity.py`` measures this. Off: the fingers touch only the
+    object and may pass through each other."""
     joint_springs: bool = True
     """Include ½k1Δq1² + ½k2q2². ``False`` gives the pure Eq. 3 form, where the finger's
     configuration on the contact frontier is not unique."""
@@ -163,6 +173,9 @@ class HandParams:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"HandParams.{name} must be a positive finite number, got {value}")
+        for name in ("finger_contact", "joint_springs"):
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                raise ValueError(f"HandParams.{name} must be a bool, got {getattr(self, name)!r}")
         for name in ("proximal_spring", "distal_spring"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
