@@ -58,6 +58,12 @@ class TaskSet:
     def __len__(self) -> int:
         return int(self.seeds.size)
 
+    def head(self, n: int) -> TaskSet:
+        """The first ``n`` tasks (same starts, goals and episode seeds)."""
+        return TaskSet(object_radius=self.object_radius, starts=self.starts[:n],
+                       goals=self.goals[:n], seeds=self.seeds[:n], reachable=self.reachable,
+                       seed=self.seed)
+
     def straight_line(self) -> NDArray[np.float64]:
         """Start-to-goal distance per task, m."""
         return np.linalg.norm(self.goals - self.starts, axis=1)

@@ -28,6 +28,7 @@ from agents.graph import DEFAULT_EPSILON
 from agents.planner import DEFAULT_ETA, DEFAULT_M, GraphPlanner
 from agents.policies import GraphPlannerPolicy, GreedyGradientPolicy, RandomPolicy
 from experiments.status import Status
+from experiments.worlds import WORLDS
 from t42_env.dynamics import DEFAULT_OBSERVATION_NOISE, DEFAULT_PROCESS_NOISE, FlowParams
 from t42_env.env import DEFAULT_GOAL_TOLERANCE
 from t42_env.hand import HandParams
@@ -59,12 +60,18 @@ class ReportConfig:
     eval_episodes: int = 20
     example_search: int = 60
     """Tasks searched for the Fig. 5 example."""
+    twin_worlds: tuple[str, ...] = ("mujoco-frictionless", "mujoco")
+    """MuJoCo twin worlds (:data:`WORLDS`) every agent also runs in, on the first radius's
+    reachable tasks: no friction, and the sourced rubber-like friction (μ = 1.16)."""
+    twin_episodes: int = 50
+    """Tasks of the twin tables: the first of the reachable set (a twin step costs ≈ 8 ms)."""
 
 
 QUICK = ReportConfig()
 BIG = ReportConfig(episodes=500, rl_timesteps=300_000, rl_seeds=(0, 1, 2),
                    rl_radii_mm=(18.0, 22.0, 27.0), sensitivity_episodes=300, eval_episodes=50)
 TINY = ReportConfig(radii_mm=(18.0,), episodes=4, rl_timesteps=256, sensitivity_episodes=3,
+                    twin_worlds=("mujoco",), twin_episodes=2,
                     process_noise=(0.0, 0.1), observation_noise_mm=(0.5,), epsilon_deg=(22.5,),
                     m=(4,), eta_mm=(3.0,), control_period_s=(0.2,), grid_mm=2.0,
                     eval_points=1, eval_episodes=2, example_search=4)
@@ -288,6 +295,12 @@ def evaluation_runs(config: ReportConfig, models_root: str | Path) -> dict[str, 
             for agent in agents:
                 run = {**base, **agent}
                 runs[parameter_key(run)] = run
+            if task_set == "reachable" and r == config.radii_mm[0]:
+                for world in config.twin_worlds:
+                    for agent in agents:
+                        run = {**base, **agent, "world": world,
+                               "episodes_used": config.twin_episodes}
+                        runs[parameter_key(run)] = run
     return runs
 
 
@@ -303,7 +316,11 @@ def evaluation_task(run: dict[str, Any]) -> dict[str, Any]:
     else:
         agent = baseline_agent(run["agent"], setup.graph_policy, seed=run["task_seed"])
     tasks = setup.reachable if run["task_set"] == "reachable" else setup.unrestricted
-    return evaluate(agent, tasks, setup.library, name=run["agent"])[0].row()
+    world = run.get("world", "sim")
+    if world != "sim":  # the twin: the first tasks of the same set
+        tasks = tasks.head(run["episodes_used"])
+    return {**evaluate(agent, tasks, setup.library, name=run["agent"],
+                       env_kwargs=WORLDS[world])[0].row(), "world": world}
 
 
 # ---------------------------------------------------------------------------- sensitivity
@@ -479,8 +496,12 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
                     curve = model_dir(models, algo, r, seed) / "curve.json"
                     curves.setdefault(algo, []).append(json.loads(curve.read_text()))
         tables = {name: [evaluated[k] for k, run in runs.items()
-                         if run["radius_mm"] == r and run["task_set"] == name]
+                         if run["radius_mm"] == r and run["task_set"] == name
+                         and "world" not in run]
                   for name in TASK_SETS}
+        twin = {w: [evaluated[k] for k, run in runs.items()
+                    if run["radius_mm"] == r and run.get("world") == w]
+                for w in config.twin_worlds if r == config.radii_mm[0]}
         if len(config.rl_seeds) > 1 and curves:
             res["comparison_per_seed"] = tables
             tables = {name: seed_rows(rows, config.rl_seeds) for name, rows in tables.items()}
@@ -495,6 +516,16 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
         for name in ("reachable", "unrestricted"):
             md += [f"### {name.capitalize()} goals ({config.episodes} tasks)", "",
                    format_table(tables[name], markdown=True), ""]
+        if twin:
+            if len(config.rl_seeds) > 1:
+                twin = {w: seed_rows(rows, config.rl_seeds) for w, rows in twin.items()}
+            res["twin"] = twin
+            for world, rows in twin.items():
+                md += [f"### The MuJoCo twin: `{world}` (the first {config.twin_episodes} "
+                       "reachable tasks)", "",
+                       "A world the planners were not built from (`t42_env/twin`): the same "
+                       "tasks and agents, the same episode seeds.", "",
+                       format_table(rows, markdown=True), ""]
         # Figures: Fig. 1 (18 mm only), 4, 6, 7 per radius; Fig. 5 and curves.
         status(f"R = {r:g} mm: figures (Fig. 5 searches {config.example_search} tasks)")
         if r == config.radii_mm[0]:

@@ -22,6 +22,11 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
         for row in res["comparison"][table]:
             assert 0.0 <= row["success_rate"] <= 1.0
             assert f"| {row['agent']} |" in text
+    # The twin tables: every agent in the MuJoCo twin, on the first reachable tasks.
+    twin = res["twin"]["mujoco"]
+    assert [row["agent"] for row in twin] == agents
+    assert all(row["world"] == "mujoco" and 0.0 <= row["success_rate"] <= 1.0 for row in twin)
+    assert "The MuJoCo twin: `mujoco`" in text
     assert set(res["sensitivity"]) == {"process_noise", "observation_noise_mm",
                                        "control_period_s", "epsilon_deg", "m", "eta_mm"}
     assert set(res["learning_curves"]) == {"dqn", "dqn-her", "ppo"}
@@ -47,11 +52,13 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
     assert missing == {}
     # Every evaluation is a stored task: the rerun (a resumed report) recomputes none and
     # gives the same tables.
-    assert results["tasks"] == {"evaluations": 2 * len(agents), "computed": 2 * len(agents)}
+    n_tasks = (2 + len(TINY.twin_worlds)) * len(agents)  # two task sets, then the twin worlds
+    assert results["tasks"] == {"evaluations": n_tasks, "computed": n_tasks}
     write_report(tmp_path / "rep", TINY)
     again = json.loads((tmp_path / "rep" / "results.json").read_text())
-    assert again["tasks"] == {"evaluations": 2 * len(agents), "computed": 0}
+    assert again["tasks"] == {"evaluations": n_tasks, "computed": 0}
     assert again["radii"]["18"]["comparison"] == res["comparison"]
+    assert again["radii"]["18"]["twin"] == res["twin"]
 
 
 def test_compare_json(capsys):

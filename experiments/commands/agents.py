@@ -16,21 +16,9 @@ from experiments.inputs import (
     radius_mm,
     random_seed,
 )
+from experiments.worlds import WORLDS
 
 DEFAULT_MODELS = "models"
-
-WORLDS: dict[str, dict[str, object]] = {
-    "sim": {},
-    "mujoco": {"backend": "mujoco"},
-    "mujoco-frictionless": {"backend": "mujoco", "frictionless": True},
-    "mujoco-no-finger-contact": {"backend": "mujoco", "finger_contacts": False},
-    "mujoco-frictionless-no-finger-contact": {"backend": "mujoco", "frictionless": True,
-                                              "finger_contacts": False},
-}
-"""``t42 compare --backend`` worlds → env keyword arguments: the energy-flow simulator, the
-MuJoCo twin with its sourced friction (finger μ = 1.16, table and palm 0.3), the twin with no
-friction at all, and both without finger–finger contact (the energy model has none): the last
-one is the twin as close to the energy model's assumptions as it goes."""
 
 
 def _budget(args: argparse.Namespace) -> int:
