@@ -63,13 +63,15 @@ class ReportConfig:
     twin_worlds: tuple[str, ...] = ("mujoco-frictionless", "mujoco")
     """MuJoCo twin worlds (:data:`WORLDS`) every agent also runs in, on the first radius's
     reachable tasks: no friction, and the sourced rubber-like friction (μ = 1.16)."""
-    twin_episodes: int = 50
-    """Tasks of the twin tables: the first of the reachable set (a twin step costs ≈ 8 ms)."""
+    twin_episodes: int = 25
+    """Tasks of the twin tables: the first of the reachable set. A twin step costs ≈ 8 ms and
+    the RL agents mostly time out there (100 steps): 50 tasks add ≈ 5 min to the quick report."""
 
 
 QUICK = ReportConfig()
 BIG = ReportConfig(episodes=500, rl_timesteps=300_000, rl_seeds=(0, 1, 2),
-                   rl_radii_mm=(18.0, 22.0, 27.0), sensitivity_episodes=300, eval_episodes=50)
+                   rl_radii_mm=(18.0, 22.0, 27.0), sensitivity_episodes=300, eval_episodes=50,
+                   twin_episodes=200)
 TINY = ReportConfig(radii_mm=(18.0,), episodes=4, rl_timesteps=256, sensitivity_episodes=3,
                     twin_worlds=("mujoco",), twin_episodes=2,
                     process_noise=(0.0, 0.1), observation_noise_mm=(0.5,), epsilon_deg=(22.5,),
