@@ -144,12 +144,28 @@ class SampledMDP:
             start = library.actuations[row_action[pick]]
         out = np.empty_like(pos)
         held = np.empty(pos.shape[0], dtype=bool)
-        for lo in tqdm(range(0, pos.shape[0], CHUNK), desc="MDP samples", unit="chunk",
-                       leave=False, disable=not progress):
-            hi = min(lo + CHUNK, pos.shape[0])
-            out[lo:hi], held[lo:hi] = flow_step(
-                library, pos[lo:hi], act[lo:hi], params, rng=noise[lo:hi],
-                actuations=None if start is None else start[lo:hi])
+        if start is None:
+            # Every sample of a row starts alike and the noise comes after the flow: integrate
+            # each row once, perturb it K times (FlowPlan.samples).
+            plan = FlowPlan.build(library, params, params.process_noise)
+            src = np.ascontiguousarray(grid.positions[row_node])
+            acts = row_action.astype(np.int64)
+            z = noise.reshape(n_rows, samples, 2)
+            rows_out = out.reshape(n_rows, samples, 2)
+            rows_held = held.reshape(n_rows, samples)
+            step = max(1, CHUNK // samples)
+            for lo in tqdm(range(0, n_rows, step), desc="MDP samples", unit="chunk",
+                           leave=False, disable=not progress):
+                hi = min(lo + step, n_rows)
+                rows_out[lo:hi], rows_held[lo:hi] = plan.samples(
+                    src[lo:hi], acts[lo:hi], np.ascontiguousarray(z[lo:hi]),
+                    np.ascontiguousarray(plan.pairs[acts[lo:hi]]))
+        else:
+            for lo in tqdm(range(0, pos.shape[0], CHUNK), desc="MDP samples", unit="chunk",
+                           leave=False, disable=not progress):
+                hi = min(lo + CHUNK, pos.shape[0])
+                out[lo:hi], held[lo:hi] = flow_step(library, pos[lo:hi], act[lo:hi], params,
+                                                    rng=noise[lo:hi], actuations=start[lo:hi])
         node, _ = grid.nearest(out)
         landing_node = np.where(held, node, -1)
         row_start = np.searchsorted(row_node, np.append(nodes, grid.n)).astype(np.int64)
@@ -390,13 +406,12 @@ class MDPPolicy(_Policy):
         # generator): a step that lands on the goal on average but overshoots into a region
         # with no way back half the time is worth half.
         k = self.rollouts
-        n = actions.size * k
-        act = np.repeat(actions, k)
-        start = (self._plan.pairs[act] if actuation is None else np.repeat(
-            np.asarray(actuation, dtype=float).reshape(1, 2), n, axis=0))
-        out, held, _ = self._plan.run(np.repeat(p[None], n, axis=0), act,
-                                      self._rng.standard_normal((n, 2)),
-                                      np.ascontiguousarray(start))
+        start = (self._plan.pairs[actions] if actuation is None else np.repeat(
+            np.asarray(actuation, dtype=float).reshape(1, 2), actions.size, axis=0))
+        out, held = self._plan.samples(
+            np.repeat(p[None], actions.size, axis=0), actions.astype(np.int64),
+            self._rng.standard_normal((actions.size, k, 2)), np.ascontiguousarray(start))
+        out, held = out.reshape(-1, 2), held.ravel()
         node, _ = self.mdp.grid.nearest(out)
         later = np.where(node >= 0, sol.value[np.maximum(node, 0)], 0.0)
         reached = np.hypot(out[:, 0] - g[0], out[:, 1] - g[1]) <= self.goal_tolerance

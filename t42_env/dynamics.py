@@ -472,6 +472,30 @@ def _flow_object(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar,
     """Integrate one object from (xs, ys) for one control period while the servos ramp from
     actuation (al, ar) toward map m's pair; (z0, z1) are its standard-normal process-noise
     draws. Returns (x, y, still held, a_left, a_right at the end of the period)."""
+    x, y, ok, held_map, end_l, end_r = _integrate(grad, caged, wall, values, geo, phys, n_sub,
+                                                  m, xs, ys, al, ar)
+    x, y, ok = _perturb(caged, wall, geo, phys, held_map, xs, ys, x, y, ok, z0, z1)
+    return x, y, ok, end_l, end_r
+
+
+@njit(cache=True)
+def _perturb(caged, wall, geo, phys, held_map, xs, ys, x, y, ok, z0, z1):
+    """Process noise after one period: per-axis σ × the distance travelled from (xs, ys), never
+    through a wall; the caged test under ``held_map`` again. Returns (x, y, still held)."""
+    if ok and phys[_SIGMA] > 0.0:
+        travel = math.hypot(x - xs, y - ys)
+        xn = x + phys[_SIGMA] * travel * z0
+        yn = max(y + phys[_SIGMA] * travel * z1, geo[6])
+        if not _walled(wall, xn, yn, geo):  # noise does not push through a wall
+            x, y = xn, yn
+            ok = _held(caged, held_map, x, y, geo)
+    return x, y, ok
+
+
+@njit(cache=True)
+def _integrate(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar):
+    """The noise-free part of :func:`_flow_object`: (x, y, still held, the map the caged test
+    uses at the end, a_left, a_right at the end)."""
     dt = phys[_DT]
     palm = geo[6]
     n = values.shape[0]
@@ -492,7 +516,7 @@ def _flow_object(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar,
     held_map = m if (al == tl and ar == tr) else _nearest_map(values, al, ar, phys)
     ok = _held(caged, held_map, x, y, geo)
     if not ok:
-        return x, y, ok, end_l, end_r
+        return x, y, ok, held_map, end_l, end_r
     for _ in range(n_sub):
         h = dt
         if cl != tl or cr != tr:
@@ -539,14 +563,7 @@ def _flow_object(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar,
         x, y = xn, yn
         if not ok:
             break
-    if ok and phys[_SIGMA] > 0.0:
-        travel = math.hypot(x - xs, y - ys)
-        xn = x + phys[_SIGMA] * travel * z0
-        yn = max(y + phys[_SIGMA] * travel * z1, palm)
-        if not _walled(wall, xn, yn, geo):  # noise does not push through a wall
-            x, y = xn, yn
-            ok = _held(caged, held_map, x, y, geo)
-    return x, y, ok, end_l, end_r
+    return x, y, ok, held_map, end_l, end_r
 
 
 @njit(cache=True)
@@ -562,6 +579,23 @@ def _flow_kernel(grad, caged, wall, values, geo, phys, n_sub, pos, act, actions,
         held[k] = ok
         act_out[k, 0] = el
         act_out[k, 1] = er
+
+
+@njit(cache=True)
+def _flow_samples_kernel(grad, caged, wall, values, geo, phys, n_sub, pos, act, actions, noise,
+                         out, held):
+    """K noisy outcomes per object (noise (N, K, 2) → out (N, K, 2), held (N, K)): the flow is
+    deterministic and the noise comes after it, so each object is integrated once."""
+    for k in range(pos.shape[0]):
+        x, y, ok, held_map, _, _ = _integrate(grad, caged, wall, values, geo, phys, n_sub,
+                                              actions[k], pos[k, 0], pos[k, 1], act[k, 0],
+                                              act[k, 1])
+        for s in range(noise.shape[1]):
+            xs, ys, oks = _perturb(caged, wall, geo, phys, held_map, pos[k, 0], pos[k, 1], x, y,
+                                   ok, noise[k, s, 0], noise[k, s, 1])
+            out[k, s, 0] = xs
+            out[k, s, 1] = ys
+            held[k, s] = oks
 
 
 def flow_step(
@@ -700,6 +734,18 @@ class FlowPlan:
         if self.values.size < 2:  # no ramp: the commanded pair holds from the start
             act_out = self.pairs[act]
         return out, held, act_out
+
+    def samples(
+        self, pos: NDArray[np.float64], act: NDArray[np.int64], noise: NDArray[np.float64],
+        actuations: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """K noisy outcomes of each object's period at once: ``noise`` (N, K, 2) standard
+        normals; returns positions (N, K, 2) and held (N, K) — outcome (k, s) is exactly
+        :meth:`run` of object k with noise row s, for 1/K of the integration."""
+        out = np.empty(noise.shape)
+        held = np.empty(noise.shape[:2], dtype=np.bool_)
+        _flow_samples_kernel(*self.kernel_args, pos, actuations, act, noise, out, held)
+        return out, held
 
     def ramp(self, actuations: NDArray[np.float64], act: NDArray[np.int64]) -> NDArray[np.float64]:
         """End-of-period actuations (N, 2) of servos starting at ``actuations`` commanded

@@ -474,3 +474,21 @@ def test_dynamics_keeps_the_actuation_across_steps(bowl):
     np.testing.assert_array_equal(d.actuation, [1.0, 1.0])
     with pytest.raises(ValueError, match="actuations must lie within"):
         flow_step(bowl, np.array([[0.0, 0.04]]), np.array([0]), actuations=[[0.0, 0.5]])
+
+
+def test_samples_integrate_once_and_perturb_each(bowl):
+    """FlowPlan.samples (K noisy outcomes per object from one integration) is exactly run() of
+    each (object, noise row), ramping hands included."""
+    rng = np.random.default_rng(8)
+    plan = dyn.FlowPlan.build(bowl, FlowParams(process_noise=0.3), 0.3)
+    n, k = 5, 4
+    p = bowl_centres()[rng.integers(100, size=n)] + rng.uniform(-0.004, 0.004, (n, 2))
+    a = rng.integers(100, size=n).astype(np.int64)
+    start = bowl.actuations[rng.integers(100, size=n)]
+    z = rng.standard_normal((n, k, 2))
+    out, held = plan.samples(p, a, z, start)
+    for s in range(k):
+        ref, ref_held, _ = plan.run(p, a, np.ascontiguousarray(z[:, s]), start)
+        np.testing.assert_array_equal(out[:, s], ref)
+        np.testing.assert_array_equal(held[:, s], ref_held)
+    assert np.ptp(out[:, :, 0], axis=1).max() > 0  # the noise rows do differ
