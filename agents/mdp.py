@@ -31,6 +31,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -239,21 +240,17 @@ class SampledMDP:
         seen[order] = True
         return seen
 
-    @property
+    @cached_property
     def _transitions(self) -> Any:
         """(n, n) CSR: s → t when a sample from s lands (held) at node t."""
-        graph = self.__dict__.get("_graph")
-        if graph is None:
-            from scipy import sparse
+        from scipy import sparse
 
-            src = np.repeat(np.repeat(np.arange(self.n_nodes), np.diff(self.row_start)),
-                            self.samples)
-            dst = self.landing_node.ravel()
-            ok = dst >= 0
-            graph = sparse.csr_matrix((np.ones(int(ok.sum())), (src[ok], dst[ok])),
-                                      shape=(self.n_nodes, self.n_nodes))
-            object.__setattr__(self, "_graph", graph)
-        return graph
+        src = np.repeat(np.repeat(np.arange(self.n_nodes), np.diff(self.row_start)),
+                        self.samples)
+        dst = self.landing_node.ravel()
+        ok = dst >= 0
+        return sparse.csr_matrix((np.ones(int(ok.sum())), (src[ok], dst[ok])),
+                                 shape=(self.n_nodes, self.n_nodes))
 
     def node_of(self, xy: NDArray[np.float64]) -> int:
         """The node nearest to ``xy`` (m): on the node grid, else the nearest node at all."""
@@ -262,13 +259,9 @@ class SampledMDP:
             return int(node[0])
         return int(self._tree.query(xy)[1])
 
-    @property
+    @cached_property
     def _tree(self) -> cKDTree:
-        tree = self.__dict__.get("_kd")
-        if tree is None:
-            tree = cKDTree(self.grid.positions)
-            object.__setattr__(self, "_kd", tree)
-        return tree
+        return cKDTree(self.grid.positions)
 
 
 class WorldGoalSampler:

@@ -209,7 +209,7 @@ class FlowParams:
         sub-step (``ValueError`` above :data:`MAX_SUBSTEPS`: one action would take minutes)."""
         h = self.max_substep if self.max_substep is not None else 0.5 * library.grid_spacing
         n = max(1, math.ceil(self.max_speed * self.control_period / h - 1e-9))
-        values = ramp_values(library)
+        values = _flow_table(library).values  # ramp_values, computed once per library
         if self.actuation_ramp and values.size > 1:
             # No ramp is longer than the value range: a very fast servo is a near-jump, not a
             # reason for millions of sub-steps.
@@ -874,14 +874,12 @@ class EnergyFlowDynamics:
         """The hand's actuation (a_left, a_right) now: where the servos have got to."""
         return np.array(self._actuation)
 
-    def reset(self, position: ArrayLike, rng: np.random.Generator, *,
-              action: int | None = None) -> Observation:
-        """Place the object at ``position`` (m), held by the loosest caging actuation (or by
-        ``action``'s pair, when the caller already knows it)."""
+    def reset(self, position: ArrayLike, rng: np.random.Generator) -> Observation:
+        """Place the object at ``position`` (m), held by the loosest caging actuation."""
         p = np.asarray(position, dtype=float)
         if p.shape != (2,) or not np.all(np.isfinite(p)):
             raise ValueError(f"position must be a finite (2,) array in m, got {position!r}")
-        self.action = start_action(self.library, p) if action is None else int(action)
+        self.action = start_action(self.library, p)
         self._actuation = tuple(self._pairs[self.action])
         self.position = p.copy()
         self.caged = True
