@@ -1,9 +1,10 @@
-"""Benchmark of the energy-gradient graph, its planner and the sampled MDP, printed as JSON.
+"""Benchmark of the energy-gradient graph, its planner and the sampled MDPs, printed as JSON.
 
 Side by side in one run on the same graph: build time; the full analysis (every shortest-path
 tree + SCC) with scipy.sparse.csgraph vs networkx, and their ratio; median ``next_action``
-latency after the first call for a goal. Targets (issue 3): build ≤ 1 s, analysis ≥ 20× faster
-than networkx and ≤ 3 s, next_action ≤ 200 µs.
+latency after the first call for a goal; the node MDP's and the (node, servo pair) MDP's build,
+solve per goal and decision. Targets (issues 3, 13): build ≤ 1 s, analysis ≥ 20× faster than
+networkx and ≤ 3 s, next_action ≤ 200 µs; an MDP build ≤ 30 s, a decision ≤ 1 ms.
 
     T42_CACHE_DIR=/tmp/t42 .venv/bin/python benchmarks/bench_graph.py [--radius-mm 18]
         [--node-mm 2] [--queries 200] [--seed 0] [--library physical|synthetic]
@@ -118,6 +119,23 @@ def main() -> None:
         t0 = time.perf_counter()
         policy.action(start, goal)
         decisions.append(time.perf_counter() - t0)
+    # The (node, servo pair) MDP: ≈ 30× the rows, the state the ramping env really has.
+    from agents.servo_mdp import ServoMDP, ServoMDPPolicy
+
+    t0 = time.perf_counter()
+    servo = ServoMDP.build(lib, node_step=args.node_mm * 1e-3)
+    servo_build = time.perf_counter() - t0
+    servo_policy = ServoMDPPolicy(servo)
+    servo_solves, servo_decisions = [], []
+    for start, goal in pts[: max(1, args.queries // 10)]:
+        servo_solves.append(servo.solve(goal).solve_seconds)
+        servo_policy.values(goal)
+        state = servo.start_state(start)
+        if state < 0:
+            continue
+        t0 = time.perf_counter()
+        servo_policy.action(start, goal, lib.actuations[servo.state_pair[state]])
+        servo_decisions.append(time.perf_counter() - t0)
     print(json.dumps({
         "library": args.library, "radius_mm": args.radius_mm, "node_mm": args.node_mm,
         "largest_scc_fraction": g.strongly_connected_components()[0].size / g.n_nodes,
@@ -133,6 +151,10 @@ def main() -> None:
         "mdp": {"rows": mdp.n_rows, "samples": mdp.samples, "build_seconds": mdp_build,
                 "solve_per_goal_median_seconds": float(np.median(solves)),
                 "decision_median_ms": float(np.median(decisions) * 1e3)},
+        "servo_mdp": {"states": servo.n_states, "rows": servo.n_rows, "samples": servo.samples,
+                      "build_seconds": servo_build,
+                      "solve_per_goal_median_seconds": float(np.median(servo_solves)),
+                      "decision_median_ms": float(np.median(servo_decisions) * 1e3)},
         "targets": {"build_seconds": 1.0, "analysis_seconds": 3.0, "analysis_speedup": 20.0,
                     "next_action_median_us": 200.0, "mdp_build_seconds": 30.0,
                     "mdp_decision_median_ms": 1.0},

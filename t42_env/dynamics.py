@@ -41,8 +41,10 @@ still stays still), and the position is observed with Gaussian noise.
 from __future__ import annotations
 
 import importlib
+import itertools
 import math
 import numbers
+import os
 import warnings
 import weakref
 from collections.abc import Callable, Sequence
@@ -581,11 +583,12 @@ def _flow_kernel(grad, caged, wall, values, geo, phys, n_sub, pos, act, actions,
         act_out[k, 1] = er
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _flow_samples_kernel(grad, caged, wall, values, geo, phys, n_sub, pos, act, actions, noise,
                          out, held):
     """K noisy outcomes per object (noise (N, K, 2) → out (N, K, 2), held (N, K)): the flow is
-    deterministic and the noise comes after it, so each object is integrated once."""
+    deterministic and the noise comes after it, so each object is integrated once. ``nogil``:
+    a large batch runs on several threads at once (:meth:`FlowPlan.samples`)."""
     for k in range(pos.shape[0]):
         x, y, ok, held_map, _, _ = _integrate(grad, caged, wall, values, geo, phys, n_sub,
                                               actions[k], pos[k, 0], pos[k, 1], act[k, 0],
@@ -737,14 +740,27 @@ class FlowPlan:
 
     def samples(
         self, pos: NDArray[np.float64], act: NDArray[np.int64], noise: NDArray[np.float64],
-        actuations: NDArray[np.float64],
+        actuations: NDArray[np.float64], *, parallel: bool = False,
     ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         """K noisy outcomes of each object's period at once: ``noise`` (N, K, 2) standard
         normals; returns positions (N, K, 2) and held (N, K) — outcome (k, s) is exactly
-        :meth:`run` of object k with noise row s, for 1/K of the integration."""
+        :meth:`run` of object k with noise row s, for 1/K of the integration. ``parallel``:
+        the objects split over the machine's cores on threads (same numbers; for ≳ 10³ objects)."""
         out = np.empty(noise.shape)
         held = np.empty(noise.shape[:2], dtype=np.bool_)
-        _flow_samples_kernel(*self.kernel_args, pos, actuations, act, noise, out, held)
+        n_threads = min(os.cpu_count() or 1, pos.shape[0] // 1024) if parallel else 1
+        if n_threads <= 1:
+            _flow_samples_kernel(*self.kernel_args, pos, actuations, act, noise, out, held)
+            return out, held
+        from concurrent.futures import ThreadPoolExecutor
+
+        def piece(sl: slice) -> None:  # the kernel releases the GIL: slices run at once
+            _flow_samples_kernel(*self.kernel_args, pos[sl], actuations[sl], act[sl], noise[sl],
+                                 out[sl], held[sl])
+
+        cuts = np.linspace(0, pos.shape[0], n_threads + 1).astype(int)
+        with ThreadPoolExecutor(n_threads) as pool:
+            list(pool.map(piece, [slice(a, b) for a, b in itertools.pairwise(cuts)]))
         return out, held
 
     def ramp(self, actuations: NDArray[np.float64], act: NDArray[np.int64]) -> NDArray[np.float64]:

@@ -1,0 +1,538 @@
+"""The sampled MDP over (node, servo pair): the object's node *and* where the servos are.
+
+With the actuation ramp the env's state is the object's position and the servos' actuation, not
+the position alone: the same command from the same node does different things when the servos
+start from different pairs, and the node-only :class:`agents.mdp.SampledMDP` averages that away
+(it assumes the servos already sit at the commanded pair). This MDP keeps the pair in the state
+and keeps it exact by only commanding pairs the servos reach **within one control period**
+(each finger's value within ``actuation_rate × control_period`` of where it is — 0.349 on the
+T42, so ±3 steps of the 0.1 value grid, up to 49 commands): after every step the servos sit
+exactly at the commanded pair, so the state stays on the grid and the model is Markov up to the
+node snap.
+
+States s = (n, p): node n of the node grid and pair p that cages the object there. Rows: every
+command l within one period's reach of p that cages at n; ``samples`` noisy control periods of
+:class:`t42_env.dynamics.FlowPlan` from n's position with the servos ramping from p to l give
+the landings, and the next state is (node(landing), l) where the object stayed caged.
+
+Per goal g and tolerance η, :meth:`ServoMDP.solve` runs value iteration on
+
+    Q(s, l) = 1/K Σ_k [ held_k, landing_k within η of g ]
+              + γ/K Σ_k [ held_k, not within η ] · V(node(landing_k), l),   V(s) = max_l Q(s, l),
+
+the same fixed point as the node MDP's, on ≈ 30× more rows. :class:`ServoMDPPolicy` acts on it
+in closed loop from the observed position and the tracked (or observed) actuation.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from agents.graph import DEFAULT_NODE_STEP, NodeGrid
+from agents.mdp import DEFAULT_DISCOUNT, DEFAULT_LOOKAHEAD, DEFAULT_PATIENCE, DEFAULT_ROLLOUTS
+from agents.policies import _Policy, _shape_actions, aligned_actions, split_observation
+from t42_env.dynamics import FlowParams, FlowPlan, njit, start_actions
+from t42_env.env import DEFAULT_GOAL_TOLERANCE
+from t42_env.maps import EnergyMapLibrary
+
+DEFAULT_SERVO_SAMPLES = 4
+"""Noisy runs per (state, command). The process noise is 10 % of the travel, a small cloud;
+4 samples (not the node MDP's 8) keep the ≈ 4·10⁶ rows at 18 mm within memory and a few
+seconds per goal solve."""
+CHUNK = 65_536
+"""Flow simulations per batch while building (progress and memory)."""
+
+
+@dataclass(frozen=True)
+class ServoGoalValues:
+    """The solution for one goal: ``value`` (S,) per state, ``q`` (P,) per (state, command)."""
+
+    goal: NDArray[np.float64]
+    value: NDArray[np.float64]
+    q: NDArray[np.float64]
+    iterations: int
+    solve_seconds: float
+
+
+def reach_mask(pairs: NDArray[np.float64], reach: float) -> NDArray[np.bool_]:
+    """(M, M) bool: command l is within one period's ``reach`` (in units of a, per finger) of
+    pair p — both fingers arrive within the period."""
+    return np.all(np.abs(pairs[:, None, :] - pairs[None, :, :]) <= reach + 1e-9, axis=2)
+
+
+@dataclass(frozen=True, eq=False)
+class ServoMDP:
+    """Outcome samples of every (state, reachable caging command) row; rows sorted by state,
+    then command; states sorted by node, then pair.
+
+    ``state_node``/``state_pair`` (S,); ``state_index`` (n, M), −1 where pair p does not cage
+    at node n; ``row_start`` (S + 1,); ``row_action`` (P,); ``landing`` (P, K, 2) float32 m;
+    ``landing_state`` (P, K) int32, −1 where dropped or off the state set.
+    """
+
+    library: EnergyMapLibrary
+    grid: NodeGrid
+    params: FlowParams
+    samples: int
+    seed: int
+    reach: float
+    state_node: NDArray[np.int64]
+    state_pair: NDArray[np.int64]
+    state_index: NDArray[np.int64]
+    row_start: NDArray[np.int64]
+    row_state: NDArray[np.int32]
+    row_action: NDArray[np.int64]
+    landing: NDArray[np.float32]
+    landing_state: NDArray[np.int32]
+    max_travel: float
+    build_seconds: float
+
+    @classmethod
+    def build(
+        cls,
+        library: EnergyMapLibrary,
+        *,
+        node_step: float = DEFAULT_NODE_STEP,
+        samples: int = DEFAULT_SERVO_SAMPLES,
+        params: FlowParams = FlowParams(),
+        seed: int = 0,
+        progress: bool = False,
+    ) -> ServoMDP:
+        """Sample ``samples`` noisy control periods of every row (the env's dynamics
+        ``params``, noise from one generator seeded ``seed``)."""
+        from tqdm.auto import tqdm
+
+        if not (isinstance(samples, int | np.integer) and samples >= 1):
+            raise ValueError(f"samples must be a positive integer, got {samples!r}")
+        if not params.actuation_ramp:
+            raise ValueError("ServoMDP models the servos' ramp; with actuation_ramp=False the "
+                             "node-only agents.mdp.SampledMDP is exact")
+        t0 = time.perf_counter()
+        grid = NodeGrid(library, node_step)
+        xy = np.broadcast_to(grid.positions[:, None, :], (grid.n, library.n_maps, 2))
+        caged = library.is_caged(np.broadcast_to(np.arange(library.n_maps), xy.shape[:2]), xy)
+        state_node, state_pair = np.nonzero(caged)
+        n_states = state_node.size
+        state_index = np.full(caged.shape, -1, dtype=np.int64)
+        state_index[state_node, state_pair] = np.arange(n_states)
+        reach = float(library.hand.actuation_rate * params.control_period)
+        near = reach_mask(library.actuations, reach)
+        row_state, row_action = np.nonzero(near[state_pair] & caged[state_node])
+        n_rows = row_state.size
+        plan = FlowPlan.build(library, params, params.process_noise)
+        rng = np.random.default_rng(seed)
+        landing = np.empty((n_rows, samples, 2), dtype=np.float32)
+        landing_state = np.empty((n_rows, samples), dtype=np.int32)
+        acts = row_action.astype(np.int64)
+        step = max(1, CHUNK // samples)
+        travel = 0.0  # the farthest any landing lies from its row's node, m
+        for lo in tqdm(range(0, n_rows, step), desc="servo-MDP samples", unit="chunk",
+                       leave=False, disable=not progress):
+            hi = min(lo + step, n_rows)
+            s = row_state[lo:hi]
+            out, held = plan.samples(
+                np.ascontiguousarray(grid.positions[state_node[s]]), acts[lo:hi],
+                rng.standard_normal((hi - lo, samples, 2)),
+                np.ascontiguousarray(library.actuations[state_pair[s]]), parallel=True)
+            node, _ = grid.nearest(out.reshape(-1, 2))
+            nxt = state_index[np.maximum(node, 0), np.repeat(acts[lo:hi], samples)]
+            ok = held.ravel() & (node >= 0)
+            landing[lo:hi] = out
+            d = out - grid.positions[state_node[s]][:, None, :]
+            travel = max(travel, float(np.sqrt((d ** 2).sum(axis=-1)).max(initial=0.0)))
+            landing_state[lo:hi] = np.where(ok, nxt, -1).reshape(hi - lo, samples)
+        row_start = np.searchsorted(row_state, np.arange(n_states + 1)).astype(np.int64)
+        mdp = cls(
+            library=library, grid=grid, params=params, samples=int(samples), seed=int(seed),
+            reach=reach, state_node=state_node.astype(np.int64),
+            state_pair=state_pair.astype(np.int64), state_index=state_index,
+            row_start=row_start, row_state=row_state.astype(np.int32),
+            row_action=row_action.astype(np.int64), landing=landing,
+            landing_state=landing_state, max_travel=travel, build_seconds=0.0,
+        )
+        _ = mdp._backward  # part of the build: every solve walks it
+        object.__setattr__(mdp, "build_seconds", time.perf_counter() - t0)
+        return mdp
+
+    @property
+    def n_states(self) -> int:
+        """(node, caging pair) states."""
+        return int(self.state_node.size)
+
+    @property
+    def n_rows(self) -> int:
+        """(state, reachable caging command) rows."""
+        return int(self.row_action.size)
+
+    def rows(self, state: int) -> slice:
+        """State ``state``'s rows."""
+        return slice(int(self.row_start[state]), int(self.row_start[state + 1]))
+
+    def solve(
+        self,
+        goal: ArrayLike,
+        *,
+        goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
+        discount: float = DEFAULT_DISCOUNT,
+        tolerance: float = 1e-5,
+        max_iterations: int = 1000,
+    ) -> ServoGoalValues:
+        """Value iteration for ``goal`` (m): V per state and Q per row (see the module)."""
+        if not 0.0 < discount <= 1.0:
+            raise ValueError(f"discount must be in (0, 1], got {discount!r}")
+        t0 = time.perf_counter()
+        g = np.asarray(goal, dtype=float).reshape(2)
+        # Only rows that start within the farthest travel (+ η) of the goal can hit it.
+        pos = self.grid.positions
+        close = np.hypot(pos[:, 0] - g[0], pos[:, 1] - g[1]) <= self.max_travel + goal_tolerance
+        near = np.flatnonzero(close[self.state_node][self.row_state])
+        d = self.landing[near].astype(np.float64) - g
+        hits = (np.hypot(d[..., 0], d[..., 1]) <= goal_tolerance) & (self.landing_state[near] >= 0)
+        keep = hits.any(axis=1)
+        hit_rows = near[keep]
+        hit_mask = hits[keep]
+        # Sweep only the states that can reach the goal at all, in breadth-first order
+        # backward from the states whose rows can hit it: value flows from the goal along
+        # these paths, so each Gauss–Seidel sweep carries it all the way (the rest stay 0).
+        back = self._backward
+        order = _backward_bfs(back.indptr, back.indices,
+                              np.unique(self.row_state[hit_rows]).astype(np.int64),
+                              self.n_states)
+        value = np.zeros(self.n_states)
+        q = np.zeros(self.n_rows)
+        # ``hit_of[row]``: index into hit_mask, −1 for the (almost all) rows that cannot hit.
+        hit_of = np.full(self.n_rows, -1, dtype=np.int64)
+        hit_of[hit_rows] = np.arange(hit_rows.size)
+        iterations = _servo_value_iteration(
+            self.row_start, self.landing_state, hit_of, hit_mask, float(discount),
+            float(tolerance), int(max_iterations), value, q, order)
+        return ServoGoalValues(goal=g, value=value, q=q, iterations=int(iterations),
+                               solve_seconds=time.perf_counter() - t0)
+
+    def start_state(self, start: ArrayLike) -> int:
+        """The state the env resets to at ``start`` (m): its node and the reset rule's pair
+        (the loosest caging pair there); −1 where no pair cages."""
+        xy = np.asarray(start, dtype=float).reshape(1, 2)
+        held_by = int(start_actions(self.library, xy)[0])
+        return -1 if held_by < 0 else int(self.state_index[self.node_of(xy), held_by])
+
+    def reachable_nodes(self, start: ArrayLike) -> NDArray[np.bool_]:
+        """Nodes (n,) that some sequence of commands can carry the object to with probability
+        > 0 from the state the env resets to at ``start``: breadth-first over every sample's
+        landing (held), in (node, pair) states — the honest reachability of the world."""
+        from scipy.sparse import csgraph
+
+        seen = np.zeros(self.grid.n, dtype=bool)
+        state = self.start_state(start)
+        if state < 0:
+            return seen
+        order = csgraph.breadth_first_order(self._transitions, state, directed=True,
+                                            return_predecessors=False)
+        seen[self.state_node[order]] = True
+        return seen
+
+    @cached_property
+    def _transitions(self) -> Any:
+        """(S, S) CSR: s → t when a sample from s lands (held) in state t."""
+        from scipy import sparse
+
+        src = np.repeat(self.row_state, self.samples)
+        dst = self.landing_state.ravel()
+        ok = dst >= 0
+        return sparse.csr_matrix((np.ones(int(ok.sum()), dtype=np.int8), (src[ok], dst[ok])),
+                                 shape=(self.n_states, self.n_states))
+
+    @cached_property
+    def _backward(self) -> Any:
+        """(S, S) CSR of the reversed transitions: t → s when a sample from s lands in t."""
+        return self._transitions.T.tocsr()
+
+    def state_of(self, xy: NDArray[np.float64], actuation: ArrayLike) -> int:
+        """The state of the object at ``xy`` (m) with the servos at ``actuation``: its node and
+        the pair nearest the actuation; −1 where that pair does not cage at that node."""
+        node = self.node_of(xy)
+        a = np.asarray(actuation, dtype=float).reshape(1, 2)
+        pair = int(np.argmin(np.abs(self.library.actuations - a).sum(axis=1)))
+        return int(self.state_index[node, pair])
+
+    def node_of(self, xy: NDArray[np.float64]) -> int:
+        """The node nearest to ``xy`` (m): on the node grid, else the nearest node at all."""
+        node, _ = self.grid.nearest(np.reshape(xy, (1, 2)))
+        if node[0] >= 0:
+            return int(node[0])
+        return int(self._tree.query(np.reshape(xy, 2))[1])
+
+    @cached_property
+    def _tree(self) -> cKDTree:
+        return cKDTree(self.grid.positions)
+
+
+@njit(cache=True)
+def _servo_value_iteration(row_start, landing_state, hit_of, hit_mask, discount, tolerance,
+                           max_iterations, value, q, order):
+    """Gauss–Seidel value iteration in place, sweeping states in ``order``: Q(row) = (hits +
+    γ·Σ_k V[next_k] over the samples that go on)/K, V(s) = max(0, max over its rows). A row's
+    sample k hits when ``hit_mask[hit_of[row], k]`` (``hit_of`` −1: none does). Returns the
+    sweeps run (until no value changes by more than ``tolerance``)."""
+    k_samples = landing_state.shape[1]
+    for it in range(max_iterations):
+        delta = 0.0
+        for s in order:
+            best = 0.0
+            for r in range(row_start[s], row_start[s + 1]):
+                h = hit_of[r]
+                acc = 0.0
+                won = 0.0
+                for k in range(k_samples):
+                    t = landing_state[r, k]
+                    if h >= 0 and hit_mask[h, k]:
+                        won += 1.0
+                    elif t >= 0:
+                        acc += value[t]
+                qr = (won + discount * acc) / k_samples
+                q[r] = qr
+                if qr > best:
+                    best = qr
+            change = abs(best - value[s])
+            if change > delta:
+                delta = change
+            value[s] = best
+        if delta < tolerance:
+            return it + 1
+    return max_iterations
+
+
+@njit(cache=True)
+def _backward_bfs(indptr, indices, sources, n):
+    """States reached breadth-first from ``sources`` over the CSR graph (``indptr``,
+    ``indices``), in the order reached (the sources first)."""
+    seen = np.zeros(n, dtype=np.bool_)
+    order = np.empty(n, dtype=np.int64)
+    m = 0
+    for s in sources:
+        if not seen[s]:
+            seen[s] = True
+            order[m] = s
+            m += 1
+    head = 0
+    while head < m:
+        s = order[head]
+        head += 1
+        for e in range(indptr[s], indptr[s + 1]):
+            t = indices[e]
+            if not seen[t]:
+                seen[t] = True
+                order[m] = t
+                m += 1
+    return order[:m]
+
+
+class ServoMDPPolicy(_Policy):
+    """Closed-loop policy on a :class:`ServoMDP`: at each step, from the observed position and
+    the servos' pair, the ``lookahead`` best commands by Q are re-simulated ``rollouts`` times
+    from where the object really is and the best expected landing value wins. Where no command
+    has value it first re-grips (steps the servos toward a pair that has value at this node),
+    then recovers greedily, and gives up (``last_no_path``) after ``patience`` such decisions in
+    a row. The actuation comes from the observation (``observe_actuation=True``) or is followed
+    from the env's reset rule: every command is within one period's reach, so after it the
+    servos sit exactly at its pair."""
+
+    def __init__(
+        self,
+        mdp: ServoMDP,
+        *,
+        goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
+        discount: float = DEFAULT_DISCOUNT,
+        lookahead: int = DEFAULT_LOOKAHEAD,
+        patience: int = DEFAULT_PATIENCE,
+        rollouts: int = DEFAULT_ROLLOUTS,
+        seed: int = 0,
+        cache: int = 16,
+    ) -> None:
+        if not (isinstance(rollouts, int | np.integer) and rollouts >= 1):
+            raise ValueError(f"rollouts must be a positive integer, got {rollouts!r}")
+        self.mdp = mdp
+        self.library = mdp.library
+        self.n_actions = int(mdp.library.n_maps)
+        self.goal_tolerance = float(goal_tolerance)
+        self.discount = float(discount)
+        self.lookahead = int(lookahead)
+        self.patience = int(patience)
+        self.rollouts = int(rollouts)
+        self._rng = np.random.default_rng(seed)
+        self._plan = FlowPlan.build(mdp.library, mdp.params, mdp.params.process_noise)
+        self._near = reach_mask(mdp.library.actuations, mdp.reach)
+        self._cache: OrderedDict[tuple[float, float], ServoGoalValues] = OrderedDict()
+        self._cache_size = int(cache)
+        self._stuck = 0
+        self._last_goal: tuple[float, float] | None = None
+        self._actuation: NDArray[np.float64] | None = None
+        self.last_no_path = np.zeros(0, dtype=bool)
+
+    @classmethod
+    def from_library(cls, library: EnergyMapLibrary, *, node_step: float = DEFAULT_NODE_STEP,
+                     samples: int = DEFAULT_SERVO_SAMPLES, params: FlowParams = FlowParams(),
+                     seed: int = 0, **kwargs: Any) -> ServoMDPPolicy:
+        """Build the MDP (``node_step`` m, ``samples`` per row, the env's ``params``) and the
+        policy on it."""
+        return cls(ServoMDP.build(library, node_step=node_step, samples=samples, params=params,
+                                  seed=seed), seed=seed, **kwargs)
+
+    def values(self, goal: ArrayLike) -> ServoGoalValues:
+        """The (cached) solution for ``goal`` (m)."""
+        key = tuple(float(v) for v in np.asarray(goal, dtype=float).reshape(2))
+        hit = self._cache.get(key)
+        if hit is None:
+            hit = self.mdp.solve(key, goal_tolerance=self.goal_tolerance,
+                                 discount=self.discount)
+            self._cache[key] = hit
+            while len(self._cache) > self._cache_size:
+                self._cache.popitem(last=False)
+        else:
+            self._cache.move_to_end(key)
+        return hit
+
+    def action(self, position: ArrayLike, goal: ArrayLike, actuation: ArrayLike, *,
+               first: bool = False) -> int | None:
+        """The command for the object at ``position`` toward ``goal`` (m) with the servos at
+        ``actuation``, or ``None`` where no reachable command has value here. ``first``: the
+        actuation is the reset rule's guess from a noisy observation, so each rollout starts
+        from its own draw of the true position and the pair the reset rule gives there."""
+        mdp = self.mdp
+        p = np.asarray(position, dtype=float).reshape(2)
+        g = np.asarray(goal, dtype=float).reshape(2)
+        a = np.asarray(actuation, dtype=float).reshape(2)
+        sol = self.values(g)
+        state = self._state(p, self._pair_of(a))
+        if state < 0:
+            return None
+        rows = mdp.rows(state)
+        q = sol.q[rows]
+        if q.size == 0 or q.max() <= 0.0:
+            return None
+        actions = mdp.row_action[rows][np.argsort(-q, kind="stable")[: self.lookahead]]
+        n, k = actions.size, self.rollouts
+        if first:
+            # One integration per (command, draw): K different starts.
+            where = p + mdp.params.observation_noise * self._rng.standard_normal((k, 2))
+            held_by = start_actions(self.library, where)
+            pairs = np.where(held_by[:, None] >= 0, self.library.actuations[held_by], a)
+            out, held = self._plan.samples(
+                np.ascontiguousarray(np.tile(where, (n, 1))), np.repeat(actions, k),
+                self._rng.standard_normal((n * k, 1, 2)), np.ascontiguousarray(np.tile(pairs,
+                                                                                      (n, 1))))
+        else:
+            # One integration per command, K noisy outcomes (the noise comes after the flow).
+            out, held = self._plan.samples(
+                np.repeat(p[None], n, axis=0), actions, self._rng.standard_normal((n, k, 2)),
+                np.ascontiguousarray(np.repeat(a[None], n, axis=0)))
+        out, held = out.reshape(-1, 2), held.ravel()
+        landed, _ = mdp.grid.nearest(out)
+        nxt = mdp.state_index[np.maximum(landed, 0), np.repeat(actions, k)]
+        later = np.where((landed >= 0) & (nxt >= 0), sol.value[np.maximum(nxt, 0)], 0.0)
+        reached = np.hypot(out[:, 0] - g[0], out[:, 1] - g[1]) <= self.goal_tolerance
+        score = np.where(held, np.where(reached, 1.0, self.discount * later), 0.0)
+        return int(actions[int(np.argmax(score.reshape(n, k).mean(axis=1)))])
+
+    def regrip(self, position: ArrayLike, goal: ArrayLike, actuation: ArrayLike) -> int | None:
+        """A command that steps the servos toward the nearest pair with value at the object's
+        node (the position may be fine and the grip wrong), or ``None`` where none has."""
+        mdp = self.mdp
+        sol = self.values(goal)
+        node = mdp.node_of(np.asarray(position, dtype=float))
+        pairs = np.flatnonzero(mdp.state_index[node] >= 0)
+        good = pairs[sol.value[mdp.state_index[node, pairs]] > 0.0]
+        if good.size == 0:
+            return None
+        a = np.asarray(actuation, dtype=float).reshape(2)
+        target = self.library.actuations[good[np.argmin(
+            np.abs(self.library.actuations[good] - a).sum(axis=1))]]
+        # The command within reach nearest the target that still cages here.
+        ok = np.flatnonzero(self._near[self._pair_of(a)] & (mdp.state_index[node] >= 0))
+        if ok.size == 0:
+            return None
+        return int(ok[np.argmin(np.abs(self.library.actuations[ok] - target).sum(axis=1))])
+
+    def _state(self, p: NDArray[np.float64], pair: int) -> int:
+        """The state of the object at ``p`` (m) held by ``pair``: at its node, else — where the
+        snap to the node lands just outside the pair's caging region, which the object itself
+        is not — at the nearest neighbouring node where the pair cages; −1 if none does."""
+        mdp = self.mdp
+        node = mdp.node_of(p)
+        state = int(mdp.state_index[node, pair])
+        if state >= 0:
+            return state
+        around = mdp.grid.neighbours[node]
+        around = around[around >= 0]
+        ok = around[mdp.state_index[around, pair] >= 0]
+        if ok.size == 0:
+            return -1
+        d = np.hypot(*(mdp.grid.positions[ok] - p).T)
+        return int(mdp.state_index[ok[np.argmin(d)], pair])
+
+    def _pair_of(self, actuation: NDArray[np.float64]) -> int:
+        return int(np.argmin(np.abs(self.library.actuations - actuation).sum(axis=1)))
+
+    def predict(
+        self,
+        observation: Mapping[str, ArrayLike],
+        state: Any = None,
+        episode_start: ArrayLike | None = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.int64], None]:
+        """SB3-style ``predict`` for one observation (or a batch with the actuation in it)."""
+        p, g, single = split_observation(observation)
+        obs = np.atleast_2d(np.asarray(observation["observation"], dtype=float))
+        observed = obs[:, 2:4] if obs.shape[1] == 4 else None
+        starts = (np.zeros(p.shape[0], dtype=bool) if episode_start is None
+                  else np.broadcast_to(np.asarray(episode_start, dtype=bool), (p.shape[0],)))
+        return _shape_actions(self._decide(p, g, observed, starts), single), None
+
+    def _act(self, p: NDArray, g: NDArray, deterministic: bool) -> NDArray[np.int64]:
+        return self._decide(p, g, None, np.zeros(p.shape[0], dtype=bool))
+
+    def _decide(self, p: NDArray, g: NDArray, observed: NDArray | None,
+                starts: NDArray[np.bool_]) -> NDArray[np.int64]:
+        out = np.empty(p.shape[0], dtype=np.int64)
+        no_path = np.zeros(p.shape[0], dtype=bool)
+        if p.shape[0] > 1 and observed is None:
+            raise ValueError("a batch of observations needs the actuation in them "
+                             "(observe_actuation=True): the policy follows one hand only")
+        for k in range(p.shape[0]):
+            goal_key = (float(g[k, 0]), float(g[k, 1]))
+            first = False
+            if goal_key != self._last_goal or starts[k]:  # a new task: reset the followers
+                self._stuck, self._last_goal = 0, goal_key
+                held_by = start_actions(self.library, p[k : k + 1])[0]
+                self._actuation = (None if held_by < 0
+                                   else self.library.actuations[held_by].copy())
+                first = observed is None
+            actuation = observed[k] if observed is not None else self._actuation
+            a = None
+            if actuation is not None and bool(self.library.contains(p[k])):
+                a = self.action(p[k], g[k], actuation, first=first)
+                if a is None:
+                    a = self.regrip(p[k], g[k], actuation)
+            if a is None:
+                self._stuck += 1
+                no_path[k] = self._stuck >= self.patience
+                a = int(aligned_actions(self.library, p[k : k + 1], g[k : k + 1] - p[k : k + 1])[0])
+                if a < 0:  # no map pulls toward the goal: hold the grip rather than open
+                    a = self._pair_of(actuation) if actuation is not None else 0
+            else:
+                self._stuck = 0
+            if actuation is not None:
+                self._actuation = self._plan.ramp(np.reshape(actuation, (1, 2)).astype(float),
+                                                  np.array([a], dtype=np.int64))[0]
+            out[k] = a
+        self.last_no_path = no_path
+        return out

@@ -1,0 +1,164 @@
+"""The (node, servo pair) MDP and its policy (agents/servo_mdp.py): value iteration against
+brute force, the rows against the env's own ramping flow, the pair staying on the grid, and
+closed-loop success on a world with known answers."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from env_fixtures import bowl_centres, bowl_library
+
+from agents.evaluation import TaskSet, evaluate, make_task_set
+from agents.mdp import WorldGoalSampler
+from agents.servo_mdp import (
+    CHUNK,
+    ServoMDP,
+    ServoMDPPolicy,
+    _servo_value_iteration,
+    reach_mask,
+)
+from t42_env.dynamics import FlowParams, flow_step, ramp_actuations
+
+SEED = 5
+
+
+@pytest.fixture(scope="module")
+def bowl():
+    return bowl_library()
+
+
+@pytest.fixture(scope="module")
+def servo_mdp(bowl):
+    return ServoMDP.build(bowl, node_step=0.002, samples=3, seed=SEED)
+
+
+def test_value_iteration_equals_the_best_of_all_policies():
+    """Gauss–Seidel on the hit-mask encoding = max over every deterministic policy π of
+    (I − γP_π)⁻¹ r_π, enumerated exhaustively on small random MDPs (any sweep order)."""
+    rng = np.random.default_rng(0)
+    n, actions, k = 4, 3, 3
+    for trial in range(20):
+        row_start = np.arange(n + 1, dtype=np.int64) * actions
+        nxt = rng.integers(-1, n, size=(n * actions, k)).astype(np.int32)
+        hit_rows = np.flatnonzero(rng.random(n * actions) < 0.3)
+        hit_mask = rng.random((hit_rows.size, k)) < 0.5
+        hit_of = np.full(n * actions, -1, dtype=np.int64)
+        hit_of[hit_rows] = np.arange(hit_rows.size)
+        gamma = 0.9 if trial % 2 else 1.0 - 1e-9
+        value, q = np.zeros(n), np.zeros(n * actions)
+        _servo_value_iteration(row_start, nxt, hit_of, hit_mask, gamma, 1e-13, 100_000, value,
+                               q, rng.permutation(n).astype(np.int64))
+        hit = np.zeros((n * actions, k), dtype=bool)
+        hit[hit_rows] = hit_mask
+        reward = hit.mean(axis=1)
+        best = np.zeros(n)
+        for pi in itertools.product(range(actions), repeat=n):
+            rows = row_start[:-1] + np.array(pi)
+            p = np.zeros((n, n))
+            for s, r in enumerate(rows):
+                for j, t in enumerate(nxt[r]):
+                    if t >= 0 and not hit[r, j]:
+                        p[s, t] += 1.0 / k
+            best = np.maximum(best, np.linalg.solve(np.eye(n) - gamma * p, reward[rows]))
+        np.testing.assert_allclose(value, best, atol=1e-7)
+
+
+def test_rows_are_the_ramping_flow_within_one_period(bowl, servo_mdp):
+    """Every row's command cages at its node and lies within one period's reach of its state's
+    pair, so the servos end exactly at the command; its samples are flow_step from the node
+    with the servos ramping from the state's pair under the build's noise; the next state is
+    (landing's node, command)."""
+    mdp = servo_mdp
+    k = mdp.samples
+    pairs = bowl.actuations
+    near = reach_mask(pairs, mdp.reach)
+    state = mdp.row_state.astype(np.int64)
+    assert np.all(np.diff(state) >= 0)
+    assert near[mdp.state_pair[state], mdp.row_action].all()
+    node_xy = mdp.grid.positions[mdp.state_node[state]]
+    assert bowl.is_caged(mdp.row_action, node_xy).all()
+    assert bowl.is_caged(mdp.state_pair, mdp.grid.positions[mdp.state_node]).all()
+    end = ramp_actuations(bowl, pairs[mdp.state_pair[state]], mdp.row_action)
+    np.testing.assert_array_equal(end, pairs[mdp.row_action])
+    # Replay the build's draws: one generator, one block of noise per chunk of rows.
+    rng = np.random.default_rng(SEED)
+    step = CHUNK // k
+    noise = np.concatenate([rng.standard_normal((min(step, mdp.n_rows - lo), k, 2))
+                            for lo in range(0, mdp.n_rows, step)])
+    for r in (0, 11, mdp.n_rows // 3, mdp.n_rows - 1):
+        out, held = flow_step(bowl, np.repeat(node_xy[r][None], k, 0),
+                              np.full(k, mdp.row_action[r]), FlowParams(), rng=noise[r],
+                              actuations=np.repeat(pairs[mdp.state_pair[state[r]]][None], k, 0))
+        np.testing.assert_array_equal(mdp.landing[r], out.astype(np.float32))
+        node, _ = mdp.grid.nearest(out)
+        expect = np.where(held & (node >= 0),
+                          mdp.state_index[np.maximum(node, 0), mdp.row_action[r]], -1)
+        np.testing.assert_array_equal(mdp.landing_state[r], expect)
+
+
+def test_solve_sweeps_only_what_can_reach_the_goal(servo_mdp):
+    """The backward-breadth-first sweep gives the same values as sweeping every state (states
+    it never visits cannot reach the goal and stay 0); near the goal V exceeds V far away."""
+    mdp = servo_mdp
+    c = bowl_centres()
+    goal = c[56]
+    sol = mdp.solve(goal, tolerance=1e-12)
+    full = np.zeros(mdp.n_states)
+    q = np.zeros(mdp.n_rows)
+    pos = mdp.landing.astype(np.float64) - goal
+    hit = (np.hypot(pos[..., 0], pos[..., 1]) <= 0.003) & (mdp.landing_state >= 0)
+    rows = np.flatnonzero(hit.any(axis=1))
+    hit_of = np.full(mdp.n_rows, -1, dtype=np.int64)
+    hit_of[rows] = np.arange(rows.size)
+    _servo_value_iteration(mdp.row_start, mdp.landing_state, hit_of, hit[rows], 0.97, 1e-12,
+                           10_000, full, q, np.arange(mdp.n_states, dtype=np.int64))
+    np.testing.assert_allclose(sol.value, full, atol=1e-9)
+    near = mdp.state_index[mdp.node_of(c[55])]
+    far = mdp.state_index[mdp.node_of(c[0])]
+    assert sol.value[near[near >= 0]].max() > sol.value[far[far >= 0]].max() > 0
+
+
+def test_build_checks_and_determinism(bowl, servo_mdp):
+    """Same seed, same MDP; the instant-switch world is refused (the node MDP is exact there);
+    bad sample counts are refused."""
+    again = ServoMDP.build(bowl, node_step=0.002, samples=3, seed=SEED)
+    np.testing.assert_array_equal(again.landing, servo_mdp.landing)
+    with pytest.raises(ValueError, match="actuation_ramp"):
+        ServoMDP.build(bowl, node_step=0.002, params=FlowParams(actuation_ramp=False))
+    with pytest.raises(ValueError, match="samples"):
+        ServoMDP.build(bowl, node_step=0.002, samples=0)
+
+
+def test_policy_reaches_lattice_goals_in_closed_loop(bowl, servo_mdp):
+    """On goals at bowl minima the closed-loop policy succeeds on every task of a seeded set,
+    following the servos itself from the env's reset rule — and with the actuation observed."""
+    rng = np.random.default_rng(1)
+    c = bowl_centres()
+    n = 12
+    starts = c[rng.integers(100, size=n)] + rng.uniform(-0.001, 0.001, (n, 2))
+    goals = c[rng.integers(100, size=n)] + rng.uniform(-0.0005, 0.0005, (n, 2))
+    far = np.linalg.norm(goals - starts, axis=1) > 0.004
+    tasks = TaskSet(object_radius=bowl.object_radius, starts=starts[far], goals=goals[far],
+                    seeds=np.arange(int(far.sum())), reachable=True, seed=1)
+    for kwargs in ({}, {"observe_actuation": True}):
+        metrics, episodes = evaluate(ServoMDPPolicy(servo_mdp), tasks, bowl, env_kwargs=kwargs)
+        assert metrics.success_rate == 1.0, (kwargs, [e.status for e in episodes])
+        # Every command is within one period's reach of the previous one.
+        near = reach_mask(bowl.actuations, servo_mdp.reach)
+        for e in episodes:
+            assert near[e.actions[:-1], e.actions[1:]].all()
+
+
+def test_world_goal_sampler_on_servo_states(bowl, servo_mdp):
+    """WorldGoalSampler on the servo MDP draws goals reachable from the state the env resets
+    to (V > 0 there with γ = 1); the rim, where no bowl rests the object, is unreachable."""
+    tasks = make_task_set(bowl, 5, seed=2, goal_sampler=WorldGoalSampler(servo_mdp))
+    for s, g in zip(tasks.starts, tasks.goals, strict=True):
+        sol = servo_mdp.solve(g, discount=1.0, max_iterations=servo_mdp.n_states)
+        assert sol.value[servo_mdp.start_state(s)] > 0
+    c = bowl_centres()
+    reach = servo_mdp.reachable_nodes(c[0])
+    assert reach[servo_mdp.node_of(c[55])]
+    assert not reach[servo_mdp.node_of(c[99] + [0.008, 0.008])]
