@@ -462,6 +462,18 @@ class ServoMDPPolicy(_Policy):
             return None
         return int(ok[np.argmin(np.abs(self.library.actuations[ok] - target).sum(axis=1))])
 
+    def _reset_guess(self, observed: NDArray[np.float64]) -> int:
+        """The pair the env's reset rule most likely chose for an object observed at
+        ``observed`` (m): the rule at the observation, else — an observation just outside the
+        caged workspace — the most common answer over draws of the true position; −1 if none."""
+        held_by = int(start_actions(self.library, observed.reshape(1, 2))[0])
+        if held_by >= 0:
+            return held_by
+        sigma = max(self.mdp.params.observation_noise, 1e-4)
+        draws = start_actions(self.library, observed + sigma * self._rng.standard_normal((32, 2)))
+        draws = draws[draws >= 0]
+        return int(np.bincount(draws).argmax()) if draws.size else -1
+
     def _state(self, p: NDArray[np.float64], pair: int) -> int:
         """The state of the object at ``p`` (m) held by ``pair``: at its node, else — where the
         snap to the node lands just outside the pair's caging region, which the object itself
@@ -512,7 +524,7 @@ class ServoMDPPolicy(_Policy):
             first = False
             if goal_key != self._last_goal or starts[k]:  # a new task: reset the followers
                 self._stuck, self._last_goal = 0, goal_key
-                held_by = start_actions(self.library, p[k : k + 1])[0]
+                held_by = self._reset_guess(p[k])
                 self._actuation = (None if held_by < 0
                                    else self.library.actuations[held_by].copy())
                 first = observed is None
