@@ -9,7 +9,8 @@ consecutive frames, or seeing it leave the caged workspace, releases the hand an
 object dropped (``caged=False``) so the episode ends.
 
 ``gym.make("T42Caging-v0", backend="hardware", port=..., camera=...)`` builds this backend
-through :func:`make_hardware_dynamics` (with ``emulated=True``: on the emulated hand).
+through :func:`hardware.factory.make_hardware_dynamics` (with ``emulated=True``: on the emulated
+hand), which the ``hardware`` package registers as the backend on import.
 """
 
 from __future__ import annotations
@@ -23,7 +24,6 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from hardware.calibration import Calibration
 from hardware.servos import HardwareError, T42Servos
 from hardware.tracker import ArucoTracker, TrackResult
 from t42_env.dynamics import Observation, start_action
@@ -309,61 +309,3 @@ def open_camera(camera: int | str | FrameSource) -> FrameSource:
         raise CameraError(f"camera {camera!r} cannot be opened (is it connected, and not in use "
                           "by another program?)")
     return cap
-
-
-def make_hardware_dynamics(
-    *,
-    library: EnergyMapLibrary,
-    control_period: float,
-    port: str | None = None,
-    camera: int | str | FrameSource = 0,
-    calibration: Calibration | str | os.PathLike[str] | None = None,
-    emulated: bool = False,
-    seed: int = 0,
-    retries: int = 3,
-    latency_ms: float | None = None,
-    object_mode: str = "marker",
-    **kwargs: Any,
-) -> HardwareDynamics:
-    """The hardware backend (``gym.make(..., backend="hardware", ...)`` calls this).
-
-    ``port``: serial device of the U2D2 (required unless ``emulated``); ``camera``: device
-    index, path or a frame source; ``calibration``: a :class:`Calibration` or the path of a
-    file saved by ``t42 calibrate`` (``None``: openhand_node default limits and the default
-    layout — fine for the emulated hand, a guess on a real one). ``emulated=True`` runs the
-    same code against the emulated hand (:class:`hardware.hil.EmulatedHand`, seeded by
-    ``seed``). ``object_mode``: track the object's ArUco marker (``"marker"``) or its disk
-    (``"circle"``). Other keyword arguments go to :class:`HardwareDynamics`.
-    """
-    calib = calibration
-    if isinstance(calib, str | os.PathLike):
-        calib = Calibration.load(calib)
-    if emulated:
-        from hardware.hil import EmulatedHand
-
-        if port is not None:
-            raise ValueError("emulated=True runs on its own pseudo-terminal: do not pass port=")
-
-        hand = EmulatedHand(library, calibration=calib, seed=seed,
-                            object_marker=object_mode == "marker")
-        try:
-            return hand.dynamics(control_period=control_period, retries=retries,
-                                 latency_ms=latency_ms, object_mode=object_mode, **kwargs)
-        except BaseException:
-            hand.close()
-            raise
-    if port is None:
-        raise ValueError("backend 'hardware' needs port=… (e.g. '/dev/ttyUSB0'), or "
-                         "emulated=True for the emulated hand")
-    calib = calib if calib is not None else Calibration()
-    cam = open_camera(camera)
-    try:
-        servos = calib.servos(port, retries=retries,
-                              latency_ms=latency_ms if latency_ms is not None else 16.0)
-    except BaseException:
-        cam.release()
-        raise
-    kwargs.setdefault("discard_frames", REAL_CAMERA_QUEUE)
-    tracker = calib.tracker(object_mode=object_mode, object_radius=library.object_radius)
-    return HardwareDynamics(servos, tracker, cam, library, control_period=control_period,
-                            **kwargs)

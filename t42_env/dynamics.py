@@ -1,8 +1,9 @@
 """Dynamics backends: what happens to the object when the hand applies an action.
 
 The environment talks to its backend only through :class:`Dynamics`, so the energy-flow
-simulator (:class:`EnergyFlowDynamics`, ``backend="sim"``) and the real hand (``"hardware"``,
-resolved lazily through :data:`BACKENDS`) are interchangeable.
+simulator (:class:`EnergyFlowDynamics`, ``backend="sim"``), the MuJoCo twin and any backend a
+package registers (:func:`register_backend`, resolved lazily through :data:`BACKENDS`) are
+interchangeable.
 
 The simulator's physics lives in one batched function, :func:`flow_step`: the single env, the
 vector env, the graph's flow edges and the hardware emulator all move objects with it.
@@ -939,15 +940,29 @@ class EnergyFlowDynamics:
 
 
 # ---------------------------------------------------------------------------- backends
-BACKENDS: dict[str, str] = {
-    "hardware": "hardware.backend:make_hardware_dynamics",
+SIM_BACKEND = "sim"
+"""The energy-flow simulator's backend name (:class:`EnergyFlowDynamics`)."""
+
+BACKENDS: dict[str, str | Callable[..., Dynamics]] = {
     "mujoco": "t42_env.twin.backend:make_mujoco_dynamics",
 }
-"""Non-simulated backends, ``name → "module:factory"``, imported only when asked for. The
-factory is called as ``factory(library=..., control_period=..., **backend_kwargs)`` and returns
-an object satisfying :class:`Dynamics`."""
+"""Non-simulated backends, ``name → factory`` or ``name → "module:factory"`` (imported only
+when asked for). The factory is called as ``factory(library=..., control_period=...,
+**backend_kwargs)`` and returns an object satisfying :class:`Dynamics`. A package that provides
+a backend adds it with :func:`register_backend` when it is imported (the physics names no
+package above it)."""
 
-SIM_BACKEND = "sim"
+
+def register_backend(name: str, factory: str | Callable[..., Dynamics]) -> None:
+    """Make ``backend=name`` build its dynamics with ``factory`` (a callable, or the
+    ``"module:attr"`` path of one, imported lazily). Registering a name again replaces it."""
+    if not (isinstance(name, str) and name) or name == SIM_BACKEND:
+        raise ValueError(f"a backend name must be a non-empty string other than "
+                         f"{SIM_BACKEND!r}, got {name!r}")
+    if not (callable(factory) or (isinstance(factory, str) and ":" in factory)):
+        raise ValueError(f"factory must be a callable or a 'module:attr' path, got {factory!r}")
+    BACKENDS[name] = factory
+
 
 
 def make_dynamics(
@@ -964,9 +979,15 @@ def make_dynamics(
                              f"{sorted(backend_kwargs)}")
         return EnergyFlowDynamics(library, params)
     if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {[SIM_BACKEND, *BACKENDS]}, got {backend!r}")
-    module_name, _, attr = BACKENDS[backend].partition(":")
-    factory: Callable[..., Dynamics] = getattr(importlib.import_module(module_name), attr)
+        raise ValueError(f"backend must be one of {[SIM_BACKEND, *sorted(BACKENDS)]}, got "
+                         f"{backend!r} (a backend from another package is registered when it "
+                         "is imported)")
+    entry = BACKENDS[backend]
+    if isinstance(entry, str):
+        module_name, _, attr = entry.partition(":")
+        factory: Callable[..., Dynamics] = getattr(importlib.import_module(module_name), attr)
+    else:
+        factory = entry
     dyn = factory(library=library, control_period=params.control_period, **backend_kwargs)
     if not isinstance(dyn, Dynamics):
         raise TypeError(f"backend {backend!r} returned {type(dyn).__name__}, not a Dynamics")

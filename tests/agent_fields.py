@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from t42_env.maps import EnergyMapLibrary
+from t42_env.testing import bowl_library
 
 XS = np.arange(-12, 13) * 1e-3
 YS = 0.018 + np.arange(20) * 1e-3
@@ -15,14 +16,8 @@ CENTRES = np.stack(
 
 def bowls(k: float = 1000.0, object_radius: float = 0.018) -> EnergyMapLibrary:
     """25 quadratic bowls M_l = ½k|p − c_l|² (γ_l = k(c_l − p)), caged everywhere."""
-
-    def field(idx, X, Y):
-        c = CENTRES[idx[:, 0, 0]]
-        e = 0.5 * k * ((X - c[:, 0, None, None]) ** 2 + (Y - c[:, 1, None, None]) ** 2)
-        return e, np.ones_like(e, dtype=bool)
-
-    return EnergyMapLibrary.from_field(field, xs=XS, ys=YS, actuations=np.zeros((25, 2)),
-                                       object_radius=object_radius)
+    return bowl_library(CENTRES, xs=XS, ys=YS, actuations=np.zeros((25, 2)), stiffness=k,
+                        object_radius=object_radius)
 
 
 def plus_x() -> EnergyMapLibrary:

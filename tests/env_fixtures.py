@@ -6,7 +6,7 @@ import functools
 
 import numpy as np
 
-from t42_env import EnergyMapLibrary, HandParams, actuation_pairs
+from t42_env import EnergyMapLibrary, HandParams, actuation_pairs, testing
 
 SPACING = 0.001
 """Grid spacing of the synthetic libraries, m."""
@@ -32,18 +32,9 @@ def bowl_centres(n: int = 100) -> np.ndarray:
 
 def bowl_library(stiffness: float = STIFFNESS) -> EnergyMapLibrary:
     """Map l: E = ½k|p − c_l|², caged inside the disk |p − CENTRE| ≤ CAGE_RADIUS."""
-    centres = bowl_centres()
-
-    def field(idx, X, Y):
-        c = centres[idx.ravel()]
-        cx = c[:, 0][:, None, None]
-        cy = c[:, 1][:, None, None]
-        energy = 0.5 * stiffness * ((X - cx) ** 2 + (Y - cy) ** 2)
-        caged = (X - CENTRE[0]) ** 2 + (Y - CENTRE[1]) ** 2 <= CAGE_RADIUS**2
-        return energy, np.broadcast_to(caged, energy.shape)
-
-    return EnergyMapLibrary.from_field(field, xs=XS, ys=YS, actuations=actuation_pairs(),
-                                     object_radius=RADIUS)
+    return testing.bowl_library(bowl_centres(), xs=XS, ys=YS, actuations=actuation_pairs(),
+                                stiffness=stiffness, cage=(tuple(CENTRE), CAGE_RADIUS),
+                                object_radius=RADIUS)
 
 
 def uniform_library(

@@ -21,6 +21,7 @@ from t42_env.dynamics import (
     NormalStream,
     flow_step,
     make_dynamics,
+    register_backend,
     start_action,
 )
 
@@ -306,6 +307,8 @@ def test_substeps_follow_the_grid(bowl):
 
 
 def test_backends_resolve_lazily(bowl, tmp_path, monkeypatch):
+    import hardware  # noqa: F401  (the hardware package registers backend="hardware")
+
     assert isinstance(make_dynamics("sim", bowl, FlowParams()), Dynamics)
     with pytest.raises(ValueError, match="'sim', 'hardware'"):
         make_dynamics("nope", bowl, FlowParams())
@@ -325,6 +328,26 @@ def test_backends_resolve_lazily(bowl, tmp_path, monkeypatch):
     assert d.control_period == 0.3
     assert sys.modules["fake_backend"].CALLS == [(0.3, "/dev/ttyUSB0")]
     monkeypatch.delitem(sys.modules, "fake_backend")
+
+
+def test_a_package_registers_its_backend(bowl, monkeypatch):
+    """register_backend takes a factory or its "module:attr" path; bad entries are refused."""
+    import hardware  # noqa: F401
+
+    assert BACKENDS["hardware"] == "hardware.factory:make_hardware_dynamics"
+    calls = []
+
+    def factory(*, library, control_period):
+        calls.append(control_period)
+        return EnergyFlowDynamics(library, FlowParams(control_period=control_period))
+
+    monkeypatch.setitem(BACKENDS, "callable", None)  # restored after the test
+    register_backend("callable", factory)
+    assert make_dynamics("callable", bowl, FlowParams(control_period=0.4)).control_period == 0.4
+    assert calls == [0.4]
+    for name, bad in (("sim", factory), ("", factory), ("x", "no_colon")):
+        with pytest.raises(ValueError):
+            register_backend(name, bad)
 
 
 def test_numba_kernel_equals_its_python_source(bowl):

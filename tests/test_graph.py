@@ -13,6 +13,7 @@ from agents.graph import (
     angle_between,
     node_axes,
 )
+from t42_env import testing
 from t42_env.actions import actuation_pairs, mirror_action
 from t42_env.maps import EnergyMapLibrary
 
@@ -131,14 +132,8 @@ def bowl_library(values=(0.25, 0.5, 0.75, 1.0), k=10.0) -> EnergyMapLibrary:
     inside a disk of radius 14 mm around (0, 27 mm)."""
     act = actuation_pairs(values)
     c = np.stack([0.02 * (act[:, 1] - act[:, 0]), 0.018 + 0.008 * (act[:, 0] + act[:, 1])], -1)
-
-    def field(idx, X, Y):
-        cl = c[idx[:, 0, 0]]
-        energy = 0.5 * k * ((X - cl[:, 0, None, None]) ** 2 + (Y - cl[:, 1, None, None]) ** 2)
-        caged = np.broadcast_to(X**2 + (Y - 0.027) ** 2 <= 0.014**2, energy.shape)
-        return energy, caged
-
-    return EnergyMapLibrary.from_field(field, xs=XS, ys=YS, actuations=act)
+    return testing.bowl_library(c, xs=XS, ys=YS, actuations=act, stiffness=k,
+                                cage=((0.0, 0.027), 0.014))
 
 
 def test_mirror_symmetry():

@@ -11,18 +11,19 @@ import pytest
 
 import t42_env  # noqa: F401 - registers T42Caging-v0
 from hardware import control_table as ct
-from hardware.backend import CameraError, HardwareDynamics, make_hardware_dynamics, open_camera
+from hardware.backend import CameraError, HardwareDynamics, open_camera
 from hardware.calibration import (
     Calibration,
     CalibrationError,
     check_layout,
     find_servo_limits,
 )
-from hardware.hil import EmulatedHand, emulated_calibration
+from hardware.emulated import EmulatedHand, emulated_calibration
+from hardware.factory import make_hardware_dynamics
 from hardware.servos import HardwareError, ServoFault, ServoLimits, T42Servos
-from hardware.testing import attractor, attractor_library
 from hardware.tracker import ArucoTracker, MarkerLayout
 from t42_env.dynamics import Dynamics
+from t42_env.testing import attractor, attractor_library
 
 
 @pytest.fixture(scope="module")

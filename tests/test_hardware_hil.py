@@ -8,16 +8,11 @@ import numpy as np
 import pytest
 
 from experiments.cli import main
+from experiments.hil import greedy_policy, run_episode, run_hil
 from hardware import control_table as ct
 from hardware.calibration import Calibration
-from hardware.hil import (
-    EmulatedHand,
-    emulated_calibration,
-    greedy_policy,
-    run_episode,
-    run_hil,
-)
-from hardware.testing import attractor, attractor_library
+from hardware.emulated import EmulatedHand, emulated_calibration
+from t42_env.testing import attractor, attractor_library
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,7 @@ from agents.graph import EnergyGradientGraph, angle_between
 from agents.planner import GraphPlanner
 from t42_env.dynamics import Observation
 from t42_env.maps import EnergyMapLibrary
+from t42_env.testing import bowl_library
 
 XS = np.arange(-10, 11) * 1e-3
 YS = 0.018 + np.arange(16) * 1e-3
@@ -23,13 +24,7 @@ CENTRES = np.stack(
 
 def bowls(k: float = 10.0) -> EnergyMapLibrary:
     """25 quadratic bowls M_l = ½k|p − c_l|², γ_l = k(c_l − p), caged everywhere."""
-
-    def field(idx, X, Y):
-        c = CENTRES[idx[:, 0, 0]]
-        e = 0.5 * k * ((X - c[:, 0, None, None]) ** 2 + (Y - c[:, 1, None, None]) ** 2)
-        return e, np.ones_like(e, dtype=bool)
-
-    return EnergyMapLibrary.from_field(field, xs=XS, ys=YS, actuations=np.zeros((25, 2)))
+    return bowl_library(CENTRES, xs=XS, ys=YS, actuations=np.zeros((25, 2)), stiffness=k)
 
 
 def plus_x() -> EnergyMapLibrary:

@@ -307,7 +307,8 @@ def test_compare_runs_agents_in_each_world(capsys) -> None:
 def test_emulated_hand_drives_the_twin(library) -> None:
     """``plant="mujoco"``: the real SDK on the pty and the ArUco tracker on frames rendered
     from the twin's state; the tracker sees where the twin put the object."""
-    from hardware.hil import EmulatedHand, greedy_policy, run_episode
+    from experiments.hil import greedy_policy, run_episode
+    from hardware.emulated import EmulatedHand
 
     start = np.array([0.0, 0.05])
     goal = np.array([0.004, 0.045])

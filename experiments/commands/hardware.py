@@ -37,7 +37,7 @@ def _library(radius_mm: float, progress: bool, synthetic: bool = False):  # -> E
     from t42_env import EnergyMapLibrary, HandParams
 
     if synthetic:
-        from hardware.testing import attractor_library
+        from t42_env.testing import attractor_library
 
         return attractor_library(object_radius=radius_mm / 1000.0)
 
@@ -58,7 +58,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     with contextlib.ExitStack() as stack:
         try:
             if args.emulated:
-                from hardware.hil import EmulatedHand
+                from hardware.emulated import EmulatedHand
 
                 hand = stack.enter_context(EmulatedHand(_library(args.radius_mm, False,
                                                                  args.synthetic),
@@ -111,12 +111,13 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 
 def _hil(args: argparse.Namespace) -> int:
-    from hardware.hil import run_hil
+    from experiments.hil import run_hil
     from hardware.servos import HardwareError
 
     if not args.emulated:
         raise ValueError("`t42 hil` runs on the emulated hand (--emulated); on a real rig use "
-                         "gym.make('T42Caging-v0', backend='hardware', port=..., camera=...)")
+                         "`import hardware` and gym.make('T42Caging-v0', backend='hardware', "
+                         "port=..., camera=...)")
     if args.fault_at is not None and not (0 <= args.fault_at[0] < args.episodes
                                           and 0 <= args.fault_at[1] < args.max_steps):
         raise ValueError(f"--fault-at {args.fault_at[0]} {args.fault_at[1]}: EPISODE must be in "

@@ -1,0 +1,284 @@
+"""``t42 hil``: policies on the emulated hand, through the real SDK and the ArUco tracker.
+
+:func:`run_hil` runs a policy (the graph planner, the greedy gradient choice, or any callable
+``(xy, goal) → action``) for a few episodes on :class:`~hardware.emulated.EmulatedHand` and
+reports success, tracking error and bus counts; the same tasks also run in the plain
+energy-flow simulator for comparison. This is an experiment — policies, hardware and tasks
+composed — so it lives above both ``agents`` and ``hardware``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hardware.backend import HardwareDynamics
+from hardware.emulated import EmulatedHand
+from hardware.servos import HardwareError
+from t42_env.dynamics import EnergyFlowDynamics
+from t42_env.maps import EnergyMapLibrary
+
+Policy = Callable[[NDArray[np.float64], NDArray[np.float64]], int | None]
+"""(observed object xy, goal xy) in m → action index, or None to give up."""
+
+
+def greedy_policy(library: EnergyMapLibrary, *, min_gradient: float = 1e-3) -> Policy:
+    """The action whose γ at the object points most directly at the goal (among the maps that
+    cage it there with |γ| ≥ ``min_gradient`` N); ``None`` where no map qualifies. The choice
+    itself is :func:`agents.policies.aligned_actions`, shared with the agents' greedy policy."""
+    from agents.policies import aligned_actions
+
+    def policy(xy: NDArray[np.float64], goal: NDArray[np.float64]) -> int | None:
+        p = np.asarray(xy, dtype=float)
+        a = int(aligned_actions(library, p[None], (np.asarray(goal, float) - p)[None],
+                                min_gradient=min_gradient)[0])
+        return None if a < 0 else a
+
+    return policy
+
+
+def graph_policy(library: EnergyMapLibrary):  # -> (Policy, GraphPlanner)
+    """The paper's planner (agents.planner.GraphPlanner on the gradient graph) as a policy."""
+    from agents.graph import EnergyGradientGraph
+    from agents.planner import GraphPlanner
+
+    planner = GraphPlanner(EnergyGradientGraph.from_library(library), library)
+
+    def policy(xy: NDArray[np.float64], goal: NDArray[np.float64]) -> int | None:
+        return planner.next_action(xy, goal)
+
+    return policy, planner
+
+
+# ---------------------------------------------------------------------------- episodes
+STATUSES = ("success", "dropped", "lost_tracking", "no_path", "max_steps", "fault")
+"""How a HIL episode ends: reached the goal (on the tracked position); the object seen
+leaving the workspace; the object not seen for ``max_lost_frames`` frames (the watchdog let go:
+whether it is still held is unknown); the planner found no path; out of steps; a servo or bus
+fault (the hand released)."""
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One HIL episode; ``status`` is one of :data:`STATUSES`."""
+
+    start: NDArray[np.float64]
+    goal: NDArray[np.float64]
+    status: str
+    steps: int
+    tracking_errors: NDArray[np.float64]
+    """|tracked − true| per valid observation, m."""
+    final_error: float
+    """|true final position − goal|, m."""
+    fault: str = ""
+
+
+def run_episode(
+    dynamics: HardwareDynamics,
+    hand: EmulatedHand,
+    policy: Policy,
+    start: ArrayLike,
+    goal: ArrayLike,
+    *,
+    goal_tolerance: float = 0.003,
+    max_steps: int = 80,
+    rng: np.random.Generator | None = None,
+) -> Episode:
+    """Run ``policy`` from ``start`` toward ``goal`` (m) through the hardware backend; success
+    is judged on the *tracked* position, as on the real rig."""
+    s = np.asarray(start, dtype=float)
+    g = np.asarray(goal, dtype=float)
+    errors: list[float] = []
+    status, steps, fault = "max_steps", 0, ""
+    try:
+        obs = dynamics.reset(s, rng if rng is not None else np.random.default_rng(0))
+        for steps in range(max_steps + 1):
+            if obs.valid:
+                errors.append(float(np.linalg.norm(obs.position - hand.true_position)))
+            if not obs.caged:
+                status = "dropped" if obs.valid else "lost_tracking"
+                break
+            if obs.valid and math.dist(obs.position, g) <= goal_tolerance:
+                status = "success"
+                break
+            if steps == max_steps:
+                break
+            action = policy(obs.position, g)
+            if action is None:
+                status = "no_path"
+                break
+            obs = dynamics.apply(int(action))
+    except HardwareError as exc:
+        status, fault = "fault", str(exc)
+    return Episode(s, g, status, steps, np.array(errors),
+                   float(np.linalg.norm(hand.true_position - g)), fault)
+
+
+def sample_tasks(
+    library: EnergyMapLibrary,
+    n: int,
+    rng: np.random.Generator,
+    *,
+    planner: object | None = None,
+    min_distance: float = 0.008,
+) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """``n`` (start, goal) pairs, m: starts caged, goals ≥ ``min_distance`` away and, with a
+    planner, connected to the start in its graph."""
+    from t42_env.env import sample_caged_position
+
+    tasks = []
+    for _ in range(1000 * max(n, 1)):
+        if len(tasks) == n:
+            break
+        s = sample_caged_position(library, rng)
+        g = sample_caged_position(library, rng)
+        if math.dist(s, g) < min_distance:
+            continue
+        if planner is not None and planner.plan(s, g) is None:  # type: ignore[attr-defined]
+            continue
+        tasks.append((s, g))
+    if len(tasks) < n:
+        raise ValueError(f"found only {len(tasks)} of {n} tasks with connected goals")
+    return tasks
+
+
+def run_hil(
+    library: EnergyMapLibrary,
+    *,
+    episodes: int = 3,
+    seed: int = 0,
+    policy: str | Policy = "graph",
+    goal_tolerance: float = 0.003,
+    max_steps: int = 80,
+    drop_rate: float = 0.0,
+    corrupt_rate: float = 0.0,
+    noise_sigma: float = 2.0,
+    blur_sigma: float = 0.6,
+    jitter_px: float = 0.5,
+    fault_at: tuple[int, int] | None = None,
+    tasks: list[tuple[ArrayLike, ArrayLike]] | None = None,
+    object_mode: str = "marker",
+    plant: str = "flow",
+) -> dict[str, object]:
+    """Episodes on the emulated hand; returns the report (JSON-ready).
+
+    ``policy``: ``"graph"`` (the paper's planner), ``"greedy"`` or a callable. The same tasks
+    are also run in pure simulation (same physics, no bus, no camera) for comparison.
+    ``fault_at=(episode, step)`` raises a servo hardware error (overload) at that step (both
+    counted from 0). The report's ``statuses`` are :data:`STATUSES` (``status_counts``: how
+    many of each); ``faults`` lists the hardware-fault messages.
+    ``tasks``: explicit (start, goal) pairs (m) instead of ``episodes`` drawn ones.
+    ``object_mode``: track the object by its marker or (``"circle"``) as a bare disk.
+    ``plant``: the emulated hand's object physics, ``"flow"`` or ``"mujoco"`` (the twin); the
+    report's ``sim_success_rate`` is always the plain energy-flow simulator's.
+    """
+    if tasks is not None:
+        episodes = len(tasks)
+    if episodes < 1:
+        raise ValueError(f"episodes must be ≥ 1, got {episodes}")
+    if not (isinstance(max_steps, int | np.integer) and max_steps >= 1):
+        raise ValueError(f"max_steps must be an integer ≥ 1, got {max_steps!r}")
+    if not (math.isfinite(goal_tolerance) and goal_tolerance > 0):
+        raise ValueError(f"goal_tolerance must be > 0 m, got {goal_tolerance!r}")
+    if fault_at is not None and not (0 <= fault_at[0] < episodes and 0 <= fault_at[1] < max_steps):
+        raise ValueError(f"fault_at (episode, step) must lie in [0, {episodes}) × "
+                         f"[0, {max_steps}), got {tuple(fault_at)}")
+    rng = np.random.default_rng(seed)
+    planner = None
+    if policy == "graph":
+        fn, planner = graph_policy(library)
+        name = "graph"
+    elif policy == "greedy":
+        fn, name = greedy_policy(library), "greedy"
+    elif callable(policy):
+        fn, name = policy, getattr(policy, "__name__", "custom")
+    else:
+        raise ValueError(f"policy must be 'graph', 'greedy' or a callable, got {policy!r}")
+    if tasks is None:
+        tasks = sample_tasks(library, episodes, rng, planner=planner)
+    tasks = [(np.asarray(s, dtype=float), np.asarray(g, dtype=float)) for s, g in tasks]
+    sim_success = _simulate(library, fn, tasks, goal_tolerance, max_steps, seed)
+    results: list[Episode] = []
+    hand = EmulatedHand(library, noise_sigma=noise_sigma, blur_sigma=blur_sigma,
+                        jitter_px=jitter_px, drop_rate=drop_rate, corrupt_rate=corrupt_rate,
+                        object_marker=object_mode == "marker", seed=seed, plant=plant)
+    dyn = hand.dynamics(object_mode=object_mode)
+    try:
+        for k, (s, g) in enumerate(tasks):
+            step_policy = fn
+            if fault_at is not None and fault_at[0] == k:
+                step_policy = _faulting(fn, hand, fault_at[1])
+            results.append(run_episode(dyn, hand, step_policy, s, g,
+                                       goal_tolerance=goal_tolerance, max_steps=max_steps))
+        bus = dyn.servos.stats.as_dict()
+    finally:
+        dyn.close()
+    emu = hand.emulator.stats
+    errs = np.concatenate([e.tracking_errors for e in results]) if results else np.zeros(0)
+    return {
+        "policy": name,
+        "plant": plant,
+        "object_mode": object_mode,
+        "episodes": episodes,
+        "seed": seed,
+        "success_rate": float(np.mean([e.status == "success" for e in results])),
+        "sim_success_rate": sim_success,
+        "statuses": [e.status for e in results],
+        "steps": [e.steps for e in results],
+        "final_error_mm": [round(1000 * e.final_error, 3) for e in results],
+        "tracking_error_mm": float(1000 * np.median(errs)) if errs.size else float("nan"),
+        "tracking_error_p95_mm": float(1000 * np.percentile(errs, 95)) if errs.size else
+        float("nan"),
+        "frames": dyn.stats.frames,
+        "frames_lost": dyn.stats.lost,
+        "releases": dyn.stats.releases,
+        "bus": {
+            **bus,
+            "emulator_dropped": emu.dropped,
+            "emulator_corrupted": emu.corrupted,
+            "emulator_packets": emu.packets,
+        },
+        "faults": [e.fault for e in results if e.fault],
+        "status_counts": {k: sum(e.status == k for e in results) for k in STATUSES},
+    }
+
+
+def _faulting(policy: Policy, hand: EmulatedHand, at_step: int) -> Policy:
+    count = {"n": 0}
+
+    def wrapped(xy: NDArray[np.float64], goal: NDArray[np.float64]) -> int | None:
+        if count["n"] == at_step:
+            from hardware import control_table as ct
+
+            hand.emulator.set_hardware_error(hand.calibration.ids[0], ct.HW_OVERLOAD)
+        count["n"] += 1
+        return policy(xy, goal)
+
+    return wrapped
+
+
+def _simulate(library: EnergyMapLibrary, policy: Policy, tasks: list, tol: float,
+              max_steps: int, seed: int) -> float:
+    """Success rate of ``policy`` on ``tasks`` in the plain energy-flow simulator."""
+    wins = 0
+    for k, (s, g) in enumerate(tasks):
+        sim = EnergyFlowDynamics(library)
+        obs = sim.reset(s, np.random.default_rng([seed, k]))
+        for _ in range(max_steps + 1):
+            if not obs.caged:
+                break
+            if math.dist(obs.position, g) <= tol:
+                wins += 1
+                break
+            a = policy(obs.position, g)
+            if a is None:
+                break
+            obs = sim.apply(int(a))
+        with contextlib.suppress(Exception):
+            sim.close()
+    return wins / len(tasks)
