@@ -25,9 +25,9 @@ from numpy.typing import ArrayLike, NDArray
 
 import t42_env  # noqa: F401  (registers T42Caging-v0)
 from agents.planner import GraphPlanner
-from t42_env.env import DEFAULT_GOAL_TOLERANCE, sample_caged_position, sample_task
 from t42_env.maps import EnergyMapLibrary
 from t42_env.registration import DEFAULT_MAX_EPISODE_STEPS, ENV_ID
+from t42_env.task import DEFAULT_GOAL_TOLERANCE, T42Task, sample_caged_position
 
 WILSON_Z = 1.959963984540054
 """z of a two-sided 95 % interval."""
@@ -159,12 +159,12 @@ def make_task_set(
         sampler = goal_sampler
     elif reachable and planner is not None:
         sampler = ReachableGoalSampler(planner, goal_tolerance=goal_tolerance).sample
+    task = T42Task(goal_tolerance=goal_tolerance)
     starts, goals = np.zeros((n_tasks, 2)), np.zeros((n_tasks, 2))
     for k in range(n_tasks):
         for _ in range(MAX_START_DRAWS):
-            s = sample_caged_position(library, rng)
-            g = (sample_task(library, rng, goal_tolerance=goal_tolerance, start=s)[1]
-                 if sampler is None else sampler(rng, s))
+            s = task.start_sampler(library, rng)
+            g = (task.sample(library, rng, start=s)[1] if sampler is None else sampler(rng, s))
             if g is not None:
                 break
         else:

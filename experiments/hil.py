@@ -129,7 +129,7 @@ def sample_tasks(
 ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
     """``n`` (start, goal) pairs, m: starts caged, goals ≥ ``min_distance`` away and, with a
     planner, connected to the start in its graph."""
-    from t42_env.env import sample_caged_position
+    from t42_env.task import sample_caged_position
 
     tasks = []
     for _ in range(1000 * max(n, 1)):

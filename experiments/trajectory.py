@@ -82,7 +82,7 @@ def record_trajectory(
     obs, _ = env.reset(seed=int(seed), options={"start": np.asarray(start, float),
                                                 "goal": np.asarray(goal, float)})
     dyn = env.unwrapped.dynamics
-    tolerance = float(env.unwrapped.goal_tolerance)
+    tolerance = float(env.unwrapped.task.goal_tolerance)
     g = np.asarray(goal, dtype=float)
     positions = [np.array(dyn.position, dtype=float)]
     observed = [np.array(obs["observation"], dtype=float)]

@@ -183,6 +183,11 @@ class HardwareDynamics:
         return self.library.actuations[self.action].astype(float)
 
     @property
+    def true_position(self) -> None:
+        """Unknown on a real hand: only the camera's observation exists."""
+        return None
+
+    @property
     def position(self) -> NDArray[np.float64]:
         """Last valid tracked position, m (the real hand has no other notion of the truth)."""
         return self._last_good.copy()

@@ -144,7 +144,7 @@ class EmulatedHand:
     def true_position(self) -> NDArray[np.float64]:
         """Where the object really is, m (NaN before placement)."""
         with self._lock:
-            return self.plant.position.copy()
+            return self.plant.true_position
 
     @property
     def caged(self) -> bool:
@@ -180,7 +180,7 @@ class EmulatedHand:
         with self._lock:
             if not self.placed:
                 return None, []
-            p = self.plant.position.copy()
+            p = self.plant.true_position
             caged = self.plant.caged
             action = self.plant.action
             # The twin draws its own fingers; the flow the map's equilibrium at the nearest node.

@@ -103,6 +103,12 @@ class Dynamics(Protocol):
         last command, or there)."""
         ...
 
+    @property
+    def true_position(self) -> NDArray[np.float64] | None:
+        """Where the object really is (centre, m), for a backend that knows it (a simulator);
+        ``None`` for one that only observes it (the real hand: only the camera's estimate)."""
+        ...
+
     def reset(self, position: NDArray[np.float64], rng: np.random.Generator) -> Observation:
         """Place the object at ``position`` (m) with the hand at its start actuation.
 
@@ -246,7 +252,6 @@ class _FlowTable:
     low: NDArray[np.float64]  # (x0, y0), m
     high: NDArray[np.float64]  # (x1, y1), m
     start_actions: NDArray[np.int64]  # (nx, ny) loosest caging map per node, −1 if none
-    caged_nodes: NDArray[np.int64]  # flat indices of the nodes caged under ≥ 1 map
     values: NDArray[np.float64]  # (n,) per-finger actuation values, () if not a pair grid
 
 
@@ -282,7 +287,7 @@ def _flow_table(library: EnergyMapLibrary) -> _FlowTable:
         geometry = np.array([x0, y0, x1, y1, dx, dy, max(library.object_radius, y0)])
         wall = np.ascontiguousarray(~library.feasible)
         table = _FlowTable(grad, caged, wall, geometry, geometry[0:2].copy(),
-                           geometry[2:4].copy(), start, np.flatnonzero(caged.any(axis=0).ravel()),
+                           geometry[2:4].copy(), start,
                            np.ascontiguousarray(ramp_values(library), dtype=np.float64))
         _TABLES[library] = table
     return table
@@ -789,11 +794,6 @@ def start_actions(library: EnergyMapLibrary, positions: ArrayLike) -> NDArray[np
     return out
 
 
-def caged_nodes(library: EnergyMapLibrary) -> NDArray[np.int64]:
-    """Flat indices (into (nx, ny)) of the grid nodes caged under at least one map."""
-    return _flow_table(library).caged_nodes
-
-
 class NormalStream:
     """Standard normals for N independent generators, drawn in blocks, taken row by row.
 
@@ -874,6 +874,11 @@ class EnergyFlowDynamics:
     def actuation(self) -> NDArray[np.float64]:
         """The hand's actuation (a_left, a_right) now: where the servos have got to."""
         return np.array(self._actuation)
+
+    @property
+    def true_position(self) -> NDArray[np.float64]:
+        """The object's true centre, m (a copy of :attr:`position`)."""
+        return self.position.copy()
 
     def reset(self, position: ArrayLike, rng: np.random.Generator) -> Observation:
         """Place the object at ``position`` (m), held by the loosest caging actuation."""

@@ -1,239 +1,51 @@
 """``T42Caging-v0``: move a caged cylinder to a goal inside a Yale OpenHand Model T42.
 
-The task pieces here — drawing a start and a goal, the goal-conditioned reward — are module
-functions so that :class:`T42CagingEnv` and the vector twin
-(:class:`t42_env.vector_env.T42CagingVectorEnv`) share one implementation.
+The env is physics (a :class:`~t42_env.dynamics.Dynamics` backend with its
+:class:`~t42_env.dynamics.FlowParams`) plus a task (:class:`~t42_env.task.T42Task`: η, reward,
+samplers). :class:`T42CagingEnv` and the vector twin
+(:class:`t42_env.vector_env.T42CagingVectorEnv`) share both through :class:`EnvSetup`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
-import math
-from collections.abc import Callable, Mapping, Sequence
-from typing import Any, ClassVar, Literal
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
-from t42_env.dynamics import (
-    DEFAULT_CONTROL_PERIOD,
-    DEFAULT_FRICTION_FORCE,
-    DEFAULT_MAX_SPEED,
-    DEFAULT_MOBILITY,
-    DEFAULT_OBSERVATION_NOISE,
-    DEFAULT_PROCESS_NOISE,
-    Dynamics,
-    FlowParams,
-    _is_real,
-    caged_nodes,
-    make_dynamics,
-    start_action,
-)
+from t42_env.dynamics import Dynamics, FlowParams, _is_real, make_dynamics
 from t42_env.hand import HandParams
 from t42_env.maps import EnergyMapLibrary
+from t42_env.task import (
+    DEFAULT_DROP_PENALTY,
+    DEFAULT_GOAL_TOLERANCE,
+    T42Task,
+)
 
-RewardType = Literal["sparse", "dense"]
-GoalSampler = Callable[[np.random.Generator, NDArray[np.float64]], ArrayLike | None]
-"""``goal_sampler(rng, start) -> goal`` (m): draws a goal the caller knows is reachable, or
-``None`` when the start has none (a new start is then drawn)."""
-ReachableGoalFn = Callable[[NDArray[np.float64], NDArray[np.float64]], bool]
-"""``reachable_goal_fn(start, goal) -> bool``: whether the goal can be reached from the start."""
+__all__ = ["DEFAULT_DROP_PENALTY", "DEFAULT_GOAL_TOLERANCE", "DEFAULT_OBJECT_RADIUS",
+           "EnvSetup", "T42CagingEnv", "as_positions", "default_library",
+           "goal_observation_space", "resolve_library"]
 
 DEFAULT_OBJECT_RADIUS = 0.018
 """m: the paper's smallest object (18 mm)."""
-DEFAULT_GOAL_TOLERANCE = 0.003
-"""η, m. The paper does not state it; the same 3 mm as the graph planner's default (above the
-1.4 mm snapping error of a 2 mm node grid plus observation noise, well below R)."""
-DEFAULT_DROP_PENALTY = 1.0
-"""Reward subtracted on the step the object is dropped (reward units)."""
-DENSE_DISTANCE_SCALE = 0.01
-"""m: the dense reward is −distance / 1 cm."""
-MAX_SAMPLE_TRIES = 1000
-"""Goal draws per start before reset gives up on that start."""
-MAX_START_TRIES = 100
-"""Starts drawn before giving up when no goal can be found from them."""
+RESET_OPTIONS = ("start", "goal", "require_reachable_goal")
+"""The keys ``reset(options=...)`` accepts."""
+RADIUS_TOLERANCE = 1e-9
+"""m: a passed library's object radius must match ``object_radius`` within this."""
 
 
-# ---------------------------------------------------------------------------- task
+# ---------------------------------------------------------------------------- setup
 @functools.lru_cache(maxsize=8)
 def default_library(hand: HandParams, object_radius: float) -> EnergyMapLibrary:
     """The physical library for ``hand`` and radius (m), from the disk cache; memoised in the
     process so N envs share one copy."""
     library, _ = EnergyMapLibrary.cached(hand, object_radius)
     return library
-
-
-def _caged_nodes(library: EnergyMapLibrary) -> NDArray[np.int64]:
-    nodes = caged_nodes(library)
-    if nodes.size == 0:
-        raise ValueError("the library cages the object nowhere: no start can be drawn")
-    return nodes
-
-
-def sample_caged_position(library: EnergyMapLibrary, rng: np.random.Generator) -> NDArray:
-    """A uniformly drawn position (m) caged under at least one map: a caged node, jittered
-    within its cell (< half a spacing, so the node stays the nearest one)."""
-    nodes = _caged_nodes(library)
-    k = int(nodes[rng.integers(nodes.size)])
-    i, j = divmod(k, library.ys.size)
-    jx, jy = (rng.uniform(-0.49, 0.49, size=2) * library.grid_spacing).tolist()
-    # Scalar arithmetic: resets are a per-env Python loop in the vector env, so keep it lean.
-    x0, x1 = float(library.xs[0]), float(library.xs[-1])
-    y0, y1 = float(library.ys[0]), float(library.ys[-1])
-    return np.array([min(max(float(library.xs[i]) + jx, x0), x1),
-                     min(max(float(library.ys[j]) + jy, y0), y1)])
-
-
-def _as_position(library: EnergyMapLibrary, value: ArrayLike, name: str) -> NDArray:
-    p = np.asarray(value, dtype=float)
-    if p.shape != (2,) or not np.all(np.isfinite(p)) or not bool(library.contains(p)):
-        (x0, x1), (y0, y1) = library.bounds
-        raise ValueError(f"{name} must be an (x, y) position in m inside x ∈ [{x0:.4f}, "
-                         f"{x1:.4f}], y ∈ [{y0:.4f}, {y1:.4f}], got {value!r}")
-    return p
-
-
-def sample_task(
-    library: EnergyMapLibrary,
-    rng: np.random.Generator,
-    *,
-    goal_tolerance: float,
-    start: ArrayLike | None = None,
-    goal: ArrayLike | None = None,
-    require_reachable_goal: bool = False,
-    goal_sampler: GoalSampler | None = None,
-    reachable_goal_fn: ReachableGoalFn | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Start and goal (m) of an episode.
-
-    The start is ``start`` or a caged position (:func:`sample_caged_position`). The goal is
-    ``goal``, else ``goal_sampler(rng, start)`` when given, else a caged position farther than
-    η from the start; with ``require_reachable_goal`` such draws are repeated until
-    ``reachable_goal_fn(start, goal)`` holds. A drawn start from which no goal is found (the
-    sampler returns ``None``, or no draw is reachable) is drawn again. Demanding reachability
-    with neither a sampler nor a checker is an error: without the graph the env cannot know what
-    is reachable.
-    """
-    if require_reachable_goal and goal_sampler is None and reachable_goal_fn is None:
-        raise ValueError("require_reachable_goal needs a goal_sampler or a reachable_goal_fn "
-                         "(e.g. from agents.graph); the env alone cannot tell what is reachable")
-    if start is not None:
-        s = _as_position(library, start, "options['start']")
-        start_action(library, s)  # raises ValueError if no map cages it
-    if goal is not None:
-        if start is None:
-            s = sample_caged_position(library, rng)
-        g = _as_position(library, goal, "options['goal']")
-        try:
-            start_action(library, g)
-        except ValueError:
-            raise ValueError(f"options['goal'] {g.tolist()} m is not caged under any map: no "
-                             "actuation can hold the object there") from None
-        if require_reachable_goal and reachable_goal_fn is not None and not reachable_goal_fn(s, g):
-            raise ValueError(f"options['goal'] {g.tolist()} is not reachable from {s.tolist()}")
-        return s, g
-    for _ in range(MAX_START_TRIES if start is None else 1):
-        if start is None:
-            s = sample_caged_position(library, rng)
-        g = _draw_goal(library, rng, s, goal_tolerance, require_reachable_goal, goal_sampler,
-                       reachable_goal_fn)
-        if g is not None:
-            return s, g
-    raise ValueError(f"no goal satisfying the constraints from {'any of ' if start is None else ''}"
-                     f"{MAX_START_TRIES if start is None else 1} start(s) ({MAX_SAMPLE_TRIES} "
-                     "goal draws each)")
-
-
-def _draw_goal(
-    library: EnergyMapLibrary,
-    rng: np.random.Generator,
-    s: NDArray[np.float64],
-    goal_tolerance: float,
-    require_reachable_goal: bool,
-    goal_sampler: GoalSampler | None,
-    reachable_goal_fn: ReachableGoalFn | None,
-) -> NDArray[np.float64] | None:
-    """A goal for start ``s`` (see :func:`sample_task`), or ``None`` if none is found."""
-    if goal_sampler is not None:
-        g = goal_sampler(rng, s)
-        return None if g is None else _as_position(library, g, "goal_sampler's goal")
-    for _ in range(MAX_SAMPLE_TRIES):
-        g = sample_caged_position(library, rng)
-        if math.dist(s, g) <= goal_tolerance:
-            continue
-        if require_reachable_goal and not reachable_goal_fn(s, g):  # type: ignore[misc]
-            continue
-        return g
-    return None
-
-
-def _dropped_flags(info: Any) -> Any:
-    """``dropped`` from a single info dict, a sequence of info dicts, or a batched info dict
-    (absent = not dropped, as in HER's empty relabelling infos)."""
-    if info is None:
-        return False
-    if isinstance(info, Mapping):
-        return info.get("dropped", False)
-    return np.array([bool(i.get("dropped", False)) if isinstance(i, Mapping) else False
-                     for i in info])
-
-
-def goal_distance(achieved_goal: ArrayLike, desired_goal: ArrayLike) -> NDArray[np.float64]:
-    """Euclidean distance (m) between goals (..., 2), in float64 (one formula for all callers)."""
-    d = np.subtract(achieved_goal, desired_goal, dtype=np.float64)
-    return np.hypot(d[..., 0], d[..., 1])
-
-
-def reward_from_distance(
-    distance: ArrayLike, dropped: Any, *, reward_type: RewardType, goal_tolerance: float,
-    drop_penalty: float,
-) -> NDArray[np.float64]:
-    """The reward for goal distances (m) and dropped flags: the goal term minus
-    ``drop_penalty`` if dropped.
-
-    sparse: 1 when within η of the goal and still caged, else 0 (terminating on success and on a
-    drop, 0/1 rewards make dropping no better than failing). dense: −distance / 1 cm.
-    """
-    drop = np.asarray(dropped, dtype=np.float64)
-    if reward_type == "sparse":
-        goal = np.less_equal(distance, goal_tolerance) * (1.0 - drop)
-    else:
-        goal = np.negative(distance) / DENSE_DISTANCE_SCALE
-    return goal - drop_penalty * drop
-
-
-def goal_reward(
-    achieved_goal: ArrayLike,
-    desired_goal: ArrayLike,
-    info: Any,
-    *,
-    reward_type: RewardType,
-    goal_tolerance: float,
-    drop_penalty: float,
-) -> NDArray[np.float64]:
-    """Vectorised reward for goals (..., 2) m (:func:`reward_from_distance` of their
-    distance; ``dropped`` read from ``info``)."""
-    return reward_from_distance(
-        goal_distance(achieved_goal, desired_goal), _dropped_flags(info),
-        reward_type=reward_type, goal_tolerance=goal_tolerance, drop_penalty=drop_penalty,
-    )
-
-
-def validate_task_args(
-    reward_type: str, goal_tolerance: float, drop_penalty: float, library: EnergyMapLibrary
-) -> None:
-    """Raise a clear ``ValueError`` for a bad reward type, η or drop penalty."""
-    if reward_type not in ("sparse", "dense"):
-        raise ValueError(f"reward_type must be 'sparse' or 'dense', got {reward_type!r}")
-    if not (_is_real(goal_tolerance) and 0 < goal_tolerance < 0.1):
-        raise ValueError(f"goal_tolerance (η) must be in (0, 0.1) m, got {goal_tolerance!r}")
-    if not (_is_real(drop_penalty) and math.isfinite(drop_penalty)
-            and drop_penalty >= 0):
-        raise ValueError(f"drop_penalty must be a finite number ≥ 0, got {drop_penalty!r}")
-    if library.n_maps < 1:
-        raise ValueError("the library has no maps")
 
 
 def goal_observation_space(library: EnergyMapLibrary, observe_actuation: bool = False
@@ -258,80 +70,138 @@ def goal_observation_space(library: EnergyMapLibrary, observe_actuation: bool = 
 
 
 def resolve_library(
-    library: EnergyMapLibrary | None, hand: HandParams | None, object_radius: float
+    library: EnergyMapLibrary | None, hand: HandParams | None, object_radius: float | None
 ) -> EnergyMapLibrary:
-    """``library`` if given (its radius must match), else the cached physical one."""
+    """``library`` if given — its radius and hand must then agree with ``object_radius`` and
+    ``hand`` where those are given (``ValueError`` otherwise: a library silently overriding
+    them would run another task than asked) — else the cached physical one for ``hand``
+    (default T42) and ``object_radius`` (m, default 18 mm)."""
+    if hand is not None and not isinstance(hand, HandParams):
+        raise ValueError(f"hand must be a HandParams (e.g. HandParams.t42()), got "
+                         f"{type(hand).__name__} {hand!r}")
+    if object_radius is not None and not _is_real(object_radius):
+        raise ValueError(f"object_radius must be a number in m (e.g. 0.018), got "
+                         f"{type(object_radius).__name__} {object_radius!r}")
     if library is None:
-        if hand is not None and not isinstance(hand, HandParams):
-            raise ValueError(f"hand must be a HandParams (e.g. HandParams.t42()), got "
-                             f"{type(hand).__name__} {hand!r}")
-        if not _is_real(object_radius):
-            raise ValueError(f"object_radius must be a number in m (e.g. 0.018), got "
-                             f"{type(object_radius).__name__} {object_radius!r}")
-        return default_library(hand if hand is not None else HandParams.t42(), float(object_radius))
+        return default_library(hand if hand is not None else HandParams.t42(),
+                               float(DEFAULT_OBJECT_RADIUS if object_radius is None
+                                     else object_radius))
     if not isinstance(library, EnergyMapLibrary):
         raise ValueError(f"library must be an EnergyMapLibrary, got {type(library).__name__}")
+    if object_radius is not None and abs(object_radius - library.object_radius) > RADIUS_TOLERANCE:
+        raise ValueError(f"object_radius {object_radius!r} m does not match the library's "
+                         f"{library.object_radius!r} m: pass one or the other")
+    if hand is not None and hand != library.hand:
+        raise ValueError("hand does not match the library's hand: pass one or the other")
+    if library.n_maps < 1:
+        raise ValueError("the library has no maps")
     return library
 
 
-class TaskConfig:
-    """The task settings both env classes share, validated once: the library, the flow
-    parameters, the reward, goals and rendering."""
+def _split_fields(cls: type, value: Any, fields: dict[str, Any], name: str) -> Any:
+    """``value`` (an instance of dataclass ``cls``) or ``cls(**fields)``, taking its fields out
+    of ``fields``; passing both is an error (which one would win?)."""
+    own = {f.name for f in dataclasses.fields(cls)}
+    mine = {k: fields.pop(k) for k in list(fields) if k in own}
+    if value is None:
+        return cls(**mine)
+    if not isinstance(value, cls):
+        raise ValueError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
+    if mine:
+        raise ValueError(f"pass either {name}= or its fields {sorted(mine)}, not both")
+    return value
 
-    metadata: ClassVar[dict[str, Any]]
 
-    def _configure(
-        self,
+@dataclasses.dataclass(frozen=True)
+class EnvSetup:
+    """What both env classes are built from, checked once: the library, the flow parameters
+    (:class:`FlowParams`), the task (:class:`T42Task`) and the observation and rendering
+    settings. :meth:`build` takes the envs' keyword arguments."""
+
+    library: EnergyMapLibrary
+    params: FlowParams
+    task: T42Task
+    observe_actuation: bool = False
+    render_mode: str | None = None
+    render_size: int = 320
+
+    @classmethod
+    def build(
+        cls,
+        render_modes: Sequence[str],
         *,
-        object_radius: float,
-        library: EnergyMapLibrary | None,
-        hand: HandParams | None,
-        control_period: float,
-        mobility: float,
-        max_speed: float,
-        friction_force: float,
-        process_noise: float,
-        observation_noise: float,
-        actuation_ramp: bool,
-        observe_actuation: bool,
-        goal_tolerance: float,
-        reward_type: RewardType,
-        drop_penalty: float,
-        goal_sampler: GoalSampler | None,
-        reachable_goal_fn: ReachableGoalFn | None,
-        require_reachable_goal: bool,
-        render_mode: str | None,
-        render_size: int,
-    ) -> None:
-        self.library = resolve_library(library, hand, object_radius)
-        validate_task_args(reward_type, goal_tolerance, drop_penalty, self.library)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of "
-                             f"{self.metadata['render_modes']}, got {render_mode!r}")
+        object_radius: float | None = None,
+        library: EnergyMapLibrary | None = None,
+        hand: HandParams | None = None,
+        task: T42Task | None = None,
+        params: FlowParams | None = None,
+        observe_actuation: bool = False,
+        render_mode: str | None = None,
+        render_size: int = 320,
+        fields: dict[str, Any],
+    ) -> EnvSetup:
+        """Check everything; ``fields`` are the remaining keyword arguments: the
+        :class:`T42Task` and :class:`FlowParams` fields are taken out of it (the rest are
+        left for the caller: backend arguments)."""
+        lib = resolve_library(library, hand, object_radius)
+        t = _split_fields(T42Task, task, fields, "task")
+        p = _split_fields(FlowParams, params, fields, "params")
+        if render_mode is not None and render_mode not in render_modes:
+            raise ValueError(f"render_mode must be None or one of {list(render_modes)}, "
+                             f"got {render_mode!r}")
         if not (isinstance(render_size, int) and 32 <= render_size <= 4096):
             raise ValueError(f"render_size must be an int in [32, 4096] pixels, "
                              f"got {render_size!r}")
-        self.params = FlowParams(
-            control_period=control_period, mobility=mobility, max_speed=max_speed,
-            friction_force=friction_force, process_noise=process_noise,
-            observation_noise=observation_noise, actuation_ramp=actuation_ramp,
-        )
         if not isinstance(observe_actuation, bool):
             raise ValueError(f"observe_actuation must be a bool, got {observe_actuation!r}")
-        self.observe_actuation = observe_actuation
-        self.reward_type: RewardType = reward_type
-        self.goal_tolerance = float(goal_tolerance)
-        self.drop_penalty = float(drop_penalty)
-        self.goal_sampler = goal_sampler
-        self.reachable_goal_fn = reachable_goal_fn
-        self.require_reachable_goal = bool(require_reachable_goal)
-        self.render_mode = render_mode
-        self.render_size = render_size
-        self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / control_period))}
+        return cls(lib, p, t, observe_actuation, render_mode, render_size)
+
+    @property
+    def render_fps(self) -> int:
+        """Frames per second of a rendered episode: one frame per control period."""
+        return max(1, round(1.0 / self.params.control_period))
+
+    def reset_options(self, options: Mapping[str, Any] | None) -> dict[str, Any]:
+        """``reset(options=...)`` checked: only :data:`RESET_OPTIONS`."""
+        opts = dict(options or {})
+        unknown = set(opts) - set(RESET_OPTIONS)
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: 'start', "
+                             "'goal', 'require_reachable_goal'")
+        return opts
+
+
+class _SetupAttributes:
+    """The envs' view of their :class:`EnvSetup` (``library``, ``params``, ``task``, …)."""
+
+    setup: EnvSetup
+
+    def _adopt(self, setup: EnvSetup) -> None:
+        self.setup = setup
+        self.library = setup.library
+        self.params = setup.params
+        self.task = setup.task
+        self.observe_actuation = setup.observe_actuation
+        self.render_mode = setup.render_mode
+        self.render_size = setup.render_size
+        self.metadata = {**self.metadata, "render_fps": setup.render_fps}  # type: ignore
+
+    metadata: ClassVar[dict[str, Any]]
+
+    @property
+    def goal_tolerance(self) -> float:
+        """η, m (the task's; SB3's ``get_attr("goal_tolerance")`` reads it)."""
+        return self.task.goal_tolerance
+
+    def compute_reward(
+        self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Any
+    ) -> NDArray[np.float64]:
+        """Vectorised reward for goals of shape (..., 2), m (see Rewards; usable by HER)."""
+        return self.task.compute_reward(achieved_goal, desired_goal, info)
 
 
 # ---------------------------------------------------------------------------- the env
-class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]):
+class T42CagingEnv(_SetupAttributes, gym.Env[dict[str, NDArray[np.float32]], np.int64]):
     """Within-hand caging manipulation on a Yale OpenHand Model T42.
 
     ## Description
@@ -381,23 +251,28 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
     ``gym.make("T42Caging-v0", object_radius=0.018, ...)``, all keyword arguments:
 
     * ``object_radius`` (m, default 0.018), ``hand`` (:class:`HandParams`, default T42) or
-      ``library`` (an :class:`EnergyMapLibrary`, e.g. synthetic; overrides both).
-    * ``backend``: ``"sim"`` or a name in :data:`t42_env.dynamics.BACKENDS`; extra keyword
-      arguments go to that backend's factory (``port=...``, ``camera=...``).
-    * dynamics (sim): ``control_period`` (s, 0.2), ``mobility`` (m/(N·s), 0.005),
-      ``max_speed`` (m/s, 0.05), ``friction_force`` (N, 0.06), ``process_noise`` (fraction of
-      travel, 0.1), ``observation_noise`` (m, 0.0005) — all estimates, see
-      :mod:`t42_env.dynamics`; ``actuation_ramp`` (True: the servos ramp toward each command
-      at ``HandParams.servo_speed``; False: the paper's instant switch to the commanded map).
+      ``library`` (an :class:`EnergyMapLibrary`, e.g. synthetic); with a library, a given
+      radius or hand must be the library's (``ValueError`` otherwise).
+    * ``backend``: ``"sim"`` or a name in :data:`t42_env.dynamics.BACKENDS` (a package
+      registers its own on import: ``import hardware`` for ``"hardware"``); extra keyword
+      arguments go to that backend's factory (``port=...``, ``camera=...``). Or ``dynamics``:
+      a ready :class:`~t42_env.dynamics.Dynamics` object (injected; no ``backend``).
+    * ``params`` (:class:`~t42_env.dynamics.FlowParams`) or its fields: ``control_period``
+      (s, 0.2), ``mobility`` (m/(N·s), 0.005), ``max_speed`` (m/s, 0.05), ``friction_force``
+      (N, 0.06), ``process_noise`` (fraction of travel, 0.1), ``observation_noise`` (m,
+      0.0005) — all estimates, see :mod:`t42_env.dynamics`; ``max_substep``; ``actuation_ramp``
+      (True: the servos ramp toward each command at ``HandParams.servo_speed``; False: the
+      paper's instant switch to the commanded map).
     * ``observe_actuation`` (False): add the actuation to the observation (see above).
-    * task: ``goal_tolerance`` η (m, 0.003), ``reward_type`` (``"sparse"``/``"dense"``),
-      ``drop_penalty`` (1.0), ``goal_sampler``, ``reachable_goal_fn``,
-      ``require_reachable_goal``.
+    * ``task`` (:class:`~t42_env.task.T42Task`) or its fields: ``goal_tolerance`` η (m, 0.003),
+      ``reward_type`` (``"sparse"``/``"dense"``), ``drop_penalty`` (1.0), ``start_sampler``,
+      ``goal_sampler``, ``reachable_goal_fn``, ``require_reachable_goal``.
     * ``render_mode``: ``None`` or ``"rgb_array"``; ``render_size`` (pixels, 320).
 
     ``info``: ``is_success``, ``dropped``, ``distance`` (m, observed), ``actuation`` (2,, the
     hand's actuation now: where the servos have got to), ``action`` (the last commanded
-    actuation index), ``valid`` (observation trusted).
+    actuation index), ``valid`` (observation trusted), and the reward's named terms
+    ``reward_goal`` and ``reward_drop`` (their sum is the reward).
 
     ## Version History
     * v0: initial version.
@@ -407,41 +282,34 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
 
     def __init__(
         self,
-        object_radius: float = DEFAULT_OBJECT_RADIUS,
+        object_radius: float | None = None,
         *,
         library: EnergyMapLibrary | None = None,
         hand: HandParams | None = None,
+        task: T42Task | None = None,
+        params: FlowParams | None = None,
         backend: str = "sim",
-        control_period: float = DEFAULT_CONTROL_PERIOD,
-        mobility: float = DEFAULT_MOBILITY,
-        max_speed: float = DEFAULT_MAX_SPEED,
-        friction_force: float = DEFAULT_FRICTION_FORCE,
-        process_noise: float = DEFAULT_PROCESS_NOISE,
-        observation_noise: float = DEFAULT_OBSERVATION_NOISE,
-        actuation_ramp: bool = True,
+        dynamics: Dynamics | None = None,
         observe_actuation: bool = False,
-        goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
-        reward_type: RewardType = "sparse",
-        drop_penalty: float = DEFAULT_DROP_PENALTY,
-        goal_sampler: GoalSampler | None = None,
-        reachable_goal_fn: ReachableGoalFn | None = None,
-        require_reachable_goal: bool = False,
         render_mode: str | None = None,
         render_size: int = 320,
-        **backend_kwargs: Any,
+        **kwargs: Any,
     ) -> None:
-        self._configure(
-            object_radius=object_radius, library=library, hand=hand,
-            control_period=control_period, mobility=mobility, max_speed=max_speed,
-            friction_force=friction_force, process_noise=process_noise,
-            observation_noise=observation_noise, actuation_ramp=actuation_ramp,
-            observe_actuation=observe_actuation, goal_tolerance=goal_tolerance,
-            reward_type=reward_type, drop_penalty=drop_penalty, goal_sampler=goal_sampler,
-            reachable_goal_fn=reachable_goal_fn, require_reachable_goal=require_reachable_goal,
-            render_mode=render_mode, render_size=render_size,
-        )
-        self.dynamics: Dynamics = make_dynamics(backend, self.library, self.params,
-                                                **backend_kwargs)
+        rest = dict(kwargs)
+        self._adopt(EnvSetup.build(
+            self.metadata["render_modes"], object_radius=object_radius, library=library,
+            hand=hand, task=task, params=params, observe_actuation=observe_actuation,
+            render_mode=render_mode, render_size=render_size, fields=rest))
+        if dynamics is not None:
+            if backend != "sim" or rest:
+                raise ValueError("dynamics= is the backend itself: pass no backend= and no "
+                                 f"backend arguments with it, got {backend!r} {sorted(rest)}")
+            if not isinstance(dynamics, Dynamics):
+                raise ValueError(f"dynamics must satisfy t42_env.dynamics.Dynamics, got "
+                                 f"{type(dynamics).__name__}")
+            self.dynamics: Dynamics = dynamics
+        else:
+            self.dynamics = make_dynamics(backend, self.library, self.params, **rest)
         self.action_space = spaces.Discrete(self.library.n_maps)
         self._n_actions = int(self.library.n_maps)
         self.observation_space = goal_observation_space(self.library, self.observe_actuation)
@@ -457,17 +325,10 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
     ) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
         """Draw a start and a goal (see Starting State) and place the object."""
         super().reset(seed=seed)
-        opts = dict(options or {})
-        unknown = set(opts) - {"start", "goal", "require_reachable_goal"}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: 'start', "
-                             "'goal', 'require_reachable_goal'")
-        start, goal = sample_task(
-            self.library, self.np_random, goal_tolerance=self.goal_tolerance,
-            start=opts.get("start"), goal=opts.get("goal"),
-            require_reachable_goal=bool(opts.get("require_reachable_goal",
-                                                 self.require_reachable_goal)),
-            goal_sampler=self.goal_sampler, reachable_goal_fn=self.reachable_goal_fn,
+        opts = self.setup.reset_options(options)
+        start, goal = self.task.sample(
+            self.library, self.np_random, start=opts.get("start"), goal=opts.get("goal"),
+            require_reachable_goal=opts.get("require_reachable_goal"),
         )
         self._goal = goal
         self._goal32 = goal.astype(np.float32)
@@ -493,13 +354,6 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
         o, reward, info = self._result(obs.position, obs.caged, obs.valid)
         return o, reward, bool(info["is_success"] or info["dropped"]), False, info
 
-    def compute_reward(
-        self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Any
-    ) -> NDArray[np.float64]:
-        """Vectorised reward for goals of shape (..., 2), m (see Rewards)."""
-        return goal_reward(achieved_goal, desired_goal, info, reward_type=self.reward_type,
-                           goal_tolerance=self.goal_tolerance, drop_penalty=self.drop_penalty)
-
     def render(self) -> NDArray[np.uint8] | None:
         """An HxWx3 uint8 frame (``render_mode="rgb_array"``), else ``None``."""
         if self.render_mode is None:
@@ -507,10 +361,10 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
             return None
         from t42_env.rendering import render_frame
 
-        true = getattr(self.dynamics, "position", None)
+        true = self.dynamics.true_position
         pos = np.asarray(true if true is not None else self._obs, dtype=float)
         return render_frame(self.library, pos, self._goal, self._action, size=self.render_size,
-                            dropped=self._dropped, goal_tolerance=self.goal_tolerance)
+                            dropped=self._dropped, goal_tolerance=self.task.goal_tolerance)
 
     def close(self) -> None:
         """Release the backend."""
@@ -532,25 +386,23 @@ class T42CagingEnv(TaskConfig, gym.Env[dict[str, NDArray[np.float32]], np.int64]
         observation = (np.concatenate([p, actuation.astype(np.float32)])
                        if self.observe_actuation else p)
         obs = {"observation": observation, "achieved_goal": p.copy(), "desired_goal": g.copy()}
-        # goal_distance and reward_from_distance for one env, in floats: the same operations
-        # (float64 difference of the float32 positions, hypot), hence the same numbers.
+        # goal_distance for one env, in floats: the same operations (float64 difference of the
+        # float32 positions, hypot), hence the same numbers; the task's formulas take floats.
         (px, py), (gx, gy) = p.tolist(), g.tolist()
         dist = float(np.hypot(px - gx, py - gy))
         dropped = not caged
+        terms = self.task.reward_terms(dist, dropped)
         info = {
-            "is_success": bool(caged and dist <= self.goal_tolerance),
+            "is_success": self.task.is_success(dist, caged),
             "dropped": dropped,
             "distance": dist,
             "actuation": actuation,
             "action": self._action,
             "valid": bool(valid),
+            "reward_goal": terms["goal"],
+            "reward_drop": terms["drop"],
         }
-        drop = 1.0 if dropped else 0.0
-        if self.reward_type == "sparse":
-            goal_term = (1.0 if dist <= self.goal_tolerance else 0.0) * (1.0 - drop)
-        else:
-            goal_term = -dist / DENSE_DISTANCE_SCALE
-        reward = goal_term - self.drop_penalty * drop
+        reward = terms["goal"] + terms["drop"]
         return obs, reward, info
 
 

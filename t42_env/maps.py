@@ -20,6 +20,7 @@ import warnings
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -356,6 +357,12 @@ class EnergyMapLibrary:
     def caged_any(self) -> NDArray[np.bool_]:
         """(nx, ny): caged under at least one actuation."""
         return self.caged.any(axis=0)
+
+    @cached_property
+    def caged_nodes(self) -> NDArray[np.int64]:
+        """Flat indices (into (nx, ny)) of the nodes of :attr:`caged_any`, computed once (the
+        envs draw starts from them at every reset)."""
+        return np.flatnonzero(self.caged_any.ravel())
 
     def contains(self, xy: ArrayLike) -> NDArray[np.bool_]:
         """Whether positions (..., 2), m, lie inside the grid."""

@@ -1,6 +1,6 @@
 """``T42CagingVectorEnv``: N copies of ``T42Caging-v0`` stepped together in numpy.
 
-The same task functions (:func:`t42_env.env.sample_task`, :func:`t42_env.env.goal_reward`) and
+The same task (:class:`~t42_env.task.T42Task`: its ``sample``, ``reward`` and ``is_success``) and
 the same physics (:func:`t42_env.dynamics.flow_step`'s kernel) as the single env, with one
 generator per sub-env seeded ``seed + i`` and noise drawn through the same
 :class:`~t42_env.dynamics.NormalStream` protocol, so sub-env i follows exactly the trajectory
@@ -18,38 +18,15 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
-from t42_env.dynamics import (
-    DEFAULT_CONTROL_PERIOD,
-    DEFAULT_FRICTION_FORCE,
-    DEFAULT_MAX_SPEED,
-    DEFAULT_MOBILITY,
-    DEFAULT_OBSERVATION_NOISE,
-    DEFAULT_PROCESS_NOISE,
-    FlowPlan,
-    NormalStream,
-    observe_positions,
-    start_action,
-)
-from t42_env.env import (
-    DEFAULT_DROP_PENALTY,
-    DEFAULT_GOAL_TOLERANCE,
-    DEFAULT_OBJECT_RADIUS,
-    GoalSampler,
-    ReachableGoalFn,
-    RewardType,
-    TaskConfig,
-    as_positions,
-    goal_distance,
-    goal_observation_space,
-    goal_reward,
-    sample_task,
-)
+from t42_env.dynamics import FlowParams, FlowPlan, NormalStream, observe_positions, start_action
+from t42_env.env import EnvSetup, _SetupAttributes, as_positions, goal_observation_space
 from t42_env.hand import HandParams
 from t42_env.maps import EnergyMapLibrary
 from t42_env.registration import DEFAULT_MAX_EPISODE_STEPS
+from t42_env.task import REWARD_TERMS, T42Task, goal_distance
 
 
-class T42CagingVectorEnv(TaskConfig, VectorEnv):
+class T42CagingVectorEnv(_SetupAttributes, VectorEnv):
     """``num_envs`` simulated T42 caging tasks, batched (``gym.make_vec("T42Caging-v0", N)``).
 
     Arguments are those of :class:`t42_env.env.T42CagingEnv` (simulation only) plus
@@ -59,7 +36,8 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
     reward 0; ``AutoresetMode.SAME_STEP`` resets at once and returns the final observation in
     ``info["final_obs"]`` (with mask ``info["_final_obs"]``). ``info`` holds one value per
     sub-env for every key: ``is_success``, ``dropped``, ``distance``, ``actuation`` (where the
-    servos are), ``action`` (the last command).
+    servos are), ``action`` (the last command) and, after a step, the reward's terms
+    ``reward_goal`` and ``reward_drop``.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -71,29 +49,19 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
     def __init__(
         self,
         num_envs: int = 1,
-        object_radius: float = DEFAULT_OBJECT_RADIUS,
+        object_radius: float | None = None,
         *,
         max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         library: EnergyMapLibrary | None = None,
         hand: HandParams | None = None,
+        task: T42Task | None = None,
+        params: FlowParams | None = None,
         backend: str = "sim",
-        control_period: float = DEFAULT_CONTROL_PERIOD,
-        mobility: float = DEFAULT_MOBILITY,
-        max_speed: float = DEFAULT_MAX_SPEED,
-        friction_force: float = DEFAULT_FRICTION_FORCE,
-        process_noise: float = DEFAULT_PROCESS_NOISE,
-        observation_noise: float = DEFAULT_OBSERVATION_NOISE,
-        actuation_ramp: bool = True,
         observe_actuation: bool = False,
-        goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
-        reward_type: RewardType = "sparse",
-        drop_penalty: float = DEFAULT_DROP_PENALTY,
-        goal_sampler: GoalSampler | None = None,
-        reachable_goal_fn: ReachableGoalFn | None = None,
-        require_reachable_goal: bool = False,
         render_mode: str | None = None,
         render_size: int = 320,
+        **kwargs: Any,
     ) -> None:
         if backend != "sim":
             raise ValueError(f"the vector env simulates only: backend must be 'sim', got "
@@ -113,16 +81,13 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
         if mode == AutoresetMode.DISABLED:
             raise ValueError("autoreset_mode 'Disabled' is not supported; use NextStep or "
                              "SameStep")
-        self._configure(
-            object_radius=object_radius, library=library, hand=hand,
-            control_period=control_period, mobility=mobility, max_speed=max_speed,
-            friction_force=friction_force, process_noise=process_noise,
-            observation_noise=observation_noise, actuation_ramp=actuation_ramp,
-            observe_actuation=observe_actuation, goal_tolerance=goal_tolerance,
-            reward_type=reward_type, drop_penalty=drop_penalty, goal_sampler=goal_sampler,
-            reachable_goal_fn=reachable_goal_fn, require_reachable_goal=require_reachable_goal,
-            render_mode=render_mode, render_size=render_size,
-        )
+        rest = dict(kwargs)
+        self._adopt(EnvSetup.build(
+            self.metadata["render_modes"], object_radius=object_radius, library=library,
+            hand=hand, task=task, params=params, observe_actuation=observe_actuation,
+            render_mode=render_mode, render_size=render_size, fields=rest))
+        if rest:
+            raise TypeError(f"T42CagingVectorEnv got unexpected keyword arguments {sorted(rest)}")
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps)
         self.autoreset_mode = mode
@@ -173,14 +138,10 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
                 if s is not None:
                     self._rngs[i] = seeding.np_random(s)[0]
                     self._stream.set_rng(i, self._rngs[i])  # type: ignore[union-attr]
-        opts = dict(options or {})
-        unknown = set(opts) - {"start", "goal", "require_reachable_goal"}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: 'start', "
-                             "'goal', 'require_reachable_goal'")
+        opts = self.setup.reset_options(options)
         starts = as_positions(opts.get("start"), n, "start")
         goals = as_positions(opts.get("goal"), n, "goal")
-        reachable = bool(opts.get("require_reachable_goal", self.require_reachable_goal))
+        reachable = opts.get("require_reachable_goal")
         self._reset_envs(self._all, starts, goals, reachable)
         self._needs_reset[:] = False
         obs = self._observation()
@@ -208,8 +169,7 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
         idx = np.flatnonzero(~resetting)
         if resetting.any():
             r_idx = np.flatnonzero(resetting)
-            self._reset_envs(r_idx, [None] * r_idx.size, [None] * r_idx.size,
-                             self.require_reachable_goal)
+            self._reset_envs(r_idx, [None] * r_idx.size, [None] * r_idx.size, None)
         if idx.size:
             z = self._stream.take(idx)  # process noise, then observation noise, as the single env
             self.actions[idx] = a[idx]
@@ -229,11 +189,11 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
         info = self._info(self._all)
         success = info["is_success"]
         dropped = info["dropped"]
-        rewards[idx] = goal_reward(
-            obs["achieved_goal"][idx], obs["desired_goal"][idx],
-            {"dropped": dropped[idx]}, reward_type=self.reward_type,
-            goal_tolerance=self.goal_tolerance, drop_penalty=self.drop_penalty,
-        )
+        terms = self.task.reward_terms(info["distance"][idx], dropped[idx])
+        for name in REWARD_TERMS:
+            info[f"reward_{name}"] = np.zeros(n)
+            info[f"reward_{name}"][idx] = terms[name]
+        rewards[idx] = terms["goal"] + terms["drop"]
         terminated[idx] = success[idx] | dropped[idx]
         truncated[idx] = self.steps[idx] >= self.max_episode_steps
         done = terminated | truncated
@@ -246,20 +206,12 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
             info["final_info"] = {k: np.copy(v) for k, v in info.items()
                                   if not k.startswith("final") and not k.startswith("_final")}
             info["_final_info"] = done.copy()
-            self._reset_envs(finished, [None] * finished.size, [None] * finished.size,
-                             self.require_reachable_goal)
+            self._reset_envs(finished, [None] * finished.size, [None] * finished.size, None)
             obs = self._observation()
             fresh = self._info(self._all)
             for k in ("is_success", "dropped", "distance", "actuation", "action"):
                 info[k] = fresh[k]
         return obs, rewards, terminated, truncated, info
-
-    def compute_reward(
-        self, achieved_goal: ArrayLike, desired_goal: ArrayLike, info: Any
-    ) -> NDArray[np.float64]:
-        """The single env's vectorised reward (goals (..., 2), m)."""
-        return goal_reward(achieved_goal, desired_goal, info, reward_type=self.reward_type,
-                           goal_tolerance=self.goal_tolerance, drop_penalty=self.drop_penalty)
 
     def render(self) -> tuple[NDArray[np.uint8], ...] | None:
         """One frame per sub-env (``render_mode="rgb_array"``)."""
@@ -270,20 +222,18 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
         return tuple(
             render_frame(self.library, self.positions[i], self.goals[i], int(self.actions[i]),
                          size=self.render_size, dropped=not self.caged[i],
-                         goal_tolerance=self.goal_tolerance)
+                         goal_tolerance=self.task.goal_tolerance)
             for i in range(self.num_envs)
         )
 
     # ------------------------------------------------------------------ internals
     def _reset_envs(self, idx: NDArray[np.int64], starts: list[Any], goals: list[Any],
-                    reachable: bool) -> None:
+                    reachable: bool | None) -> None:
+        """Draw and place sub-envs ``idx`` (``reachable``: ``None`` = the task's own)."""
         assert self._rngs is not None
         for k, i in enumerate(idx.tolist()):
-            s, g = sample_task(
-                self.library, self._rngs[i], goal_tolerance=self.goal_tolerance,
-                start=starts[k], goal=goals[k], require_reachable_goal=reachable,
-                goal_sampler=self.goal_sampler, reachable_goal_fn=self.reachable_goal_fn,
-            )
+            s, g = self.task.sample(self.library, self._rngs[i], start=starts[k], goal=goals[k],
+                                    require_reachable_goal=reachable)
             self.positions[i] = s
             self.goals[i] = g
             self.actions[i] = start_action(self.library, s)
@@ -306,7 +256,7 @@ class T42CagingVectorEnv(TaskConfig, VectorEnv):
     def _info(self, idx: NDArray[np.int64]) -> dict[str, Any]:
         dist = goal_distance(self._obs[idx], self.goals[idx].astype(np.float32))
         return {
-            "is_success": self.caged[idx] & (dist <= self.goal_tolerance),
+            "is_success": self.task.is_success(dist, self.caged[idx]),
             "dropped": ~self.caged[idx],
             "distance": dist,
             "actuation": self.actuations[idx].copy(),

@@ -286,7 +286,7 @@ def test_render_draws_object_goal_fingers_and_map(bowl, real_library):
 def test_start_without_reachable_goal_is_redrawn(bowl):
     """A drawn start from which nothing is reachable is replaced, not an error; the same seed
     gives the same task."""
-    from t42_env.env import sample_task
+    from t42_env.task import T42Task
 
     def reachable(s, g):  # only starts left of x = 0 have reachable goals (to their right)
         return s[0] < 0.0 and g[0] > s[0]
@@ -294,8 +294,9 @@ def test_start_without_reachable_goal_is_redrawn(bowl):
     tasks = []
     for _ in range(2):
         rng = np.random.default_rng(11)
-        tasks.append([sample_task(bowl, rng, goal_tolerance=0.003, require_reachable_goal=True,
-                                  reachable_goal_fn=reachable) for _ in range(20)])
+        task = T42Task(goal_tolerance=0.003, require_reachable_goal=True,
+                       reachable_goal_fn=reachable)
+        tasks.append([task.sample(bowl, rng) for _ in range(20)])
     assert all(s[0] < 0.0 and g[0] > s[0] for s, g in tasks[0])
     np.testing.assert_array_equal(np.array(tasks[0]), np.array(tasks[1]))
 
@@ -303,4 +304,4 @@ def test_start_without_reachable_goal_is_redrawn(bowl):
         return None
 
     with pytest.raises(ValueError, match="no goal satisfying the constraints"):
-        sample_task(bowl, np.random.default_rng(0), goal_tolerance=0.003, goal_sampler=never)
+        T42Task(goal_tolerance=0.003, goal_sampler=never).sample(bowl, np.random.default_rng(0))

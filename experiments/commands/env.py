@@ -59,7 +59,7 @@ def _rollout(args: argparse.Namespace) -> int:
         "rates": {k: v / args.episodes for k, v in ends.items()},
         "mean_length": float(np.mean(lengths)),
         "mean_final_distance_mm": round(float(np.mean(final_mm)), 3),
-        "goal_tolerance_mm": 1000.0 * u.goal_tolerance,
+        "goal_tolerance_mm": 1000.0 * u.task.goal_tolerance,
         "dynamics": {k: getattr(u.params, k) for k in (
             "control_period", "mobility", "max_speed", "friction_force", "process_noise",
             "observation_noise")},

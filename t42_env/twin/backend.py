@@ -247,6 +247,11 @@ class MujocoDynamics:
         return self.twin.object_position
 
     @property
+    def true_position(self) -> NDArray[np.float64]:
+        """The object's true centre, m (the twin knows it)."""
+        return np.array(self.twin.object_position, dtype=float)
+
+    @property
     def actuation(self) -> NDArray[np.float64]:
         """Current servo set points (a_left, a_right), normalized."""
         return self.twin.actuation
