@@ -14,16 +14,16 @@ median decision latency (wall time of one ``predict`` call, ms — reported, nev
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 import t42_env  # noqa: F401  (registers T42Caging-v0)
+from agents.episode import Agent, Episode, EpisodeTask, Status, run_episode
 from agents.planner import GraphPlanner
 from t42_env.maps import EnergyMapLibrary
 from t42_env.registration import DEFAULT_MAX_EPISODE_STEPS, ENV_ID
@@ -33,13 +33,6 @@ WILSON_Z = 1.959963984540054
 """z of a two-sided 95 % interval."""
 MAX_START_DRAWS = 100
 """Starts drawn for one task before giving up on finding one with a reachable goal."""
-
-
-class Agent(Protocol):
-    """Anything with SB3's ``predict`` (our policies, SB3 models)."""
-
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[Any, Any]: ...
 
 
 # ---------------------------------------------------------------------------- tasks
@@ -57,6 +50,10 @@ class TaskSet:
 
     def __len__(self) -> int:
         return int(self.seeds.size)
+
+    def __getitem__(self, k: int) -> EpisodeTask:
+        """Task ``k``: its start, goal (m) and episode seed."""
+        return EpisodeTask(self.starts[k], self.goals[k], int(self.seeds[k]))
 
     def head(self, n: int) -> TaskSet:
         """The first ``n`` tasks (same starts, goals and episode seeds)."""
@@ -191,23 +188,6 @@ def wilson_interval(successes: int, n: int, z: float = WILSON_Z) -> tuple[float,
 
 
 @dataclass(frozen=True)
-class Episode:
-    """One episode: ``status`` ∈ {"success", "dropped", "no_path", "timeout"}, ``steps``
-    actions taken, true ``positions`` (k + 1, 2) m, ``actions`` (k,), ``decision_s`` (k,)."""
-
-    status: str
-    steps: int
-    positions: NDArray[np.float64]
-    actions: NDArray[np.int64]
-    decision_s: NDArray[np.float64]
-
-    @property
-    def path_length(self) -> float:
-        """Travelled distance of the true object centre, m."""
-        return float(np.linalg.norm(np.diff(self.positions, axis=0), axis=1).sum())
-
-
-@dataclass(frozen=True)
 class AgentMetrics:
     """Aggregate metrics of one agent on one task set (rates in [0, 1], ms, m)."""
 
@@ -237,8 +217,8 @@ class AgentMetrics:
 def summarize(agent: str, episodes: Sequence[Episode], tasks: TaskSet) -> AgentMetrics:
     """Aggregate ``episodes`` (in task order) into :class:`AgentMetrics`."""
     n = len(episodes)
-    status = np.array([e.status for e in episodes])
-    ok = status == "success"
+    status = np.array([str(e.status) for e in episodes])
+    ok = status == Status.SUCCESS
     k = int(ok.sum())
     steps = np.array([e.steps for e in episodes], dtype=float)
     straight = tasks.straight_line()[:n]
@@ -252,9 +232,9 @@ def summarize(agent: str, episodes: Sequence[Episode], tasks: TaskSet) -> AgentM
         mean_steps=float(steps[ok].mean()) if k else None,
         median_steps=float(np.median(steps[ok])) if k else None,
         path_ratio_median=float(np.median(ratio[ok])) if k else None,
-        drop_rate=float(np.mean(status == "dropped")) if n else 0.0,
-        no_path_rate=float(np.mean(status == "no_path")) if n else 0.0,
-        timeout_rate=float(np.mean(status == "timeout")) if n else 0.0,
+        drop_rate=float(np.mean(status == Status.DROPPED)) if n else 0.0,
+        no_path_rate=float(np.mean(status == Status.NO_PATH)) if n else 0.0,
+        timeout_rate=float(np.mean(status == Status.TIMEOUT)) if n else 0.0,
         decision_ms=float(np.median(decisions) * 1e3) if decisions.size else 0.0,
     )
 
@@ -266,55 +246,6 @@ def make_eval_env(
 ) -> gym.Env:
     """``T42Caging-v0`` on ``library`` (simulation) for evaluation."""
     return gym.make(ENV_ID, library=library, max_episode_steps=max_episode_steps, **env_kwargs)
-
-
-def episode_end(info: Mapping[str, Any], terminated: bool, truncated: bool) -> str | None:
-    """How a step ended the episode: ``"success"``, ``"dropped"``, ``""`` for any other end
-    (truncation), or ``None`` while it goes on."""
-    if info["is_success"]:
-        return "success"
-    if info["dropped"]:
-        return "dropped"
-    return "" if terminated or truncated else None
-
-
-def run_episode(env: gym.Env, agent: Agent, start: ArrayLike, goal: ArrayLike,
-                seed: int) -> Episode:
-    """Reset ``env`` to (start, goal) with ``seed`` and let ``agent`` act until the episode
-    ends; an agent exposing ``last_no_path`` (the graph policy) ends it on Algorithm 1's
-    Failure."""
-    obs, _ = env.reset(seed=int(seed), options={"start": np.asarray(start),
-                                                "goal": np.asarray(goal)})
-    dyn = getattr(env.unwrapped, "dynamics", None)
-
-    def true_position() -> NDArray[np.float64]:
-        # The simulator exposes the true centre; other backends only the observation.
-        p = getattr(dyn, "position", None)
-        return np.array(p if p is not None else obs["observation"], dtype=float)
-
-    positions = [true_position()]
-    actions: list[int] = []
-    times: list[float] = []
-    status = "timeout"
-    while True:
-        t0 = time.perf_counter()
-        action, _ = agent.predict(obs, deterministic=True)
-        times.append(time.perf_counter() - t0)
-        no_path = getattr(agent, "last_no_path", None)
-        if no_path is not None and np.size(no_path) and bool(np.asarray(no_path).ravel()[0]):
-            status = "no_path"
-            break
-        a = int(np.asarray(action).reshape(-1)[0])
-        obs, _, terminated, truncated, info = env.step(a)
-        actions.append(a)
-        positions.append(true_position())
-        ended = episode_end(info, terminated, truncated)
-        if ended is not None:
-            status = ended or status
-            break
-    return Episode(status=status, steps=len(actions), positions=np.asarray(positions),
-                   actions=np.asarray(actions, dtype=np.int64),
-                   decision_s=np.asarray(times, dtype=float))
 
 
 def evaluate(
@@ -337,7 +268,7 @@ def evaluate(
                          f"{library.object_radius * 1e3:g} mm")
     env = make_eval_env(library, max_episode_steps=max_episode_steps, **dict(env_kwargs or {}))
     try:
-        episodes = [run_episode(env, agent, tasks.starts[k], tasks.goals[k], int(tasks.seeds[k]))
+        episodes = [run_episode(env, agent, tasks[k])
                     for k in tqdm(range(len(tasks)), desc=name, unit="task", leave=False,
                                   disable=not progress)]
     finally:

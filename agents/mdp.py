@@ -21,7 +21,7 @@ within η of g *ends* the episode (success), as in the env, so the goal region i
 ``lookahead`` best actions by Q there, runs each once (noise-free) from the *observed* position
 — the object is rarely on a node — and picks the one whose landing is worth most
 (1 within η, 0 dropped, γ·V of its node otherwise). Where V is 0 around the object (no way to
-the goal in the model) it recovers greedily toward the goal and gives up (``last_no_path``) only
+the goal in the model) it recovers greedily toward the goal and gives up (``decide``) only
 after ``patience`` such decisions in a row.
 """
 
@@ -321,7 +321,7 @@ def _value_iteration(row_start, go_on, reward, discount, tolerance, max_iteratio
 class MDPPolicy(_Policy):
     """Closed-loop policy on a :class:`SampledMDP` (see the module): re-plans from the observed
     position at every step, recovers greedily where the model sees no way, gives up after
-    ``patience`` such steps (``last_no_path``). Goal solutions are cached (LRU, ``cache``)."""
+    ``patience`` such steps (``decide``). Goal solutions are cached (LRU, ``cache``)."""
 
     def __init__(
         self,
@@ -354,7 +354,6 @@ class MDPPolicy(_Policy):
         self._stuck = 0
         self._last_goal: tuple[float, float] | None = None
         self._actuation: NDArray[np.float64] | None = None
-        self.last_no_path = np.zeros(0, dtype=bool)
 
     @classmethod
     def from_library(cls, library: EnergyMapLibrary, *, node_step: float = DEFAULT_NODE_STEP,
@@ -411,14 +410,15 @@ class MDPPolicy(_Policy):
         score = np.where(held, np.where(reached, 1.0, self.discount * later), 0.0)
         return int(actions[int(np.argmax(score.reshape(-1, k).mean(axis=1)))])  # ties: better Q
 
-    def predict(
+    def decide(
         self,
         observation: Mapping[str, ArrayLike],
         state: Any = None,
         episode_start: ArrayLike | None = None,
         deterministic: bool = True,
-    ) -> tuple[NDArray[np.int64], None]:
-        """SB3-style ``predict`` for one observation or a batch. With ``observe_actuation`` the
+    ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        """Actions and give-up flags (``predict`` returns the actions) for one observation or
+        a batch. With ``observe_actuation`` the
         observation carries the hand's actuation; otherwise the policy follows it itself — from
         the env's reset rule (the loosest caging pair at the first position of a task: a new
         goal or ``episode_start``) through the servos' ramp after each of its actions — which is
@@ -428,13 +428,15 @@ class MDPPolicy(_Policy):
         observed = obs[:, 2:4] if obs.shape[1] == 4 else None
         starts = (np.zeros(p.shape[0], dtype=bool) if episode_start is None
                   else np.broadcast_to(np.asarray(episode_start, dtype=bool), (p.shape[0],)))
-        return _shape_actions(self._decide(p, g, observed, starts), single), None
+        out, no_path = self._decide(p, g, observed, starts)
+        return _shape_actions(out, single), _shape_actions(no_path, single)
 
-    def _act(self, p: NDArray, g: NDArray, deterministic: bool) -> NDArray[np.int64]:
+    def _act(self, p: NDArray, g: NDArray, deterministic: bool
+             ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
         return self._decide(p, g, None, np.zeros(p.shape[0], dtype=bool))
 
     def _decide(self, p: NDArray, g: NDArray, observed: NDArray | None,
-                starts: NDArray[np.bool_]) -> NDArray[np.int64]:
+                starts: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
         out = np.empty(p.shape[0], dtype=np.int64)
         no_path = np.zeros(p.shape[0], dtype=bool)
         if p.shape[0] > 1 and observed is None:
@@ -451,12 +453,11 @@ class MDPPolicy(_Policy):
             if a is None:
                 self._stuck += 1
                 no_path[k] = self._stuck >= self.patience
-                a = int(self._greedy._act(p[k : k + 1], g[k : k + 1], True)[0])
+                a = int(self._greedy.actions(p[k : k + 1], g[k : k + 1])[0])
             else:
                 self._stuck = 0
             if actuation is not None:
                 self._actuation = ramp_actuations(self.library, np.reshape(actuation, (1, 2)),
                                                   [a], self.mdp.params)[0]
             out[k] = a
-        self.last_no_path = no_path
-        return out
+        return out, no_path

@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
+from agents.episode import Status
 from agents.graph import EnergyGradientGraph, best_aligned_action
 from t42_env.dynamics import Dynamics
 from t42_env.maps import EnergyMapLibrary
@@ -60,17 +61,18 @@ class Plan:
 
 @dataclass(frozen=True)
 class Outcome:
-    """Result of :meth:`GraphPlanner.run`: ``status`` ∈ {"success", "no_path", "max_iter",
-    "dropped"}, observed ``positions`` (k + 1, 2) m and executed ``actions`` (k,)."""
+    """Result of :meth:`GraphPlanner.run`: ``status`` (success, no_path, timeout after
+    ``max_iter`` actions, dropped), observed ``positions`` (k + 1, 2) m and executed
+    ``actions`` (k,)."""
 
-    status: str
+    status: Status
     positions: NDArray[np.float64]
     actions: NDArray[np.int64]
 
     @property
     def success(self) -> bool:
         """Whether the goal was reached."""
-        return self.status == "success"
+        return self.status == Status.SUCCESS
 
 
 class GraphPlanner:
@@ -259,20 +261,22 @@ class GraphPlanner:
         positions: list[NDArray[np.float64]] = []
         actions: list[int] = []
         obs = dynamics.observe()
-        status = "max_iter"
+        # Not agents.episode.run_episode: Algorithm 1 runs on a bare backend already reset and
+        # judges success on the snapped nodes (‖n_s − n_g‖ ≤ η), not on the env's distance.
+        status = Status.TIMEOUT
         for it in range(self.max_iter + 1):
             positions.append(np.asarray(obs.position, dtype=float).copy())
             if not obs.caged:
-                status = "dropped"
+                status = Status.DROPPED
                 break
             if self.reached(obs.position, goal):
-                status = "success"
+                status = Status.SUCCESS
                 break
             if it == self.max_iter:
                 break
             action = self.next_action(obs.position, goal)
             if action is None:
-                status = "no_path"
+                status = Status.NO_PATH
                 break
             actions.append(action)
             obs = dynamics.apply(action)

@@ -6,6 +6,10 @@
   whose gradient at the object points most directly at the goal.
 * :class:`RandomPolicy` — uniform over the 100 actuation pairs.
 
+Each can *give up* where it has no plan: ``decide`` (the :class:`agents.episode.Planner`
+protocol) returns the actions ``predict`` returns and the give-up flags; an evaluation ends the
+episode there, as the paper's Algorithm 1 ends on Failure.
+
 All take the env's goal-conditioned ``Dict`` observation (``observation`` = object xy, m,
 ``desired_goal`` = goal xy, m), single ``(2,)`` entries or batches ``(N, 2)``, and return
 ``(actions, state)`` like SB3: an int64 array of shape ``()`` for a single observation, ``(N,)``
@@ -96,9 +100,24 @@ def aligned_actions(
 
 
 class _Policy:
-    """Shared ``predict`` plumbing: batch the Dict observation, call ``_act`` per batch."""
+    """Shared ``predict``/``decide`` plumbing: batch the Dict observation, call ``_act``."""
 
     n_actions: int
+
+    def decide(
+        self,
+        observation: Mapping[str, ArrayLike],
+        state: Any = None,
+        episode_start: ArrayLike | None = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        """Actions for one observation (shape ()) or a batch (shape (N,)) — where the policy
+        gives up, its fallback action — and the give-up flags (same shape).
+
+        ``state``/``episode_start`` are accepted for SB3 compatibility and ignored."""
+        p, g, single = split_observation(observation)
+        actions, give_up = self._act(p, g, deterministic)
+        return _shape_actions(actions, single), _shape_actions(give_up, single)
 
     def predict(
         self,
@@ -107,13 +126,12 @@ class _Policy:
         episode_start: ArrayLike | None = None,
         deterministic: bool = True,
     ) -> tuple[NDArray[np.int64], None]:
-        """Actions for one observation (shape ()) or a batch (shape (N,)), and ``None`` state.
+        """SB3's ``predict``: the actions of :meth:`decide` and ``None`` state."""
+        return self.decide(observation, state, episode_start, deterministic)[0], None
 
-        ``state``/``episode_start`` are accepted for SB3 compatibility and ignored."""
-        p, g, single = split_observation(observation)
-        return _shape_actions(self._act(p, g, deterministic), single), None
-
-    def _act(self, p: NDArray, g: NDArray, deterministic: bool) -> NDArray[np.int64]:
+    def _act(self, p: NDArray, g: NDArray, deterministic: bool
+             ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        """Actions and give-up flags for positions and goals (N, 2), m."""
         raise NotImplementedError
 
 
@@ -127,15 +145,18 @@ class RandomPolicy(_Policy):
         self.n_actions = int(n_actions)
         self.rng = np.random.default_rng(seed)
 
-    def _act(self, p: NDArray, g: NDArray, deterministic: bool) -> NDArray[np.int64]:
-        return self.rng.integers(self.n_actions, size=p.shape[0]).astype(np.int64)
+    def _act(self, p: NDArray, g: NDArray, deterministic: bool
+             ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        return (self.rng.integers(self.n_actions, size=p.shape[0]).astype(np.int64),
+                np.zeros(p.shape[0], dtype=bool))
 
 
 class GreedyGradientPolicy(_Policy):
     """Point-to-point: the map whose gradient at the object points most directly at the goal.
 
     Only maps that cage the object with |γ| ≥ ``min_gradient`` (N) count. Where none does (the
-    object is already lost or off the grid) it returns ``fallback_action``.
+    object is already lost or off the grid) it returns ``fallback_action`` — and, with
+    ``give_up``, gives up there (the hardware-in-the-loop rule).
     """
 
     def __init__(
@@ -144,6 +165,7 @@ class GreedyGradientPolicy(_Policy):
         *,
         min_gradient: float = DEFAULT_MIN_GRADIENT,
         fallback_action: int = 0,
+        give_up: bool = False,
     ) -> None:
         if not (math.isfinite(min_gradient) and min_gradient >= 0):
             raise ValueError(f"min_gradient must be a finite number ≥ 0 N, got {min_gradient!r}")
@@ -155,10 +177,18 @@ class GreedyGradientPolicy(_Policy):
         self.n_actions = library.n_maps
         self.min_gradient = float(min_gradient)
         self.fallback_action = int(fallback_action)
+        self.give_up = bool(give_up)
 
-    def _act(self, p: NDArray, g: NDArray, deterministic: bool) -> NDArray[np.int64]:
+    def actions(self, p: ArrayLike, g: ArrayLike) -> NDArray[np.int64]:
+        """The greedy actions for positions ``p`` and goals ``g`` (N, 2), m (the fallback
+        where no map qualifies)."""
+        return self._act(np.asarray(p, dtype=float), np.asarray(g, dtype=float), True)[0]
+
+    def _act(self, p: NDArray, g: NDArray, deterministic: bool
+             ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
         a = aligned_actions(self.library, p, g - p, min_gradient=self.min_gradient)
-        return np.where(a >= 0, a, self.fallback_action)
+        none = a < 0
+        return np.where(none, self.fallback_action, a), none & self.give_up
 
 
 class GraphPlannerPolicy(_Policy):
@@ -170,8 +200,8 @@ class GraphPlannerPolicy(_Policy):
     choice on the flow graph, whose edges are one control period of the env's own dynamics.
 
     When the planner finds no path (Algorithm 1's Failure) the policy still has to return an
-    action: it returns the greedy point-to-point action and sets ``last_no_path`` (bool per
-    batch row) so an evaluation harness can end the episode as the paper does.
+    action: it returns the greedy point-to-point action, and :meth:`decide` flags the row as
+    given up so an evaluation harness can end the episode as the paper does.
     """
 
     def __init__(self, planner: GraphPlanner, *, action_rule: ActionRule = "lstar") -> None:
@@ -183,7 +213,6 @@ class GraphPlannerPolicy(_Policy):
         self.action_rule: ActionRule = action_rule
         self._greedy = GreedyGradientPolicy(planner.library,
                                             min_gradient=planner.graph.min_gradient)
-        self.last_no_path = np.zeros(0, dtype=bool)
 
     @classmethod
     def from_library(
@@ -224,14 +253,14 @@ class GraphPlannerPolicy(_Policy):
         # A one-node plan (start and goal snap to the same node) has no edge: aim with L*.
         return int(plan.edge_actions[0]) if plan.n_edges else plan.first_action
 
-    def _act(self, p: NDArray, g: NDArray, deterministic: bool) -> NDArray[np.int64]:
+    def _act(self, p: NDArray, g: NDArray, deterministic: bool
+             ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
         out = np.empty(p.shape[0], dtype=np.int64)
         no_path = np.zeros(p.shape[0], dtype=bool)
         for k in range(p.shape[0]):
             a = self.action(p[k], g[k]) if bool(self.library.contains(p[k])) else None
             if a is None:
                 no_path[k] = True
-                a = int(self._greedy._act(p[k : k + 1], g[k : k + 1], True)[0])
+                a = int(self._greedy.actions(p[k : k + 1], g[k : k + 1])[0])
             out[k] = a
-        self.last_no_path = no_path
-        return out
+        return out, no_path

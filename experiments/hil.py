@@ -9,19 +9,25 @@ composed — so it lives above both ``agents`` and ``hardware``.
 
 from __future__ import annotations
 
-import contextlib
+import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from gymnasium.wrappers import TimeLimit
 from numpy.typing import ArrayLike, NDArray
 
+from agents.episode import Episode, EpisodeTask, Status
+from agents.episode import run_episode as run_agent_episode
 from hardware.backend import HardwareDynamics
 from hardware.emulated import EmulatedHand
 from hardware.servos import HardwareError
-from t42_env.dynamics import EnergyFlowDynamics
+from t42_env.dynamics import Dynamics, EnergyFlowDynamics
+from t42_env.env import T42CagingEnv
 from t42_env.maps import EnergyMapLibrary
+from t42_env.task import T42Task
 
 Policy = Callable[[NDArray[np.float64], NDArray[np.float64]], int | None]
 """(observed object xy, goal xy) in m → action index, or None to give up."""
@@ -56,26 +62,47 @@ def graph_policy(library: EnergyMapLibrary):  # -> (Policy, GraphPlanner)
 
 
 # ---------------------------------------------------------------------------- episodes
-STATUSES = ("success", "dropped", "lost_tracking", "no_path", "max_steps", "fault")
-"""How a HIL episode ends: reached the goal (on the tracked position); the object seen
-leaving the workspace; the object not seen for ``max_lost_frames`` frames (the watchdog let go:
-whether it is still held is unknown); the planner found no path; out of steps; a servo or bus
-fault (the hand released)."""
+STATUSES = tuple(Status)
+"""How a HIL episode ends (:class:`agents.episode.Status`): reached the goal (on the tracked
+position); the object seen leaving the workspace; the object not seen for ``max_lost_frames``
+frames (the watchdog let go: whether it is still held is unknown); the planner found no path;
+out of steps (``timeout``); a servo or bus fault (the hand released)."""
+
+
+class PolicyAgent:
+    """A HIL policy ``(xy, goal) → action | None`` as a :class:`~agents.episode.Planner`:
+    ``None`` gives up. The goal is the task's own (float64), the position the observation."""
+
+    def __init__(self, policy: Policy, goal: ArrayLike) -> None:
+        self.policy = policy
+        self.goal = np.asarray(goal, dtype=float)
+
+    def decide(self, observation: Mapping[str, Any], state: Any = None,
+               episode_start: Any = None, deterministic: bool = True
+               ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        a = self.policy(np.asarray(observation["observation"], dtype=float), self.goal)
+        return np.array(0 if a is None else int(a)), np.array(a is None)
+
+
+def hil_env(library: EnergyMapLibrary, dynamics: Dynamics, *, goal_tolerance: float,
+            max_steps: int) -> TimeLimit:
+    """``T42Caging-v0`` on ``dynamics`` (injected: the hardware backend, or a plain simulator),
+    truncated after ``max_steps`` actions; it is not closed with the episode."""
+    env = T42CagingEnv(library=library, dynamics=dynamics,
+                       task=T42Task(goal_tolerance=goal_tolerance))
+    return TimeLimit(env, max_episode_steps=max_steps)
 
 
 @dataclass(frozen=True)
-class Episode:
-    """One HIL episode; ``status`` is one of :data:`STATUSES`."""
+class HilEpisode(Episode):
+    """An :class:`~agents.episode.Episode` on the emulated hand, with what only the emulated
+    world knows: ``tracking_errors`` |tracked − true| per valid observation (m) and
+    ``final_error`` |true final position − goal| (m)."""
 
-    start: NDArray[np.float64]
-    goal: NDArray[np.float64]
-    status: str
-    steps: int
-    tracking_errors: NDArray[np.float64]
-    """|tracked − true| per valid observation, m."""
-    final_error: float
-    """|true final position − goal|, m."""
-    fault: str = ""
+    start: NDArray[np.float64] = dataclasses.field(default_factory=lambda: np.zeros(2))
+    goal: NDArray[np.float64] = dataclasses.field(default_factory=lambda: np.zeros(2))
+    tracking_errors: NDArray[np.float64] = dataclasses.field(default_factory=lambda: np.zeros(0))
+    final_error: float = math.nan
 
 
 def run_episode(
@@ -87,36 +114,25 @@ def run_episode(
     *,
     goal_tolerance: float = 0.003,
     max_steps: int = 80,
-    rng: np.random.Generator | None = None,
-) -> Episode:
-    """Run ``policy`` from ``start`` toward ``goal`` (m) through the hardware backend; success
-    is judged on the *tracked* position, as on the real rig."""
+) -> HilEpisode:
+    """Run ``policy`` from ``start`` toward ``goal`` (m) through the hardware backend with
+    :func:`agents.episode.run_episode`; success is judged on the *tracked* position, as on the
+    real rig; a hardware fault ends the episode as ``fault``."""
     s = np.asarray(start, dtype=float)
     g = np.asarray(goal, dtype=float)
     errors: list[float] = []
-    status, steps, fault = "max_steps", 0, ""
-    try:
-        obs = dynamics.reset(s, rng if rng is not None else np.random.default_rng(0))
-        for steps in range(max_steps + 1):
-            if obs.valid:
-                errors.append(float(np.linalg.norm(obs.position - hand.true_position)))
-            if not obs.caged:
-                status = "dropped" if obs.valid else "lost_tracking"
-                break
-            if obs.valid and math.dist(obs.position, g) <= goal_tolerance:
-                status = "success"
-                break
-            if steps == max_steps:
-                break
-            action = policy(obs.position, g)
-            if action is None:
-                status = "no_path"
-                break
-            obs = dynamics.apply(int(action))
-    except HardwareError as exc:
-        status, fault = "fault", str(exc)
-    return Episode(s, g, status, steps, np.array(errors),
-                   float(np.linalg.norm(hand.true_position - g)), fault)
+
+    def track(obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
+        if info["valid"]:
+            errors.append(float(np.linalg.norm(np.asarray(obs["observation"], float)
+                                               - hand.true_position)))
+
+    env = hil_env(hand.library, dynamics, goal_tolerance=goal_tolerance, max_steps=max_steps)
+    ep = run_agent_episode(env, PolicyAgent(policy, g), EpisodeTask(s, g, 0), on_step=track,
+                           faults=(HardwareError,))
+    return HilEpisode(**{f.name: getattr(ep, f.name) for f in dataclasses.fields(Episode)},
+                      start=s, goal=g, tracking_errors=np.array(errors),
+                      final_error=float(np.linalg.norm(hand.true_position - g)))
 
 
 def sample_tasks(
@@ -264,21 +280,14 @@ def _faulting(policy: Policy, hand: EmulatedHand, at_step: int) -> Policy:
 
 def _simulate(library: EnergyMapLibrary, policy: Policy, tasks: list, tol: float,
               max_steps: int, seed: int) -> float:
-    """Success rate of ``policy`` on ``tasks`` in the plain energy-flow simulator."""
+    """Success rate of ``policy`` on ``tasks`` in the plain energy-flow simulator (task k's
+    noise from the generator seeded ``[seed, k]``)."""
     wins = 0
     for k, (s, g) in enumerate(tasks):
-        sim = EnergyFlowDynamics(library)
-        obs = sim.reset(s, np.random.default_rng([seed, k]))
-        for _ in range(max_steps + 1):
-            if not obs.caged:
-                break
-            if math.dist(obs.position, g) <= tol:
-                wins += 1
-                break
-            a = policy(obs.position, g)
-            if a is None:
-                break
-            obs = sim.apply(int(a))
-        with contextlib.suppress(Exception):
-            sim.close()
+        env = hil_env(library, EnergyFlowDynamics(library), goal_tolerance=tol,
+                      max_steps=max_steps)
+        env.unwrapped.np_random = np.random.default_rng([seed, k])  # reset(seed=None) keeps it
+        ep = run_agent_episode(env, PolicyAgent(policy, g), EpisodeTask(s, g, None))
+        wins += ep.status == Status.SUCCESS
+        env.close()
     return wins / len(tasks)

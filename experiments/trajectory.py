@@ -24,7 +24,8 @@ import numpy as np
 from matplotlib.patches import Circle
 from numpy.typing import ArrayLike, NDArray
 
-from agents.evaluation import TaskSet, episode_end, make_eval_env
+from agents.episode import EpisodeTask, Status, run_episode
+from agents.evaluation import TaskSet, make_eval_env
 from agents.planner import Plan
 from agents.policies import GraphPlannerPolicy
 from experiments.drawing import MM, draw_object, save, workspace_axes_mm
@@ -49,14 +50,14 @@ class Step:
 @dataclass(frozen=True)
 class Trajectory:
     """An executed episode: ``steps``, the true ``positions`` (k + 1, 2) m, ``goal`` (2,) m,
-    ``status`` ("success", "dropped", "no_path", "timeout"), the ``observed`` positions
+    ``status`` (:class:`~agents.episode.Status`), the ``observed`` positions
     (k + 1, 2) m the policy saw and success was judged on, and the env's ``goal_tolerance``
     η, m."""
 
     steps: list[Step]
     positions: NDArray[np.float64]
     goal: NDArray[np.float64]
-    status: str
+    status: Status
     observed: NDArray[np.float64] | None = None
     goal_tolerance: float = DEFAULT_GOAL_TOLERANCE
 
@@ -64,6 +65,34 @@ class Trajectory:
     def n_replans(self) -> int:
         """Decisions whose plan left the previous plan's path."""
         return sum(s.replanned for s in self.steps)
+
+
+class _PlanRecorder:
+    """The policy as a :class:`~agents.episode.Planner` that records each decision: the plan
+    from the observation, the gradients there and the action (none once it gives up)."""
+
+    def __init__(self, policy: GraphPlannerPolicy, goal: NDArray[np.float64]) -> None:
+        self.policy = policy
+        self.goal = goal  # the float64 goal (the observation holds it in float32)
+        self.steps: list[Step] = []
+        self._previous: NDArray[np.int64] | None = None
+
+    def decide(self, observation: dict[str, Any], state: Any = None, episode_start: Any = None,
+               deterministic: bool = True) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        lib = self.policy.library
+        p = np.asarray(observation["observation"], dtype=float)
+        plan = self.policy.planner.plan(p, self.goal)
+        action, give_up = self.policy.decide(observation, deterministic=deterministic)
+        if plan is None or bool(give_up):
+            return action, np.array(True)
+        maps = np.arange(lib.n_maps)
+        xy = np.broadcast_to(p, (lib.n_maps, 2))
+        # Re-planned: the new path is not what remained of the previous one.
+        replanned = self._previous is not None and not _is_suffix(plan.nodes, self._previous)
+        self.steps.append(Step(p, plan, int(action), lib.gamma(maps, xy), lib.is_caged(maps, xy),
+                               bool(replanned)))
+        self._previous = plan.nodes
+        return action, np.array(False)
 
 
 def record_trajectory(
@@ -77,43 +106,16 @@ def record_trajectory(
 ) -> Trajectory:
     """Run ``policy`` from ``start`` to ``goal`` (m) in the simulated env (seeded ``seed``),
     recording every plan and the gradients the action was chosen from."""
-    lib = policy.library
-    env = make_eval_env(lib, max_episode_steps=max_steps, **dict(env_kwargs or {}))
-    obs, _ = env.reset(seed=int(seed), options={"start": np.asarray(start, float),
-                                                "goal": np.asarray(goal, float)})
-    dyn = env.unwrapped.dynamics
-    tolerance = float(env.unwrapped.task.goal_tolerance)
+    env = make_eval_env(policy.library, max_episode_steps=max_steps, **dict(env_kwargs or {}))
     g = np.asarray(goal, dtype=float)
-    positions = [np.array(dyn.position, dtype=float)]
-    observed = [np.array(obs["observation"], dtype=float)]
-    steps: list[Step] = []
-    maps = np.arange(lib.n_maps)
-    status = "timeout"
-    previous: NDArray[np.int64] | None = None
+    recorder = _PlanRecorder(policy, g)
     try:
-        for _ in range(max_steps):
-            p = np.asarray(obs["observation"], dtype=float)
-            plan = policy.planner.plan(p, g)
-            action, _ = policy.predict(obs)
-            if plan is None or bool(policy.last_no_path[0]):
-                status = "no_path"
-                break
-            xy = np.broadcast_to(p, (lib.n_maps, 2))
-            # Re-planned: the new path is not what remained of the previous one.
-            replanned = previous is not None and not _is_suffix(plan.nodes, previous)
-            steps.append(Step(p, plan, int(action), lib.gamma(maps, xy), lib.is_caged(maps, xy),
-                              bool(replanned)))
-            previous = plan.nodes
-            obs, _, terminated, truncated, info = env.step(int(action))
-            positions.append(np.array(dyn.position, dtype=float))
-            observed.append(np.array(obs["observation"], dtype=float))
-            ended = episode_end(info, terminated, truncated)
-            if ended is not None:
-                status = ended or status
-                break
+        episode = run_episode(env, recorder, EpisodeTask(np.asarray(start, float), g, int(seed)))
+        tolerance = float(env.unwrapped.task.goal_tolerance)
     finally:
         env.close()
-    return Trajectory(steps, np.asarray(positions), g, status, np.asarray(observed), tolerance)
+    return Trajectory(recorder.steps, episode.positions, g, episode.status, episode.observed,
+                      tolerance)
 
 
 def _is_suffix(nodes: NDArray[np.int64], previous: NDArray[np.int64]) -> bool:

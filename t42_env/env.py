@@ -393,7 +393,8 @@ class T42CagingEnv(_SetupAttributes, gym.Env[dict[str, NDArray[np.float32]], np.
         dropped = not caged
         terms = self.task.reward_terms(dist, dropped)
         info = {
-            "is_success": self.task.is_success(dist, caged),
+            # Judged on an observation the backend trusts (hardware: the marker was seen).
+            "is_success": bool(valid) and self.task.is_success(dist, caged),
             "dropped": dropped,
             "distance": dist,
             "actuation": actuation,

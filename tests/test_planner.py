@@ -233,7 +233,7 @@ def test_run_reaches_the_goal_and_reports_failures():
     # Each step gets closer to the goal on this convex toy: re-planning makes progress.
     assert np.linalg.norm(out.positions[0] - goal) > np.linalg.norm(out.positions[-1] - goal)
     few = GraphPlanner(g, lib, eta=0.002, max_iter=2).run(StepDynamics(lib, start), goal)
-    assert few.status == "max_iter" and len(few.actions) == 2
+    assert few.status == "timeout" and len(few.actions) == 2
     drop = GraphPlanner(g, lib).run(StepDynamics(lib, start, drop_after=1), goal)
     assert drop.status == "dropped" and len(drop.actions) == 1
     lx = plus_x()

@@ -129,8 +129,9 @@ def test_graph_policy_reaches_goals_on_a_known_field(lib, kind, noise):
                                        ((0.0, 0.028), (-0.010, 0.020))]):
         obs, _ = env.reset(seed=k, options={"start": start, "goal": goal})
         for _ in range(60):
-            a, _ = policy.predict(obs)
-            assert not policy.last_no_path[0]
+            a, give_up = policy.decide(obs)
+            assert not give_up
+            assert a == policy.predict(obs)[0]
             obs, _, terminated, truncated, info = env.step(int(a))
             if terminated or truncated:
                 break
@@ -142,10 +143,12 @@ def test_graph_policy_reaches_goals_on_a_known_field(lib, kind, noise):
 def test_graph_policy_flags_no_path_and_still_acts():
     lib = plus_x()
     policy = GraphPlannerPolicy.from_library(lib)
-    a, _ = policy.predict({"observation": np.array([[0.005, 0.025], [-0.005, 0.025]]),
-                           "desired_goal": np.array([[-0.005, 0.025], [0.005, 0.025]])})
-    assert policy.last_no_path.tolist() == [True, False]
+    obs = {"observation": np.array([[0.005, 0.025], [-0.005, 0.025]]),
+           "desired_goal": np.array([[-0.005, 0.025], [0.005, 0.025]])}
+    a, give_up = policy.decide(obs)
+    assert give_up.tolist() == [True, False]
     assert a.tolist() == [0, 0]  # the only action, returned by the greedy fallback too
+    assert policy.predict(obs)[0].tolist() == [0, 0]
 
 
 def test_edge_rule_uses_the_first_edge_of_the_plan(lib):

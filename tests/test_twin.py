@@ -319,7 +319,7 @@ def test_emulated_hand_drives_the_twin(library) -> None:
             ep = run_episode(dyn, hand, greedy_policy(library), start, goal, max_steps=4)
         finally:
             dyn.close()
-    assert ep.steps >= 1 and ep.status in ("success", "max_steps", "dropped")
+    assert ep.steps >= 1 and ep.status in ("success", "timeout", "dropped")
     assert ep.tracking_errors.size >= 1
     assert np.median(ep.tracking_errors) < 0.002  # m: the camera sees the twin's object
 
