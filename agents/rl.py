@@ -46,8 +46,6 @@ from agents.planner import GraphPlanner
 from t42_env.maps import EnergyMapLibrary
 from t42_env.registration import DEFAULT_MAX_EPISODE_STEPS, ENV_ID
 
-ALGOS = ("dqn", "dqn-her", "ppo")
-
 QUICK_TIMESTEPS = 20_000
 """Default training budget (env steps): minutes on 2 shared CPU cores."""
 BIG_TIMESTEPS = 300_000
@@ -113,31 +111,47 @@ _DQN = {
 }
 _SINGLE_ENV = {"n_envs": 1, "reward_type": "sparse", "max_episode_steps": 50}
 
-HYPERPARAMS: dict[str, dict[str, Any]] = {
-    "dqn": {"env": _SINGLE_ENV, "model": _DQN},
-    # DQN+HER: the same DQN, with goal relabelling in the replay buffer.
-    "dqn-her": {
-        "env": _SINGLE_ENV,
-        "model": {
-            **_DQN,
-            "replay_buffer_class": HerReplayBuffer,
-            # copy_info_dict: relabelled rewards must still see info["dropped"] (drop penalty).
-            "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future",
-                                     "copy_info_dict": True},
-        },
-    },
-    "ppo": {
-        # The native numpy vector env through agents.sb3_vec_env (one process, N sub-envs).
-        "env": {"n_envs": 8, "reward_type": "sparse", "max_episode_steps": 50},
-        "model": {
-            "policy": "MultiInputPolicy", "n_steps": 128, "batch_size": 256, "n_epochs": 10,
-            "learning_rate": 3e-4, "gamma": 0.95, "gae_lambda": 0.95, "ent_coef": 0.01,
-            "clip_range": 0.2, "policy_kwargs": _POLICY_KWARGS,
-        },
-    },
-}
 
-_CLASSES: dict[str, type[BaseAlgorithm]] = {"dqn": DQN, "dqn-her": DQN, "ppo": PPO}
+@dataclass(frozen=True)
+class Algorithm:
+    """One row of the algorithm table: the SB3 class, its constructor keyword arguments
+    (``model``) and the env settings (``env``: ``n_envs``, ``reward_type``,
+    ``max_episode_steps``)."""
+
+    cls: type[BaseAlgorithm]
+    env: dict[str, Any]
+    model: dict[str, Any]
+
+    @property
+    def hyperparameters(self) -> dict[str, dict[str, Any]]:
+        """``{"env": ..., "model": ...}`` (what ``curve.json`` records)."""
+        return {"env": self.env, "model": self.model}
+
+
+ALGORITHMS: dict[str, Algorithm] = {
+    "dqn": Algorithm(DQN, _SINGLE_ENV, _DQN),
+    # DQN+HER: the same DQN, with goal relabelling in the replay buffer.
+    "dqn-her": Algorithm(DQN, _SINGLE_ENV, {
+        **_DQN,
+        "replay_buffer_class": HerReplayBuffer,
+        # copy_info_dict: relabelled rewards must still see info["dropped"] (drop penalty).
+        "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future",
+                                 "copy_info_dict": True},
+    }),
+    # The native numpy vector env through agents.sb3_vec_env (one process, N sub-envs).
+    "ppo": Algorithm(PPO, {"n_envs": 8, "reward_type": "sparse", "max_episode_steps": 50}, {
+        "policy": "MultiInputPolicy", "n_steps": 128, "batch_size": 256, "n_epochs": 10,
+        "learning_rate": 3e-4, "gamma": 0.95, "gae_lambda": 0.95, "ent_coef": 0.01,
+        "clip_range": 0.2, "policy_kwargs": _POLICY_KWARGS,
+    }),
+}
+"""The RL algorithms, by the names ``t42 train`` takes and result rows carry."""
+
+ALGOS = tuple(ALGORITHMS)
+"""Their names, in table order."""
+HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
+    name: algo.hyperparameters for name, algo in ALGORITHMS.items()}
+"""Each algorithm's ``{"env", "model"}`` settings (a view of :data:`ALGORITHMS`)."""
 
 
 def _check_algo(algo: str) -> None:
@@ -258,7 +272,7 @@ def train(
         model_kwargs["learning_starts"] = min(model_kwargs["learning_starts"],
                                               max(timesteps // 4, 1))
     policy = model_kwargs.pop("policy")
-    model = _CLASSES[algo](policy, venv, seed=seed, verbose=verbose, device="cpu",
+    model = ALGORITHMS[algo].cls(policy, venv, seed=seed, verbose=verbose, device="cpu",
                            **model_kwargs)
     # SB3's default logger makes an empty SB3-<date> directory in the system temp dir on every
     # learn(); this one writes only to stdout (verbose) or nowhere.
@@ -307,7 +321,7 @@ def load_model(algo: str, path: str | Path) -> BaseAlgorithm:
         # HerReplayBuffer needs an env to rebuild; prediction does not use the buffer.
         return DQN.load(p, device="cpu", custom_objects={"replay_buffer_class": None,
                                                          "replay_buffer_kwargs": {}})
-    return _CLASSES[algo].load(p, device="cpu")
+    return ALGORITHMS[algo].cls.load(p, device="cpu")
 
 
 def model_dir(root: str | Path, algo: str, radius_mm: float, seed: int) -> Path:

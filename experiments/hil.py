@@ -1,10 +1,12 @@
-"""``t42 hil``: policies on the emulated hand, through the real SDK and the ArUco tracker.
+"""``t42 hil``: agents on the emulated hand, through the real SDK and the ArUco tracker.
 
-:func:`run_hil` runs a policy (the graph planner, the greedy gradient choice, or any callable
-``(xy, goal) → action``) for a few episodes on :class:`~hardware.emulated.EmulatedHand` and
-reports success, tracking error and bus counts; the same tasks also run in the plain
-energy-flow simulator for comparison. This is an experiment — policies, hardware and tasks
-composed — so it lives above both ``agents`` and ``hardware``.
+:func:`run_hil` runs an agent of :mod:`agents.registry` (the graph planner, the greedy gradient
+choice, …) or any callable ``(xy, goal) → action`` for a few episodes on
+:class:`~hardware.emulated.EmulatedHand` and reports success, tracking error and bus counts;
+the same tasks also run in the plain energy-flow simulator for comparison. Every episode is
+:func:`agents.episode.run_episode` on an env whose backend is the hardware one. This is an
+experiment — agents, hardware and tasks composed — so it lives above both ``agents`` and
+``hardware``.
 """
 
 from __future__ import annotations
@@ -19,8 +21,11 @@ import numpy as np
 from gymnasium.wrappers import TimeLimit
 from numpy.typing import ArrayLike, NDArray
 
-from agents.episode import Episode, EpisodeTask, Status
+from agents.episode import Agent, Episode, EpisodeTask, Planner, Status
 from agents.episode import run_episode as run_agent_episode
+from agents.planner import GraphPlanner
+from agents.policies import GraphPlannerPolicy, GreedyGradientPolicy
+from agents.registry import BASELINES, make_agent
 from hardware.backend import HardwareDynamics
 from hardware.emulated import EmulatedHand
 from hardware.servos import HardwareError
@@ -33,32 +38,24 @@ Policy = Callable[[NDArray[np.float64], NDArray[np.float64]], int | None]
 """(observed object xy, goal xy) in m → action index, or None to give up."""
 
 
-def greedy_policy(library: EnergyMapLibrary, *, min_gradient: float = 1e-3) -> Policy:
-    """The action whose γ at the object points most directly at the goal (among the maps that
-    cage it there with |γ| ≥ ``min_gradient`` N); ``None`` where no map qualifies. The choice
-    itself is :func:`agents.policies.aligned_actions`, shared with the agents' greedy policy."""
-    from agents.policies import aligned_actions
+def hil_agent(library: EnergyMapLibrary, policy: str | Policy
+              ) -> tuple[Agent, str, GraphPlanner | None]:
+    """The agent of ``t42 hil --policy``: a name of :data:`agents.registry.BASELINES` (built
+    strict: an agent with no action gives up, as a real rig should stop rather than guess) or
+    a callable ``(xy, goal) → action | None``. Returns it, its name and the planner whose graph
+    the tasks must be connected in (the graph planner's; ``None`` for the others)."""
+    if callable(policy):
+        return _as_agent(policy), getattr(policy, "__name__", "custom"), None
+    if policy not in BASELINES:
+        raise ValueError(f"policy must be one of {list(BASELINES)} or a callable, got {policy!r}")
+    graph_policy = GraphPlannerPolicy.from_library(library)
+    agent = make_agent(policy, graph_policy, strict=True)
+    return agent, policy, graph_policy.planner if policy == "graph" else None
 
-    def policy(xy: NDArray[np.float64], goal: NDArray[np.float64]) -> int | None:
-        p = np.asarray(xy, dtype=float)
-        a = int(aligned_actions(library, p[None], (np.asarray(goal, float) - p)[None],
-                                min_gradient=min_gradient)[0])
-        return None if a < 0 else a
 
-    return policy
-
-
-def graph_policy(library: EnergyMapLibrary):  # -> (Policy, GraphPlanner)
-    """The paper's planner (agents.planner.GraphPlanner on the gradient graph) as a policy."""
-    from agents.graph import EnergyGradientGraph
-    from agents.planner import GraphPlanner
-
-    planner = GraphPlanner(EnergyGradientGraph.from_library(library), library)
-
-    def policy(xy: NDArray[np.float64], goal: NDArray[np.float64]) -> int | None:
-        return planner.next_action(xy, goal)
-
-    return policy, planner
+def greedy_policy(library: EnergyMapLibrary) -> Agent:
+    """The greedy gradient choice as HIL runs it: gives up where no map qualifies."""
+    return GreedyGradientPolicy(library, give_up=True)
 
 
 # ---------------------------------------------------------------------------- episodes
@@ -70,18 +67,28 @@ out of steps (``timeout``); a servo or bus fault (the hand released)."""
 
 
 class PolicyAgent:
-    """A HIL policy ``(xy, goal) → action | None`` as a :class:`~agents.episode.Planner`:
-    ``None`` gives up. The goal is the task's own (float64), the position the observation."""
+    """A policy ``(xy, goal) → action | None`` (m) as a :class:`~agents.episode.Planner`:
+    ``None`` gives up."""
 
-    def __init__(self, policy: Policy, goal: ArrayLike) -> None:
+    def __init__(self, policy: Policy) -> None:
         self.policy = policy
-        self.goal = np.asarray(goal, dtype=float)
 
     def decide(self, observation: Mapping[str, Any], state: Any = None,
                episode_start: Any = None, deterministic: bool = True
                ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
-        a = self.policy(np.asarray(observation["observation"], dtype=float), self.goal)
+        a = self.policy(np.asarray(observation["observation"], dtype=float),
+                        np.asarray(observation["desired_goal"], dtype=float))
         return np.array(0 if a is None else int(a)), np.array(a is None)
+
+    def predict(self, observation: Mapping[str, Any], state: Any = None,
+                episode_start: Any = None, deterministic: bool = True) -> tuple[Any, None]:
+        return self.decide(observation)[0], None
+
+
+def _as_agent(policy: Agent | Policy) -> Agent:
+    """A callable ``(xy, goal) → action | None`` becomes a :class:`PolicyAgent`; an agent (an
+    object with ``predict`` or ``decide``, not callable) is used as it is."""
+    return PolicyAgent(policy) if callable(policy) else policy  # type: ignore[arg-type]
 
 
 def hil_env(library: EnergyMapLibrary, dynamics: Dynamics, *, goal_tolerance: float,
@@ -108,14 +115,15 @@ class HilEpisode(Episode):
 def run_episode(
     dynamics: HardwareDynamics,
     hand: EmulatedHand,
-    policy: Policy,
+    policy: Agent | Policy,
     start: ArrayLike,
     goal: ArrayLike,
     *,
     goal_tolerance: float = 0.003,
     max_steps: int = 80,
 ) -> HilEpisode:
-    """Run ``policy`` from ``start`` toward ``goal`` (m) through the hardware backend with
+    """Run ``policy`` (an agent, or a callable ``(xy, goal) → action | None``) from ``start``
+    toward ``goal`` (m) through the hardware backend with
     :func:`agents.episode.run_episode`; success is judged on the *tracked* position, as on the
     real rig; a hardware fault ends the episode as ``fault``."""
     s = np.asarray(start, dtype=float)
@@ -128,7 +136,7 @@ def run_episode(
                                                - hand.true_position)))
 
     env = hil_env(hand.library, dynamics, goal_tolerance=goal_tolerance, max_steps=max_steps)
-    ep = run_agent_episode(env, PolicyAgent(policy, g), EpisodeTask(s, g, 0), on_step=track,
+    ep = run_agent_episode(env, _as_agent(policy), EpisodeTask(s, g, 0), on_step=track,
                            faults=(HardwareError,))
     return HilEpisode(**{f.name: getattr(ep, f.name) for f in dataclasses.fields(Episode)},
                       start=s, goal=g, tracking_errors=np.array(errors),
@@ -205,20 +213,11 @@ def run_hil(
         raise ValueError(f"fault_at (episode, step) must lie in [0, {episodes}) × "
                          f"[0, {max_steps}), got {tuple(fault_at)}")
     rng = np.random.default_rng(seed)
-    planner = None
-    if policy == "graph":
-        fn, planner = graph_policy(library)
-        name = "graph"
-    elif policy == "greedy":
-        fn, name = greedy_policy(library), "greedy"
-    elif callable(policy):
-        fn, name = policy, getattr(policy, "__name__", "custom")
-    else:
-        raise ValueError(f"policy must be 'graph', 'greedy' or a callable, got {policy!r}")
+    agent, name, planner = hil_agent(library, policy)
     if tasks is None:
         tasks = sample_tasks(library, episodes, rng, planner=planner)
     tasks = [(np.asarray(s, dtype=float), np.asarray(g, dtype=float)) for s, g in tasks]
-    sim_success = _simulate(library, fn, tasks, goal_tolerance, max_steps, seed)
+    sim_success = _simulate(library, agent, tasks, goal_tolerance, max_steps, seed)
     results: list[Episode] = []
     hand = EmulatedHand(library, noise_sigma=noise_sigma, blur_sigma=blur_sigma,
                         jitter_px=jitter_px, drop_rate=drop_rate, corrupt_rate=corrupt_rate,
@@ -226,9 +225,9 @@ def run_hil(
     dyn = hand.dynamics(object_mode=object_mode)
     try:
         for k, (s, g) in enumerate(tasks):
-            step_policy = fn
+            step_policy: Agent = agent
             if fault_at is not None and fault_at[0] == k:
-                step_policy = _faulting(fn, hand, fault_at[1])
+                step_policy = _Faulting(agent, hand, fault_at[1])
             results.append(run_episode(dyn, hand, step_policy, s, g,
                                        goal_tolerance=goal_tolerance, max_steps=max_steps))
         bus = dyn.servos.stats.as_dict()
@@ -264,30 +263,34 @@ def run_hil(
     }
 
 
-def _faulting(policy: Policy, hand: EmulatedHand, at_step: int) -> Policy:
-    count = {"n": 0}
+class _Faulting:
+    """``agent``, but the emulated left servo reports an overload at decision ``at_step``."""
 
-    def wrapped(xy: NDArray[np.float64], goal: NDArray[np.float64]) -> int | None:
-        if count["n"] == at_step:
+    def __init__(self, agent: Agent, hand: EmulatedHand, at_step: int) -> None:
+        self.agent, self.hand, self.at_step, self.count = agent, hand, at_step, 0
+
+    def decide(self, observation: Mapping[str, Any], state: Any = None,
+               episode_start: Any = None, deterministic: bool = True) -> tuple[Any, Any]:
+        if self.count == self.at_step:
             from hardware import control_table as ct
 
-            hand.emulator.set_hardware_error(hand.calibration.ids[0], ct.HW_OVERLOAD)
-        count["n"] += 1
-        return policy(xy, goal)
+            self.hand.emulator.set_hardware_error(self.hand.calibration.ids[0], ct.HW_OVERLOAD)
+        self.count += 1
+        if isinstance(self.agent, Planner):
+            return self.agent.decide(observation, deterministic=deterministic)
+        return self.agent.predict(observation, deterministic=deterministic)[0], np.array(False)
 
-    return wrapped
 
-
-def _simulate(library: EnergyMapLibrary, policy: Policy, tasks: list, tol: float,
+def _simulate(library: EnergyMapLibrary, agent: Agent, tasks: list, tol: float,
               max_steps: int, seed: int) -> float:
-    """Success rate of ``policy`` on ``tasks`` in the plain energy-flow simulator (task k's
+    """Success rate of ``agent`` on ``tasks`` in the plain energy-flow simulator (task k's
     noise from the generator seeded ``[seed, k]``)."""
     wins = 0
     for k, (s, g) in enumerate(tasks):
         env = hil_env(library, EnergyFlowDynamics(library), goal_tolerance=tol,
                       max_steps=max_steps)
         env.unwrapped.np_random = np.random.default_rng([seed, k])  # reset(seed=None) keeps it
-        ep = run_agent_episode(env, PolicyAgent(policy, g), EpisodeTask(s, g, None))
+        ep = run_agent_episode(env, agent, EpisodeTask(s, g, None))
         wins += ep.status == Status.SUCCESS
         env.close()
     return wins / len(tasks)

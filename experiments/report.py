@@ -26,7 +26,8 @@ from numpy.typing import NDArray
 from agents.evaluation import TaskSet, evaluate, format_table, make_task_set
 from agents.graph import DEFAULT_EPSILON
 from agents.planner import DEFAULT_ETA, DEFAULT_M, GraphPlanner
-from agents.policies import GraphPlannerPolicy, GreedyGradientPolicy, RandomPolicy
+from agents.policies import GraphPlannerPolicy
+from agents.registry import BASELINES, make_agent
 from experiments.status import Status
 from experiments.worlds import WORLDS
 from t42_env.dynamics import DEFAULT_OBSERVATION_NOISE, DEFAULT_PROCESS_NOISE, FlowParams
@@ -117,36 +118,11 @@ def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GR
     return RadiusSetup(radius_mm, lib, policy, reach, free)
 
 
-BASELINES = ("graph", "graph-flow", "mdp", "greedy", "random")
-"""The non-learning agents, by the names their rows carry."""
-
-
-def baseline_agent(name: str, graph_policy: GraphPlannerPolicy, *, seed: int = 0) -> Any:
-    """The baseline ``name`` (one of :data:`BASELINES`) on ``graph_policy``'s library and
-    node step: "graph" is ``graph_policy`` itself (the paper), "graph-flow" a flow graph,
-    "mdp" the sampled MDP's closed-loop planner."""
-    lib = graph_policy.library
-    step = graph_policy.planner.graph.node_step
-    if name == "graph":
-        return graph_policy
-    if name == "graph-flow":
-        return GraphPlannerPolicy.from_library(lib, kind="flow", node_step=step)
-    if name == "mdp":
-        from agents.mdp import MDPPolicy
-
-        return MDPPolicy.from_library(lib, node_step=step, seed=seed)
-    if name == "greedy":
-        return GreedyGradientPolicy(lib)
-    if name == "random":
-        return RandomPolicy(lib.n_maps, seed=seed)
-    raise ValueError(f"unknown agent {name!r}; baselines are {', '.join(BASELINES)}")
-
-
 def baseline_agents(setup: RadiusSetup, *, seed: int = 0,
                     names: Sequence[str] = BASELINES) -> dict[str, Any]:
     """The non-learning agents ``names`` (default: graph (paper), graph-flow, mdp, greedy,
     random)."""
-    return {n: baseline_agent(n, setup.graph_policy, seed=seed) for n in names}
+    return {n: make_agent(n, setup.graph_policy, seed=seed) for n in names}
 
 
 def rl_agents(
@@ -316,7 +292,7 @@ def evaluation_task(run: dict[str, Any]) -> dict[str, Any]:
 
         agent = load_model(run["algo"], run["model"])
     else:
-        agent = baseline_agent(run["agent"], setup.graph_policy, seed=run["task_seed"])
+        agent = make_agent(run["agent"], setup.graph_policy, seed=run["task_seed"])
     tasks = setup.reachable if run["task_set"] == "reachable" else setup.unrestricted
     world = run.get("world", "sim")
     if world != "sim":  # the twin: the first tasks of the same set

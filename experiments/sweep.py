@@ -10,7 +10,7 @@ A spec is a JSON or YAML mapping::
     points:                     # and/or an explicit list of points (optional)
       - {radius_mm: 18, epsilon_deg: 30}
     fixed: {grid_mm: 2}         # merged into every point (optional)
-    agents: [graph]             # baselines of experiments.report.BASELINES (default: graph)
+    agents: [graph]             # baselines of agents.registry.BASELINES (default: graph)
     episodes: 50                # tasks per point (default 50)
     task_seed: 0                # the task set's seed (default 0)
     task_set: reachable         # or "unrestricted" (default reachable)
@@ -249,7 +249,7 @@ def parse_spec(data: Mapping[str, Any], *, source: str = "spec",
                cache_dir: str | None = None) -> Spec:
     """Check a spec mapping (see the module docstring) and resolve its points. Every error
     is a ``ValueError`` naming the entry (and the point) at fault, raised before any work."""
-    from experiments.report import BASELINES
+    from agents.registry import BASELINES
 
     unknown = [k for k in data if k not in SPEC_KEYS]
     if unknown:
@@ -317,7 +317,7 @@ def evaluate_point(point: Point) -> dict[str, Any]:
     every agent of the point on that set: one flat, JSON-ready row."""
     from agents.evaluation import evaluate, make_task_set
     from agents.policies import GraphPlannerPolicy
-    from experiments.report import baseline_agent
+    from agents.registry import make_agent
     from t42_env.maps import EnergyMapLibrary
 
     t0, cpu0 = time.perf_counter(), time.process_time()
@@ -346,7 +346,7 @@ def evaluate_point(point: Point) -> dict[str, Any]:
                               reachable=point.reachable, planner=policy.planner)
         for name in point.agents:
             stage = name
-            agent = baseline_agent(name, policy, seed=point.task_seed)
+            agent = make_agent(name, policy, seed=point.task_seed)
             metrics, _ = evaluate(agent, tasks, lib, name=name)
             row.update(_agent_row(name, metrics.row()))
     except ValueError as exc:  # the physics of this point fails: a result, not a crash

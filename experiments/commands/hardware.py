@@ -212,7 +212,10 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
     h.add_argument("--emulated", action="store_true", help="use the emulated hand (required)")
     h.add_argument("--episodes", type=positive_int, default=3, help="number of episodes")
     h.add_argument("--seed", type=random_seed, default=0)
-    h.add_argument("--policy", choices=("graph", "greedy"), default="graph")
+    from agents.registry import BASELINES  # the agents t42 compare knows, by the same names
+
+    h.add_argument("--policy", choices=BASELINES, default="graph",
+                   help="agent (graph); one without an action of its own gives up")
     h.add_argument("--radius-mm", type=radius_mm, default=18.0, help="object radius (mm)")
     h.add_argument("--tolerance-mm", type=float_range(0.0, 100.0, unit="mm", high_open=True),
                    default=3.0, help="success radius (mm)")
