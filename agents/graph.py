@@ -26,6 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 from scipy.sparse import csgraph
 
+from t42_env.geometry import node_index
 from t42_env.maps import EnergyMapLibrary
 
 DEFAULT_NODE_STEP = 0.002
@@ -471,8 +472,8 @@ class NodeGrid:
     def nearest(self, xy: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """Candidate node at the grid point nearest to each position (−1 if that grid point is
         not a candidate or lies off the grid), and the distance to it, m."""
-        i = np.rint((xy[:, 0] - self.gx[0]) / self.step).astype(np.int64)
-        j = np.rint((xy[:, 1] - self.gy[0]) / self.step).astype(np.int64)
+        i = node_index(xy[:, 0], self.gx[0], self.step, self.gx.size, clip=False)
+        j = node_index(xy[:, 1], self.gy[0], self.step, self.gy.size, clip=False)
         inside = (i >= 0) & (i < self.gx.size) & (j >= 0) & (j < self.gy.size)
         node = np.where(
             inside,

@@ -187,8 +187,7 @@ class EmulatedHand:
             if twin is not None:
                 configs = (twin.q_left, twin.q_right)
             else:
-                i = int(np.abs(lib.xs - p[0]).argmin())
-                j = int(np.abs(lib.ys - p[1]).argmin())
+                i, j = (int(k) for k in lib.node_index(p))
                 configs = (lib.q_left[action, i, j], lib.q_right[action, i, j])
         if not caged:
             # A dropped object slides out past the fingertips, off the caging workspace.

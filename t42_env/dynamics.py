@@ -248,7 +248,7 @@ class _FlowTable:
     grad: NDArray[np.float64]  # (L, nx, ny, 2) γ, N; 0 where not caged (weight 0 there anyway)
     caged: NDArray[np.bool_]  # (L, nx, ny)
     wall: NDArray[np.bool_]  # (nx, ny) the object cannot be there: palm or an open finger
-    geometry: NDArray[np.float64]  # x0, y0, x1, y1, dx, dy, palm wall y = R (m)
+    geometry: NDArray[np.float64]  # indexed by _X0, _Y0, _X1, _Y1, _DX, _DY, _PALM (m)
     low: NDArray[np.float64]  # (x0, y0), m
     high: NDArray[np.float64]  # (x1, y1), m
     start_actions: NDArray[np.int64]  # (nx, ny) loosest caging map per node, −1 if none
@@ -284,23 +284,29 @@ def _flow_table(library: EnergyMapLibrary) -> _FlowTable:
         total = np.where(caged, library.actuations.sum(axis=1)[:, None, None], np.inf)
         start = np.where(caged.any(axis=0), np.argmin(total, axis=0), -1).astype(np.int64)
         # Palm wall at y = R; never below the grid's first row (which is R up to rounding).
-        geometry = np.array([x0, y0, x1, y1, dx, dy, max(library.object_radius, y0)])
+        geometry = np.array([x0, y0, x1, y1, dx, dy, max(library.object_radius, y0)])  # _X0…
         wall = np.ascontiguousarray(~library.feasible)
-        table = _FlowTable(grad, caged, wall, geometry, geometry[0:2].copy(),
-                           geometry[2:4].copy(), start,
+        table = _FlowTable(grad, caged, wall, geometry, geometry[[_X0, _Y0]],
+                           geometry[[_X1, _Y1]], start,
                            np.ascontiguousarray(ramp_values(library), dtype=np.float64))
         _TABLES[library] = table
     return table
+
+
+# Entries of the kernels' ``geometry`` array (compile-time constants in numba, as those of
+# ``phys`` below): the grid's lower and upper corners (m), its spacings (m) and the palm wall,
+# the lowest centre height y = R (m).
+_X0, _Y0, _X1, _Y1, _DX, _DY, _PALM = range(7)
 
 
 @njit(cache=True)
 def _node(x, y, geo, nx, ny):
     """(i, j) of the grid node nearest to (x, y), or (−1, −1) off the grid (the one rule of the
     kernels; np.rint rounds half to even, exactly as the library's nearest-node look-up)."""
-    if not (geo[0] <= x <= geo[2] and geo[1] <= y <= geo[3]):
+    if not (geo[_X0] <= x <= geo[_X1] and geo[_Y0] <= y <= geo[_Y1]):
         return -1, -1
-    i = min(max(int(np.rint((x - geo[0]) / geo[4])), 0), nx - 1)
-    j = min(max(int(np.rint((y - geo[1]) / geo[5])), 0), ny - 1)
+    i = min(max(int(np.rint((x - geo[_X0]) / geo[_DX])), 0), nx - 1)
+    j = min(max(int(np.rint((y - geo[_Y0]) / geo[_DY])), 0), ny - 1)
     return i, j
 
 
@@ -337,7 +343,7 @@ def _start_actions_kernel(start, pos, geo, out):
 def _slide(caged, wall, m, x, y, h, geo, vx, vy):
     """The object is pushed into a wall: keep the velocity component that the wall allows
     (the larger one first), or stay where it is. Returns the new (x, y)."""
-    palm = geo[6]
+    palm = geo[_PALM]
     for first_x in (abs(vx) >= abs(vy), abs(vx) < abs(vy)):
         xn = x + h * vx if first_x else x
         yn = y if first_x else max(y + h * vy, palm)
@@ -353,8 +359,8 @@ _DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING = range(8
 @njit(cache=True)
 def _cell(caged, x, y, geo):
     """Lower corner (i0, j0) of the grid cell holding (x, y) and the position in it (tx, ty)."""
-    fx = (x - geo[0]) / geo[4]
-    fy = (y - geo[1]) / geo[5]
+    fx = (x - geo[_X0]) / geo[_DX]
+    fy = (y - geo[_Y0]) / geo[_DY]
     i0 = min(max(math.floor(fx), 0), caged.shape[1] - 2)
     j0 = min(max(math.floor(fy), 0), caged.shape[2] - 2)
     return i0, j0, fx - i0, fy - j0
@@ -449,7 +455,7 @@ def _velocity(grad, caged, values, m, al, ar, x, y, geo, phys, blend):
         return 0.0, 0.0
     sx /= ws
     sy /= ws
-    if y <= geo[6] and sy < 0.0:
+    if y <= geo[_PALM] and sy < 0.0:
         sy = 0.0  # touching the palm: its reaction cancels the push into it; the object slides
     g = math.hypot(sx, sy)
     if g <= phys[_FRICTION]:
@@ -464,12 +470,12 @@ def _midpoint(grad, caged, values, m, al, ar, x, y, h, geo, phys, vx, vy, blend)
     the landscape of actuation (al, ar) at the step's middle; positions projected onto the palm
     wall. Caged is tested under map m. Returns (x, y, still held)."""
     xm = x + 0.5 * h * vx
-    ym = max(y + 0.5 * h * vy, geo[6])  # the palm is a wall: centre y ≥ R
+    ym = max(y + 0.5 * h * vy, geo[_PALM])  # the palm is a wall: centre y ≥ R
     if not _held(caged, m, xm, ym, geo):
         return xm, ym, False
     vx, vy = _velocity(grad, caged, values, m, al, ar, xm, ym, geo, phys, blend)
     x += h * vx
-    y = max(y + h * vy, geo[6])
+    y = max(y + h * vy, geo[_PALM])
     return x, y, _held(caged, m, x, y, geo)
 
 
@@ -491,7 +497,7 @@ def _perturb(caged, wall, geo, phys, held_map, xs, ys, x, y, ok, z0, z1):
     if ok and phys[_SIGMA] > 0.0:
         travel = math.hypot(x - xs, y - ys)
         xn = x + phys[_SIGMA] * travel * z0
-        yn = max(y + phys[_SIGMA] * travel * z1, geo[6])
+        yn = max(y + phys[_SIGMA] * travel * z1, geo[_PALM])
         if not _walled(wall, xn, yn, geo):  # noise does not push through a wall
             x, y = xn, yn
             ok = _held(caged, held_map, x, y, geo)
@@ -503,7 +509,7 @@ def _integrate(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar):
     """The noise-free part of :func:`_flow_object`: (x, y, still held, the map the caged test
     uses at the end, a_left, a_right at the end)."""
     dt = phys[_DT]
-    palm = geo[6]
+    palm = geo[_PALM]
     n = values.shape[0]
     tl = al
     tr = ar

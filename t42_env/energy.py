@@ -38,6 +38,7 @@ first touches the object) and refined by a golden-section search.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -226,6 +227,38 @@ def _reachable(
     return reach_l, reach_u
 
 
+GOLDEN_RATIO = (np.sqrt(5.0) - 1.0) / 2.0
+"""1/φ: each golden-section step keeps this fraction of the bracket."""
+
+
+def golden_section_min(
+    f: Callable[[Array], Array], lo: Array, hi: Array, x0: Array, f0: Array, iterations: int
+) -> Array:
+    """Elementwise golden-section search for a minimum of ``f`` within [``lo``, ``hi``]:
+    the best point ever evaluated, or ``x0`` (value ``f0``, e.g. the grid's best) where no
+    probe beats it. ``f`` maps an array of points to their values (same shape); the last
+    probe of the last step is not compared (the bracket's interior points are)."""
+    g = GOLDEN_RATIO
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1 = f(x1)
+    f2 = f(x2)
+    best_x, best_f = x0, f0
+    for _ in range(iterations):
+        for x, fx in ((x1, f1), (x2, f2)):
+            better = fx < best_f
+            best_x = np.where(better, x, best_x)
+            best_f = np.where(better, fx, best_f)
+        left = f1 < f2
+        hi = np.where(left, x2, hi)
+        lo = np.where(left, lo, x1)
+        x2n = np.where(left, x1, lo + g * (hi - lo))
+        x1n = np.where(left, hi - g * (hi - lo), x2)
+        f_new = f(np.where(left, x1n, x2n))
+        f1, f2 = np.where(left, f_new, f2), np.where(left, f1, f_new)
+        x1, x2 = x1n, x2n
+    return best_x
+
+
 def _solve_canonical(
     hand: HandParams, obj: ObjectShape, p: Array, theta_a: Array
 ) -> tuple[Array, Array, NDArray[np.bool_]]:
@@ -285,25 +318,8 @@ def _solve_canonical(
         e, q2, _ = _column_energy(hand, q1, l_hi, u_lo, ~best_u, best_u, theta)
         return e, q2
 
-    # Golden-section search on q1 within [lo, hi]; keep the best point ever evaluated.
-    g = (np.sqrt(5.0) - 1.0) / 2.0
-    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
-    f1, _ = evaluate(x1)
-    f2, _ = evaluate(x2)
-    best_q1, best_e = q1_best, e_best
-    for _ in range(GOLDEN_ITERATIONS):
-        for x, f in ((x1, f1), (x2, f2)):
-            better = f < best_e
-            best_q1 = np.where(better, x, best_q1)
-            best_e = np.where(better, f, best_e)
-        left = f1 < f2
-        hi = np.where(left, x2, hi)
-        lo = np.where(left, lo, x1)
-        x2n = np.where(left, x1, lo + g * (hi - lo))
-        x1n = np.where(left, hi - g * (hi - lo), x2)
-        f_new, _ = evaluate(np.where(left, x1n, x2n))
-        f1, f2 = np.where(left, f_new, f2), np.where(left, f1, f_new)
-        x1, x2 = x1n, x2n
+    best_q1 = golden_section_min(lambda q1: evaluate(q1)[0], lo, hi, q1_best, e_best,
+                                 GOLDEN_ITERATIONS)
     e_final, q2_final = evaluate(best_q1)
     q = np.stack([best_q1, q2_final], axis=-1)
     q = np.where(feasible[None, :, None], q, np.nan)

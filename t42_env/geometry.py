@@ -1,11 +1,24 @@
-"""Small vectorised planar geometry: segment distances, contact angles, point in polygon."""
+"""Small vectorised planar geometry: segment distances, contact angles, point in polygon, the
+nearest node of a regular grid."""
 
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
+
+
+def node_index(x: ArrayLike, start: float, spacing: float, n: int, *, clip: bool = True
+               ) -> NDArray[np.int64]:
+    """Index of the node nearest to coordinate(s) ``x`` (m) on the axis start + k·spacing,
+    k = 0 … n − 1: the one nearest-node rule of the project (half-way rounds to even, as
+    ``np.rint``; the flow kernels' ``_node`` is its numba twin). ``clip``: clamp to the axis;
+    ``False`` leaves off-axis indices (< 0 or ≥ n) for the caller to reject."""
+    k = np.rint((np.asarray(x, dtype=float) - start) / spacing)
+    if clip:
+        k = np.clip(k, 0, n - 1)
+    return k.astype(np.int64)
 
 
 def angle_from_y(d: Array) -> Array:

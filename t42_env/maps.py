@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from t42_env.actions import DEFAULT_ACTUATION_VALUES, actuation_pairs, validate_actuation_values
 from t42_env.files import atomic_write, exclusive_lock, file_id, sweep_stale_temporaries
+from t42_env.geometry import node_index
 from t42_env.hand import HandParams
 from t42_env.objects import Disk
 
@@ -350,7 +351,7 @@ class EnergyMapLibrary:
     def is_feasible(self, xy: ArrayLike) -> NDArray[np.bool_]:
         """Whether the object can be at ``xy`` (..., 2), m (nearest node; see :attr:`feasible`)."""
         _, p = self._check_inputs(0, xy)
-        i, j = self._nearest(p)
+        i, j = self.node_index(p)
         return self.feasible[i, j]
 
     @property
@@ -387,15 +388,17 @@ class EnergyMapLibrary:
             raise ValueError(f"map index must be an integer in [0, {self.n_maps}), got {l!r}")
         return np.broadcast_to(li, p.shape[:-1]), p
 
-    def _nearest(self, p: NDArray) -> tuple[NDArray, NDArray]:
-        i = np.clip(np.rint((p[..., 0] - self._x0) / self._dx), 0, self.xs.size - 1).astype(int)
-        j = np.clip(np.rint((p[..., 1] - self._y0) / self._dy), 0, self.ys.size - 1).astype(int)
-        return i, j
+    def node_index(self, xy: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """(i, j) of the grid node nearest to positions ``xy`` (..., 2), m, clamped to the grid
+        (:func:`t42_env.geometry.node_index` per axis)."""
+        p = np.asarray(xy, dtype=float)
+        return (node_index(p[..., 0], self._x0, self._dx, self.xs.size),
+                node_index(p[..., 1], self._y0, self._dy, self.ys.size))
 
     def is_caged(self, l: ArrayLike, xy: ArrayLike) -> NDArray[np.bool_]:
         """Whether the object at ``xy`` (..., 2), m, is caged under map ``l`` (nearest node)."""
         li, p = self._check_inputs(l, xy)
-        i, j = self._nearest(p)
+        i, j = self.node_index(p)
         return self.caged[li, i, j]
 
     def energy_at(self, l: ArrayLike, xy: ArrayLike) -> NDArray[np.float64]:

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from t42_env.geometry import segment_segment_closest
+from t42_env.geometry import node_index, segment_segment_closest
 from t42_env.hand import LEFT, RIGHT, HandParams, finger_points
 from t42_env.objects import ObjectShape, as_object
 
@@ -60,8 +60,8 @@ def caged_flood_fill(
         free &= obj.capsule_clearance(pts, a, b, h) >= -cell
     labels, _ = ndimage.label(free)
     # The object touches a link, so its own cell may be blocked: use the nearest free cell.
-    i = int(np.clip(np.rint((p[0] - xs[0]) / cell), 0, xs.size - 1))
-    j = int(np.clip(np.rint((p[1] - ys[0]) / cell), 0, ys.size - 1))
+    i = int(node_index(p[0], xs[0], cell, xs.size))
+    j = int(node_index(p[1], ys[0], cell, ys.size))
     win = labels[max(i - 2, 0) : i + 3, max(j - 2, 0) : j + 3]
     if not np.any(win):
         return False

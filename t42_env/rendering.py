@@ -75,9 +75,7 @@ def finger_configuration(
     hand = library.hand
     p = np.clip(np.asarray(position, dtype=float), [library.xs[0], library.ys[0]],
                 [library.xs[-1], library.ys[-1]])
-    i = int(np.clip(np.rint((p[0] - library.xs[0]) / library.grid_spacing), 0, library.xs.size - 1))
-    j = int(np.clip(np.rint((p[1] - library.ys[0]) / (library.ys[1] - library.ys[0])), 0,
-                    library.ys.size - 1))
+    i, j = (int(k) for k in library.node_index(p))
     q = [library.q_left[action, i, j], library.q_right[action, i, j]]
     fallback = _free_configuration(hand, library.actuations[action])
     return tuple(qk if np.all(np.isfinite(qk)) else fb for qk, fb in zip(q, fallback, strict=True))
@@ -108,10 +106,7 @@ def render_frame(
 
     # The map: nearest grid node of each pixel inside the grid.
     inside = library.contains(np.stack([px, py], axis=-1))
-    dx = library.grid_spacing
-    dy = float(library.ys[1] - library.ys[0])
-    gi = np.clip(np.rint((px - library.xs[0]) / dx).astype(int), 0, library.xs.size - 1)
-    gj = np.clip(np.rint((py - library.ys[0]) / dy).astype(int), 0, library.ys.size - 1)
+    gi, gj = library.node_index(np.stack([px, py], axis=-1))
     energy = library.energy[action][gi, gj]
     finite = inside & np.isfinite(energy)
     img[inside & ~finite] = COLORS["uncaged"]
