@@ -26,13 +26,15 @@ from agents.episode import Status
 from agents.graph import EnergyGradientGraph, best_aligned_action
 from t42_env.dynamics import Dynamics
 from t42_env.maps import EnergyMapLibrary
+from t42_env.task import DEFAULT_GOAL_TOLERANCE
 
 DEFAULT_M = 4
 """KNN candidates per end. The paper does not state m. 4 = the nodes of the grid cell around a
 continuous point, so a point that sits between nodes is tried against all of them."""
 
-DEFAULT_ETA = 0.003
-"""Success radius η, m. The paper does not state it. 1.5 node steps at the default 2 mm spacing:
+DEFAULT_ETA = DEFAULT_GOAL_TOLERANCE
+"""Success radius η, m: the env's (one η for the project). The paper does not state it; 3 mm is
+1.5 node steps at the default 2 mm spacing:
 above the worst snapping error of a point in a grid cell (step/√2 ≈ 1.4 mm) plus one control
 period's overshoot, well below the object radius."""
 

@@ -10,7 +10,7 @@ from t42_env.energy import hand_equilibrium
 from t42_env.maps import EnergyMapLibrary
 
 
-def sample_caged_position(lib: EnergyMapLibrary, l: int) -> np.ndarray:
+def caged_position_under(lib: EnergyMapLibrary, l: int) -> np.ndarray:
     """A representative caged position of map ``l``: the caged node nearest the caged region's
     centroid (m)."""
     i, j = np.nonzero(lib.caged[l])
@@ -31,7 +31,7 @@ def plot_energy_map(
     """Write Fig. 1 for ``actuation`` to ``path``: energy contours (J) over the workspace (mm),
     the grid of γ arrows every ``arrow_step`` m and the hand at equilibrium around the object."""
     l = lib.map_index(actuation)
-    xy = sample_caged_position(lib, l) if object_xy is None else np.asarray(object_xy, float)
+    xy = caged_position_under(lib, l) if object_xy is None else np.asarray(object_xy, float)
     if not lib.is_caged(l, xy):
         raise ValueError(f"the object at {np.round(xy * MM, 1).tolist()} mm is not caged there")
     eq = hand_equilibrium(lib.hand, lib.object_radius, xy[None], lib.actuations[l])

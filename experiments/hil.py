@@ -32,7 +32,7 @@ from hardware.servos import HardwareError
 from t42_env.dynamics import Dynamics, EnergyFlowDynamics
 from t42_env.env import T42CagingEnv
 from t42_env.maps import EnergyMapLibrary
-from t42_env.task import T42Task
+from t42_env.task import DEFAULT_GOAL_TOLERANCE, T42Task
 
 Policy = Callable[[NDArray[np.float64], NDArray[np.float64]], int | None]
 """(observed object xy, goal xy) in m → action index, or None to give up."""
@@ -119,7 +119,7 @@ def run_episode(
     start: ArrayLike,
     goal: ArrayLike,
     *,
-    goal_tolerance: float = 0.003,
+    goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
     max_steps: int = 80,
 ) -> HilEpisode:
     """Run ``policy`` (an agent, or a callable ``(xy, goal) → action | None``) from ``start``
@@ -177,7 +177,7 @@ def run_hil(
     episodes: int = 3,
     seed: int = 0,
     policy: str | Policy = "graph",
-    goal_tolerance: float = 0.003,
+    goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
     max_steps: int = 80,
     drop_rate: float = 0.0,
     corrupt_rate: float = 0.0,

@@ -699,6 +699,25 @@ def _start_actuations(
     return np.ascontiguousarray(a)
 
 
+class KernelArgs(NamedTuple):
+    """The leading arguments every flow kernel takes, by name (unpacked positionally into the
+    numba kernels: a tuple argument would cost a typing pass on every call)."""
+
+    grad: NDArray[np.float64]
+    """(L, nx, ny, 2) γ of each map, N (0 where not caged)."""
+    caged: NDArray[np.bool_]
+    """(L, nx, ny)."""
+    wall: NDArray[np.bool_]
+    """(nx, ny): the palm or an open finger is there."""
+    values: NDArray[np.float64]
+    """The per-finger actuation values the servos ramp across (empty: no ramp)."""
+    geometry: NDArray[np.float64]
+    """Indexed by _X0, _Y0, _X1, _Y1, _DX, _DY, _PALM (m)."""
+    phys: NDArray[np.float64]
+    """Indexed by _DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING."""
+    n_substeps: int
+
+
 @dataclass(frozen=True)
 class FlowPlan:
     """Everything :func:`flow_step` derives from (library, params): built once by the envs."""
@@ -727,10 +746,11 @@ class FlowPlan:
                    np.ascontiguousarray(library.actuations, dtype=np.float64))
 
     @property
-    def kernel_args(self) -> tuple[Any, ...]:
+    def kernel_args(self) -> KernelArgs:
         """The leading arguments of :func:`_flow_object` / :func:`_flow_kernel`."""
         t = self.table
-        return (t.grad, t.caged, t.wall, self.values, t.geometry, self.phys, self.n_substeps)
+        return KernelArgs(t.grad, t.caged, t.wall, self.values, t.geometry, self.phys,
+                          self.n_substeps)
 
     def run(
         self, pos: NDArray[np.float64], act: NDArray[np.int64], noise: NDArray[np.float64],
@@ -860,7 +880,7 @@ class EnergyFlowDynamics:
         self._actuation = (math.nan, math.nan)
         self._stream: NormalStream | None = None
         self._plan = FlowPlan.build(library, params, params.process_noise)
-        self._kernel_args = self._plan.kernel_args
+        self._kernel_args = tuple(self._plan.kernel_args)  # plain tuple: the per-step call
         self._ramping = self._plan.values.size >= 2
         self._max_change = float(self._plan.phys[_RATE] * self._plan.phys[_PERIOD])
         self._pairs = library.actuations.tolist()
