@@ -25,6 +25,7 @@ from t42_env.task import (
     DEFAULT_DROP_PENALTY,
     DEFAULT_GOAL_TOLERANCE,
     T42Task,
+    point_distance,
 )
 
 __all__ = ["DEFAULT_DROP_PENALTY", "DEFAULT_GOAL_TOLERANCE", "DEFAULT_OBJECT_RADIUS",
@@ -315,6 +316,7 @@ class T42CagingEnv(_SetupAttributes, gym.Env[dict[str, NDArray[np.float32]], np.
         self.observation_space = goal_observation_space(self.library, self.observe_actuation)
         self._goal = np.zeros(2)
         self._goal32 = np.zeros(2, dtype=np.float32)
+        self._goal_xy = (0.0, 0.0)
         self._obs = np.zeros(2, dtype=np.float32)
         self._action = 0
         self._dropped = False
@@ -332,6 +334,7 @@ class T42CagingEnv(_SetupAttributes, gym.Env[dict[str, NDArray[np.float32]], np.
         )
         self._goal = goal
         self._goal32 = goal.astype(np.float32)
+        self._goal_xy = tuple(self._goal32.tolist())  # floats, for the per-step distance
         obs = self.dynamics.reset(start, self.np_random)
         self._action = int(self.dynamics.action)
         self._dropped = False
@@ -386,15 +389,16 @@ class T42CagingEnv(_SetupAttributes, gym.Env[dict[str, NDArray[np.float32]], np.
         observation = (np.concatenate([p, actuation.astype(np.float32)])
                        if self.observe_actuation else p)
         obs = {"observation": observation, "achieved_goal": p.copy(), "desired_goal": g.copy()}
-        # goal_distance for one env, in floats: the same operations (float64 difference of the
-        # float32 positions, hypot), hence the same numbers; the task's formulas take floats.
-        (px, py), (gx, gy) = p.tolist(), g.tolist()
-        dist = float(np.hypot(px - gx, py - gy))
+        # goal_distance for one env, in floats (float64 differences of the float32 positions,
+        # hypot): the same numbers as the vector env's; the task's formulas take floats.
+        (px, py), (gx, gy) = p.tolist(), self._goal_xy
+        dist = point_distance(px, py, gx, gy)
         dropped = not caged
-        terms = self.task.reward_terms(dist, dropped)
+        task = self.task
+        terms = task.reward_terms(dist, dropped)
         info = {
             # Judged on an observation the backend trusts (hardware: the marker was seen).
-            "is_success": bool(valid) and self.task.is_success(dist, caged),
+            "is_success": bool(valid) and task.is_success(dist, caged),
             "dropped": dropped,
             "distance": dist,
             "actuation": actuation,

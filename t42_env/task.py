@@ -21,7 +21,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from t42_env.dynamics import _is_real, start_action
+from t42_env.dynamics import _is_real, njit, start_action
 from t42_env.maps import EnergyMapLibrary
 
 RewardType = Literal["sparse", "dense"]
@@ -94,6 +94,14 @@ def dropped_flags(info: Any) -> Any:
         return info.get("dropped", False)
     return np.array([bool(i.get("dropped", False)) if isinstance(i, Mapping) else False
                      for i in info])
+
+
+@njit(cache=True)
+def point_distance(px: float, py: float, gx: float, gy: float) -> float:
+    """|p − g| (m) of one pair of points, in floats: libm's hypot of the float64 differences,
+    as :func:`goal_distance` (``np.hypot``) computes it, hence the same number — without
+    making an array (the single env's every step)."""
+    return math.hypot(px - gx, py - gy)
 
 
 def goal_distance(achieved_goal: ArrayLike, desired_goal: ArrayLike) -> NDArray[np.float64]:
@@ -216,7 +224,8 @@ class T42Task:
         flags (floats or arrays): ``goal`` (sparse: 1 within η and not dropped, else 0 —
         terminating on success and on a drop, 0/1 rewards make dropping no better than
         failing; dense: −distance / 1 cm) and ``drop`` (−drop_penalty if dropped)."""
-        drop = (float(dropped) if isinstance(dropped, bool | float | int)
+        # Python bools by identity (the single env's every step), anything else as an array.
+        drop = (1.0 if dropped is True else 0.0 if dropped is False
                 else np.asarray(dropped, dtype=np.float64))
         if self.reward_type == "sparse":
             goal = (distance <= self.goal_tolerance) * (1.0 - drop)

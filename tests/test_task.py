@@ -81,3 +81,14 @@ def test_injected_dynamics_is_the_backend(bowl):
     np.testing.assert_array_equal(dyn.true_position, dyn.position)
     with pytest.raises(ValueError, match="dynamics= is the backend itself"):
         T42CagingEnv(library=bowl, dynamics=dyn, backend="mujoco")
+
+
+def test_the_single_envs_distance_is_the_vector_envs():
+    from t42_env.task import goal_distance, point_distance
+
+    rng = np.random.default_rng(5)
+    a = rng.uniform(-0.05, 0.08, (5000, 2)).astype(np.float32)
+    b = rng.uniform(-0.05, 0.08, (5000, 2)).astype(np.float32)
+    batched = goal_distance(a, b)
+    single = [point_distance(*p.tolist(), *q.tolist()) for p, q in zip(a, b, strict=True)]
+    np.testing.assert_array_equal(batched, single)
