@@ -26,7 +26,8 @@ from numpy.typing import NDArray
 from agents.evaluation import TaskSet, evaluate, format_table, make_task_set
 from agents.graph import DEFAULT_EPSILON
 from agents.planner import DEFAULT_ETA, DEFAULT_M, GraphPlanner
-from agents.policies import GraphPlannerPolicy, GreedyGradientPolicy, RandomPolicy
+from agents.policies import GraphPlannerPolicy
+from agents.registry import BASELINES, make_agent
 from experiments.status import Status
 from experiments.worlds import WORLDS
 from t42_env.dynamics import DEFAULT_OBSERVATION_NOISE, DEFAULT_PROCESS_NOISE, FlowParams
@@ -117,36 +118,11 @@ def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GR
     return RadiusSetup(radius_mm, lib, policy, reach, free)
 
 
-BASELINES = ("graph", "graph-flow", "mdp", "greedy", "random")
-"""The non-learning agents, by the names their rows carry."""
-
-
-def baseline_agent(name: str, graph_policy: GraphPlannerPolicy, *, seed: int = 0) -> Any:
-    """The baseline ``name`` (one of :data:`BASELINES`) on ``graph_policy``'s library and
-    node step: "graph" is ``graph_policy`` itself (the paper), "graph-flow" a flow graph,
-    "mdp" the sampled MDP's closed-loop planner."""
-    lib = graph_policy.library
-    step = graph_policy.planner.graph.node_step
-    if name == "graph":
-        return graph_policy
-    if name == "graph-flow":
-        return GraphPlannerPolicy.from_library(lib, kind="flow", node_step=step)
-    if name == "mdp":
-        from agents.mdp import MDPPolicy
-
-        return MDPPolicy.from_library(lib, node_step=step, seed=seed)
-    if name == "greedy":
-        return GreedyGradientPolicy(lib)
-    if name == "random":
-        return RandomPolicy(lib.n_maps, seed=seed)
-    raise ValueError(f"unknown agent {name!r}; baselines are {', '.join(BASELINES)}")
-
-
 def baseline_agents(setup: RadiusSetup, *, seed: int = 0,
                     names: Sequence[str] = BASELINES) -> dict[str, Any]:
     """The non-learning agents ``names`` (default: graph (paper), graph-flow, mdp, greedy,
     random)."""
-    return {n: baseline_agent(n, setup.graph_policy, seed=seed) for n in names}
+    return {n: make_agent(n, setup.graph_policy, seed=seed) for n in names}
 
 
 def rl_agents(
@@ -316,7 +292,7 @@ def evaluation_task(run: dict[str, Any]) -> dict[str, Any]:
 
         agent = load_model(run["algo"], run["model"])
     else:
-        agent = baseline_agent(run["agent"], setup.graph_policy, seed=run["task_seed"])
+        agent = make_agent(run["agent"], setup.graph_policy, seed=run["task_seed"])
     tasks = setup.reachable if run["task_set"] == "reachable" else setup.unrestricted
     world = run.get("world", "sim")
     if world != "sim":  # the twin: the first tasks of the same set
@@ -432,18 +408,45 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
                  workers: int | None = 1, address: str | None = None) -> Path:
     """Run everything in ``config`` and write ``report.md``, ``results.json`` and the figures
     to ``out_dir``; returns the path of ``report.md``. The RL runs (algorithm × seed) are
-    independent tasks (``workers``, ``address``: :func:`experiments.parallel.run_tasks`)."""
-    from experiments.energy_figures import plot_energy_map
-    from experiments.graph_figures import plot_components, plot_path, plot_path_lengths
-    from experiments.trajectory import find_example, plot_trajectory
-
+    independent tasks (``workers``, ``address``: :func:`experiments.parallel.run_tasks`).
+    One function per section: the setup, the RL training, the evaluations, per radius its
+    comparison tables, figures, plan following and (first radius) sensitivity, then the
+    figures and the reading."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     models = Path(models_root) if models_root is not None else out / "models"
     t_start = time.perf_counter()
     status = Status(progress_bar)
     results: dict[str, Any] = {"config": dataclasses.asdict(config), "radii": {}}
-    md: list[str] = [
+    md = _setup_section(config)
+    figures: list[tuple[str, str]] = []
+    _train_rl(config, models, status, workers=workers, address=address, progress=progress_bar)
+    runs, evaluated = _evaluate(config, models, out, status, results, workers=workers,
+                                address=address, progress=progress_bar)
+    for r in config.radii_mm:
+        setup = setup_radius(r, config.episodes, grid_mm=config.grid_mm,
+                             task_seed=config.task_seed, progress=status)
+        res: dict[str, Any] = {"graph": setup.graph_policy.planner.graph.statistics()}
+        res["graph"].pop("scc_sizes", None)
+        curves = _learning_curves(config, models, r)
+        md += _comparison_section(config, r, runs, evaluated, curves, res)
+        figures += _radius_figures(config, setup, out, curves, res, status)
+        _plan_following(config, setup, res, status)
+        if r == config.radii_mm[0]:
+            md += _sensitivity_section(config, setup, res, status, progress=progress_bar)
+        results["radii"][f"{r:g}"] = res
+    md += _figures_section(figures)
+    md += ["## How to read the numbers", "", *_reading(results), ""]
+    results["seconds"] = time.perf_counter() - t_start
+    (out / "results.json").write_text(json.dumps(results, indent=1, default=_json_default))
+    report = out / "report.md"
+    report.write_text("\n".join(md) + "\n")
+    return report
+
+
+def _setup_section(config: ReportConfig) -> list[str]:
+    """The report's title and its "Setup" section."""
+    return [
         "# T42 caging: graph planner vs baselines vs RL", "",
         "Generated by `t42 report` (experiments/report.py). Everything below is measured in "
         "this run; the configuration is in `results.json`.", "",
@@ -455,23 +458,32 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
         f"validity check) and {config.episodes} unrestricted (any caged goal), seed "
         f"{config.task_seed}; identical for every agent, including the noise of each episode.",
         f"- RL: DQN, DQN+HER, PPO at {config.rl_timesteps} env steps, seeds "
-        f"{list(config.rl_seeds)}, hyperparameters in `agents/rl.py` (HYPERPARAMS).", "",
+        f"{list(config.rl_seeds)}, hyperparameters in `agents/rl.py` (ALGORITHMS).", "",
     ]
-    figures: list[tuple[str, str]] = []
-    rl_radii = [r for r in config.radii_mm if r in config.rl_radii_mm]
-    if rl_radii:
-        from agents.rl import ALGOS
 
-        # Every (algorithm, radius, seed) run is an independent task, all trained in parallel
-        # first (the longest part of the report; resumable) and loaded per radius below.
-        status(f"RL: {len(ALGOS)} algorithms × {len(rl_radii)} radii × {len(config.rl_seeds)} "
-               f"seeds at {config.rl_timesteps} steps (trained once, then loaded from {models})")
-        train_seeds(ALGOS, rl_radii, config.rl_seeds, models, timesteps=config.rl_timesteps,
-                    grid_mm=config.grid_mm, eval_points=config.eval_points,
-                    eval_episodes=config.eval_episodes, workers=workers, address=address,
-                    progress=progress_bar)
-    # Every comparison row is a task keyed by its parameters, stored in out/tasks: a rerun
-    # or a resumed report evaluates only what is missing.
+
+def _train_rl(config: ReportConfig, models: Path, status: Status, *, workers: int | None,
+              address: str | None, progress: bool) -> None:
+    """Every (algorithm, radius, seed) run as an independent task, all trained in parallel
+    first (the longest part of the report; resumable) and loaded per radius later."""
+    rl_radii = [r for r in config.radii_mm if r in config.rl_radii_mm]
+    if not rl_radii:
+        return
+    from agents.rl import ALGOS
+
+    status(f"RL: {len(ALGOS)} algorithms × {len(rl_radii)} radii × {len(config.rl_seeds)} "
+           f"seeds at {config.rl_timesteps} steps (trained once, then loaded from {models})")
+    train_seeds(ALGOS, rl_radii, config.rl_seeds, models, timesteps=config.rl_timesteps,
+                grid_mm=config.grid_mm, eval_points=config.eval_points,
+                eval_episodes=config.eval_episodes, workers=workers, address=address,
+                progress=progress)
+
+
+def _evaluate(config: ReportConfig, models: Path, out: Path, status: Status,
+              results: dict[str, Any], *, workers: int | None, address: str | None,
+              progress: bool) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
+    """Every comparison row as a task keyed by its parameters, stored in ``out/tasks``: a
+    rerun or a resumed report evaluates only what is missing. Returns the runs and rows."""
     from experiments.parallel import ResultStore, run_tasks
 
     runs = evaluation_runs(config, models)
@@ -479,102 +491,131 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
            "episodes")
     computed: list[str] = []
     evaluated = run_tasks(evaluation_task, runs, ResultStore(out / "tasks"), workers=workers,
-                          address=address, progress=progress_bar, desc="evaluations",
+                          address=address, progress=progress, desc="evaluations",
                           on_result=lambda key, _: computed.append(key))
     results["tasks"] = {"evaluations": len(runs), "computed": len(computed)}
-    for r in config.radii_mm:
-        setup = setup_radius(r, config.episodes, grid_mm=config.grid_mm,
-                             task_seed=config.task_seed, progress=status)
-        lib = setup.library
-        tag = f"r{r:g}"
-        res: dict[str, Any] = {"graph": setup.graph_policy.planner.graph.statistics()}
-        res["graph"].pop("scc_sizes", None)
-        curves: dict[str, list[dict[str, Any]]] = {}
-        if r in config.rl_radii_mm:
-            from agents.rl import ALGOS, model_dir
+    return runs, evaluated
 
-            for seed in config.rl_seeds:
-                for algo in ALGOS:
-                    curve = model_dir(models, algo, r, seed) / "curve.json"
-                    curves.setdefault(algo, []).append(json.loads(curve.read_text()))
-        tables = {name: [evaluated[k] for k, run in runs.items()
-                         if run["radius_mm"] == r and run["task_set"] == name
-                         and "world" not in run]
-                  for name in TASK_SETS}
-        twin = {w: [evaluated[k] for k, run in runs.items()
-                    if run["radius_mm"] == r and run.get("world") == w]
-                for w in config.twin_worlds if r == config.radii_mm[0]}
-        if len(config.rl_seeds) > 1 and curves:
-            res["comparison_per_seed"] = tables
-            tables = {name: seed_rows(rows, config.rl_seeds) for name, rows in tables.items()}
-        res["comparison"] = tables
-        res["learning_curves"] = curves
-        md += [f"## R = {r:g} mm", "",
-               f"Graph: {res['graph']['n_nodes']} nodes, {res['graph']['n_edges']} edges, "
-               f"{res['graph']['n_scc']} strongly connected components, largest "
-               f"{res['graph']['largest_scc_fraction']:.3f} of V; "
-               f"{res['graph']['reachable_pair_fraction']:.3f} of ordered node pairs are "
-               "connected by a path.", ""]
-        for name in ("reachable", "unrestricted"):
-            md += [f"### {name.capitalize()} goals ({config.episodes} tasks)", "",
-                   format_table(tables[name], markdown=True), ""]
-        if twin:
-            if len(config.rl_seeds) > 1:
-                twin = {w: seed_rows(rows, config.rl_seeds) for w, rows in twin.items()}
-            res["twin"] = twin
-            for world, rows in twin.items():
-                md += [f"### The MuJoCo twin: `{world}` (the first {config.twin_episodes} "
-                       "reachable tasks)", "",
-                       "A world the planners were not built from (`t42_env/twin`): the same "
-                       "tasks and agents, the same episode seeds.", "",
-                       format_table(rows, markdown=True), ""]
-        # Figures: Fig. 1 (18 mm only), 4, 6, 7 per radius; Fig. 5 and curves.
-        status(f"R = {r:g} mm: figures (Fig. 5 searches {config.example_search} tasks)")
-        if r == config.radii_mm[0]:
-            figures.append(("Fig. 1: energy map a = (0.4, 0.4)",
-                            plot_energy_map(lib, (0.4, 0.4), str(out / f"fig1_{tag}.png"))))
-        graph = setup.graph_policy.planner.graph
-        figures.append((f"Fig. 4: strongly connected components, {r:g} mm",
-                        str(plot_components(graph, lib, out / f"fig4_{tag}.png"))))
-        figures.append((f"Fig. 6: summed shortest-path length, {r:g} mm",
-                        str(plot_path_lengths(graph, lib, out / f"fig6_{tag}.png"))))
-        for k, (s, g) in enumerate(curved_paths(setup)):
-            figures.append((f"Fig. 7: a non-straight shortest path, {r:g} mm",
-                            str(plot_path(graph, lib, s, g, out / f"fig7_{tag}_{k}.png",
-                                          planner=setup.graph_policy.planner))))
-        example = find_example(setup.graph_policy, setup.reachable, limit=config.example_search)
-        if example is not None:
-            figures.append((f"Fig. 5: executed trajectory with re-planning, {r:g} mm",
-                            plot_trajectory(example, lib, out / f"fig5_{tag}.png")))
-        if curves:
-            ref = next(row["success_rate"] for row in tables["reachable"]
-                       if row["agent"] == "graph")
-            figures.append((f"Learning curves, {r:g} mm", plot_learning_curves(
-                curves, out / f"learning_curves_{tag}.png", reference=ref,
-                title=f"R = {r:g} mm, {config.rl_timesteps} steps")))
-        from experiments.trajectory import plan_following
 
-        status(f"R = {r:g} mm: plan following, {config.sensitivity_episodes} noise-free tasks")
-        res["plan_following"] = plan_following(setup.graph_policy, setup.reachable,
-                                               limit=config.sensitivity_episodes)
-        dy = setup.reachable.goals[:, 1] - setup.reachable.starts[:, 1]
-        res["reachable_goals_toward_palm"] = float(np.mean(dy < 0))
-        if r == config.radii_mm[0]:
-            status(f"R = {r:g} mm: sensitivity of the graph policy")
-            sens = sensitivity(setup, config, progress=progress_bar)
-            res["sensitivity"] = sens
-            md += [f"### Sensitivity of the graph policy ({r:g} mm, reachable goals, "
-                   f"{min(config.sensitivity_episodes, config.episodes)} tasks)", ""]
-            md += _sensitivity_tables(sens)
-        results["radii"][f"{r:g}"] = res
-    md += ["## Figures", ""]
-    md += [f"![{cap}]({Path(p).name})\n\n*{cap}*\n" for cap, p in figures]
-    md += ["## How to read the numbers", "", *_reading(results), ""]
-    results["seconds"] = time.perf_counter() - t_start
-    (out / "results.json").write_text(json.dumps(results, indent=1, default=_json_default))
-    report = out / "report.md"
-    report.write_text("\n".join(md) + "\n")
-    return report
+def _learning_curves(config: ReportConfig, models: Path, r: float
+                     ) -> dict[str, list[dict[str, Any]]]:
+    """The RL learning curves of radius ``r`` mm, per algorithm one per seed."""
+    curves: dict[str, list[dict[str, Any]]] = {}
+    if r in config.rl_radii_mm:
+        from agents.rl import ALGOS, model_dir
+
+        for seed in config.rl_seeds:
+            for algo in ALGOS:
+                curve = model_dir(models, algo, r, seed) / "curve.json"
+                curves.setdefault(algo, []).append(json.loads(curve.read_text()))
+    return curves
+
+
+def _comparison_section(config: ReportConfig, r: float, runs: dict[str, dict[str, Any]],
+                        evaluated: dict[str, Any], curves: dict[str, list[dict[str, Any]]],
+                        res: dict[str, Any]) -> list[str]:
+    """The "R = r mm" section: the graph, the comparison tables of both task sets and (first
+    radius) the twin worlds; fills ``res``."""
+    tables = {name: [evaluated[k] for k, run in runs.items()
+                     if run["radius_mm"] == r and run["task_set"] == name
+                     and "world" not in run]
+              for name in TASK_SETS}
+    twin = {w: [evaluated[k] for k, run in runs.items()
+                if run["radius_mm"] == r and run.get("world") == w]
+            for w in config.twin_worlds if r == config.radii_mm[0]}
+    if len(config.rl_seeds) > 1 and curves:
+        res["comparison_per_seed"] = tables
+        tables = {name: seed_rows(rows, config.rl_seeds) for name, rows in tables.items()}
+    res["comparison"] = tables
+    res["learning_curves"] = curves
+    md = [f"## R = {r:g} mm", "",
+          f"Graph: {res['graph']['n_nodes']} nodes, {res['graph']['n_edges']} edges, "
+          f"{res['graph']['n_scc']} strongly connected components, largest "
+          f"{res['graph']['largest_scc_fraction']:.3f} of V; "
+          f"{res['graph']['reachable_pair_fraction']:.3f} of ordered node pairs are "
+          "connected by a path.", ""]
+    for name in ("reachable", "unrestricted"):
+        md += [f"### {name.capitalize()} goals ({config.episodes} tasks)", "",
+               format_table(tables[name], markdown=True), ""]
+    if twin:
+        if len(config.rl_seeds) > 1:
+            twin = {w: seed_rows(rows, config.rl_seeds) for w, rows in twin.items()}
+        res["twin"] = twin
+        for world, rows in twin.items():
+            md += [f"### The MuJoCo twin: `{world}` (the first {config.twin_episodes} "
+                   "reachable tasks)", "",
+                   "A world the planners were not built from (`t42_env/twin`): the same "
+                   "tasks and agents, the same episode seeds.", "",
+                   format_table(rows, markdown=True), ""]
+    return md
+
+
+def _radius_figures(config: ReportConfig, setup: RadiusSetup, out: Path,
+                    curves: dict[str, list[dict[str, Any]]], res: dict[str, Any],
+                    status: Status) -> list[tuple[str, str]]:
+    """Fig. 1 (first radius only), 4, 6, 7, 5 and the learning curves of one radius:
+    (caption, file) each."""
+    from experiments.energy_figures import plot_energy_map
+    from experiments.graph_figures import plot_components, plot_path, plot_path_lengths
+    from experiments.trajectory import find_example, plot_trajectory
+
+    r, lib, tag = setup.radius_mm, setup.library, f"r{setup.radius_mm:g}"
+    figures: list[tuple[str, str]] = []
+    status(f"R = {r:g} mm: figures (Fig. 5 searches {config.example_search} tasks)")
+    if r == config.radii_mm[0]:
+        figures.append(("Fig. 1: energy map a = (0.4, 0.4)",
+                        plot_energy_map(lib, (0.4, 0.4), str(out / f"fig1_{tag}.png"))))
+    graph = setup.graph_policy.planner.graph
+    figures.append((f"Fig. 4: strongly connected components, {r:g} mm",
+                    str(plot_components(graph, lib, out / f"fig4_{tag}.png"))))
+    figures.append((f"Fig. 6: summed shortest-path length, {r:g} mm",
+                    str(plot_path_lengths(graph, lib, out / f"fig6_{tag}.png"))))
+    for k, (s, g) in enumerate(curved_paths(setup)):
+        figures.append((f"Fig. 7: a non-straight shortest path, {r:g} mm",
+                        str(plot_path(graph, lib, s, g, out / f"fig7_{tag}_{k}.png",
+                                      planner=setup.graph_policy.planner))))
+    example = find_example(setup.graph_policy, setup.reachable, limit=config.example_search)
+    if example is not None:
+        figures.append((f"Fig. 5: executed trajectory with re-planning, {r:g} mm",
+                        plot_trajectory(example, lib, out / f"fig5_{tag}.png")))
+    if curves:
+        ref = next(row["success_rate"] for row in res["comparison"]["reachable"]
+                   if row["agent"] == "graph")
+        figures.append((f"Learning curves, {r:g} mm", plot_learning_curves(
+            curves, out / f"learning_curves_{tag}.png", reference=ref,
+            title=f"R = {r:g} mm, {config.rl_timesteps} steps")))
+    return figures
+
+
+def _plan_following(config: ReportConfig, setup: RadiusSetup, res: dict[str, Any],
+                    status: Status) -> None:
+    """How closely noise-free episodes follow the first plan (``res["plan_following"]``), and
+    the share of reachable goals toward the palm."""
+    from experiments.trajectory import plan_following
+
+    status(f"R = {setup.radius_mm:g} mm: plan following, {config.sensitivity_episodes} "
+           "noise-free tasks")
+    res["plan_following"] = plan_following(setup.graph_policy, setup.reachable,
+                                           limit=config.sensitivity_episodes)
+    dy = setup.reachable.goals[:, 1] - setup.reachable.starts[:, 1]
+    res["reachable_goals_toward_palm"] = float(np.mean(dy < 0))
+
+
+def _sensitivity_section(config: ReportConfig, setup: RadiusSetup, res: dict[str, Any],
+                         status: Status, *, progress: bool) -> list[str]:
+    """The sensitivity of the graph policy (:func:`sensitivity`, first radius): its tables."""
+    r = setup.radius_mm
+    status(f"R = {r:g} mm: sensitivity of the graph policy")
+    sens = sensitivity(setup, config, progress=progress)
+    res["sensitivity"] = sens
+    return [f"### Sensitivity of the graph policy ({r:g} mm, reachable goals, "
+            f"{min(config.sensitivity_episodes, config.episodes)} tasks)", "",
+            *_sensitivity_tables(sens)]
+
+
+def _figures_section(figures: list[tuple[str, str]]) -> list[str]:
+    """The "Figures" section: each figure with its caption."""
+    return ["## Figures", "", *(f"![{cap}]({Path(p).name})\n\n*{cap}*\n" for cap, p in figures)]
 
 
 def _flow_text(p: FlowParams) -> str:

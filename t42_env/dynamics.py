@@ -1,8 +1,9 @@
 """Dynamics backends: what happens to the object when the hand applies an action.
 
 The environment talks to its backend only through :class:`Dynamics`, so the energy-flow
-simulator (:class:`EnergyFlowDynamics`, ``backend="sim"``) and the real hand (``"hardware"``,
-resolved lazily through :data:`BACKENDS`) are interchangeable.
+simulator (:class:`EnergyFlowDynamics`, ``backend="sim"``), the MuJoCo twin and any backend a
+package registers (:func:`register_backend`, resolved lazily through :data:`BACKENDS`) are
+interchangeable.
 
 The simulator's physics lives in one batched function, :func:`flow_step`: the single env, the
 vector env, the graph's flow edges and the hardware emulator all move objects with it.
@@ -102,6 +103,12 @@ class Dynamics(Protocol):
     def actuation(self) -> NDArray[np.float64]:
         """The hand's actuation (a_left, a_right) now, normalized (servos on their way to the
         last command, or there)."""
+        ...
+
+    @property
+    def true_position(self) -> NDArray[np.float64] | None:
+        """Where the object really is (centre, m), for a backend that knows it (a simulator);
+        ``None`` for one that only observes it (the real hand: only the camera's estimate)."""
         ...
 
     def reset(self, position: NDArray[np.float64], rng: np.random.Generator) -> Observation:
@@ -243,11 +250,10 @@ class _FlowTable:
     grad: NDArray[np.float64]  # (L, nx, ny, 2) γ, N; 0 where not caged (weight 0 there anyway)
     caged: NDArray[np.bool_]  # (L, nx, ny)
     wall: NDArray[np.bool_]  # (nx, ny) the object cannot be there: palm or an open finger
-    geometry: NDArray[np.float64]  # x0, y0, x1, y1, dx, dy, palm wall y = R (m)
+    geometry: NDArray[np.float64]  # indexed by _X0, _Y0, _X1, _Y1, _DX, _DY, _PALM (m)
     low: NDArray[np.float64]  # (x0, y0), m
     high: NDArray[np.float64]  # (x1, y1), m
     start_actions: NDArray[np.int64]  # (nx, ny) loosest caging map per node, −1 if none
-    caged_nodes: NDArray[np.int64]  # flat indices of the nodes caged under ≥ 1 map
     values: NDArray[np.float64]  # (n,) per-finger actuation values, () if not a pair grid
 
 
@@ -280,23 +286,29 @@ def _flow_table(library: EnergyMapLibrary) -> _FlowTable:
         total = np.where(caged, library.actuations.sum(axis=1)[:, None, None], np.inf)
         start = np.where(caged.any(axis=0), np.argmin(total, axis=0), -1).astype(np.int64)
         # Palm wall at y = R; never below the grid's first row (which is R up to rounding).
-        geometry = np.array([x0, y0, x1, y1, dx, dy, max(library.object_radius, y0)])
+        geometry = np.array([x0, y0, x1, y1, dx, dy, max(library.object_radius, y0)])  # _X0…
         wall = np.ascontiguousarray(~library.feasible)
-        table = _FlowTable(grad, caged, wall, geometry, geometry[0:2].copy(),
-                           geometry[2:4].copy(), start, np.flatnonzero(caged.any(axis=0).ravel()),
+        table = _FlowTable(grad, caged, wall, geometry, geometry[[_X0, _Y0]],
+                           geometry[[_X1, _Y1]], start,
                            np.ascontiguousarray(ramp_values(library), dtype=np.float64))
         _TABLES[library] = table
     return table
+
+
+# Entries of the kernels' ``geometry`` array (compile-time constants in numba, as those of
+# ``phys`` below): the grid's lower and upper corners (m), its spacings (m) and the palm wall,
+# the lowest centre height y = R (m).
+_X0, _Y0, _X1, _Y1, _DX, _DY, _PALM = range(7)
 
 
 @njit(cache=True)
 def _node(x, y, geo, nx, ny):
     """(i, j) of the grid node nearest to (x, y), or (−1, −1) off the grid (the one rule of the
     kernels; np.rint rounds half to even, exactly as the library's nearest-node look-up)."""
-    if not (geo[0] <= x <= geo[2] and geo[1] <= y <= geo[3]):
+    if not (geo[_X0] <= x <= geo[_X1] and geo[_Y0] <= y <= geo[_Y1]):
         return -1, -1
-    i = min(max(int(np.rint((x - geo[0]) / geo[4])), 0), nx - 1)
-    j = min(max(int(np.rint((y - geo[1]) / geo[5])), 0), ny - 1)
+    i = min(max(int(np.rint((x - geo[_X0]) / geo[_DX])), 0), nx - 1)
+    j = min(max(int(np.rint((y - geo[_Y0]) / geo[_DY])), 0), ny - 1)
     return i, j
 
 
@@ -333,7 +345,7 @@ def _start_actions_kernel(start, pos, geo, out):
 def _slide(caged, wall, m, x, y, h, geo, vx, vy):
     """The object is pushed into a wall: keep the velocity component that the wall allows
     (the larger one first), or stay where it is. Returns the new (x, y)."""
-    palm = geo[6]
+    palm = geo[_PALM]
     for first_x in (abs(vx) >= abs(vy), abs(vx) < abs(vy)):
         xn = x + h * vx if first_x else x
         yn = y if first_x else max(y + h * vy, palm)
@@ -349,8 +361,8 @@ _DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING = range(8
 @njit(cache=True)
 def _cell(caged, x, y, geo):
     """Lower corner (i0, j0) of the grid cell holding (x, y) and the position in it (tx, ty)."""
-    fx = (x - geo[0]) / geo[4]
-    fy = (y - geo[1]) / geo[5]
+    fx = (x - geo[_X0]) / geo[_DX]
+    fy = (y - geo[_Y0]) / geo[_DY]
     i0 = min(max(math.floor(fx), 0), caged.shape[1] - 2)
     j0 = min(max(math.floor(fy), 0), caged.shape[2] - 2)
     return i0, j0, fx - i0, fy - j0
@@ -445,7 +457,7 @@ def _velocity(grad, caged, values, m, al, ar, x, y, geo, phys, blend):
         return 0.0, 0.0
     sx /= ws
     sy /= ws
-    if y <= geo[6] and sy < 0.0:
+    if y <= geo[_PALM] and sy < 0.0:
         sy = 0.0  # touching the palm: its reaction cancels the push into it; the object slides
     g = math.hypot(sx, sy)
     if g <= phys[_FRICTION]:
@@ -460,12 +472,12 @@ def _midpoint(grad, caged, values, m, al, ar, x, y, h, geo, phys, vx, vy, blend)
     the landscape of actuation (al, ar) at the step's middle; positions projected onto the palm
     wall. Caged is tested under map m. Returns (x, y, still held)."""
     xm = x + 0.5 * h * vx
-    ym = max(y + 0.5 * h * vy, geo[6])  # the palm is a wall: centre y ≥ R
+    ym = max(y + 0.5 * h * vy, geo[_PALM])  # the palm is a wall: centre y ≥ R
     if not _held(caged, m, xm, ym, geo):
         return xm, ym, False
     vx, vy = _velocity(grad, caged, values, m, al, ar, xm, ym, geo, phys, blend)
     x += h * vx
-    y = max(y + h * vy, geo[6])
+    y = max(y + h * vy, geo[_PALM])
     return x, y, _held(caged, m, x, y, geo)
 
 
@@ -487,7 +499,7 @@ def _perturb(caged, wall, geo, phys, held_map, xs, ys, x, y, ok, z0, z1):
     if ok and phys[_SIGMA] > 0.0:
         travel = math.hypot(x - xs, y - ys)
         xn = x + phys[_SIGMA] * travel * z0
-        yn = max(y + phys[_SIGMA] * travel * z1, geo[6])
+        yn = max(y + phys[_SIGMA] * travel * z1, geo[_PALM])
         if not _walled(wall, xn, yn, geo):  # noise does not push through a wall
             x, y = xn, yn
             ok = _held(caged, held_map, x, y, geo)
@@ -499,7 +511,7 @@ def _integrate(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar):
     """The noise-free part of :func:`_flow_object`: (x, y, still held, the map the caged test
     uses at the end, a_left, a_right at the end)."""
     dt = phys[_DT]
-    palm = geo[6]
+    palm = geo[_PALM]
     n = values.shape[0]
     tl = al
     tr = ar
@@ -690,6 +702,25 @@ def _start_actuations(
     return np.ascontiguousarray(a)
 
 
+class KernelArgs(NamedTuple):
+    """The leading arguments every flow kernel takes, by name (unpacked positionally into the
+    numba kernels: a tuple argument would cost a typing pass on every call)."""
+
+    grad: NDArray[np.float64]
+    """(L, nx, ny, 2) γ of each map, N (0 where not caged)."""
+    caged: NDArray[np.bool_]
+    """(L, nx, ny)."""
+    wall: NDArray[np.bool_]
+    """(nx, ny): the palm or an open finger is there."""
+    values: NDArray[np.float64]
+    """The per-finger actuation values the servos ramp across (empty: no ramp)."""
+    geometry: NDArray[np.float64]
+    """Indexed by _X0, _Y0, _X1, _Y1, _DX, _DY, _PALM (m)."""
+    phys: NDArray[np.float64]
+    """Indexed by _DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING."""
+    n_substeps: int
+
+
 @dataclass(frozen=True)
 class FlowPlan:
     """Everything :func:`flow_step` derives from (library, params): built once by the envs."""
@@ -718,10 +749,11 @@ class FlowPlan:
                    np.ascontiguousarray(library.actuations, dtype=np.float64))
 
     @property
-    def kernel_args(self) -> tuple[Any, ...]:
+    def kernel_args(self) -> KernelArgs:
         """The leading arguments of :func:`_flow_object` / :func:`_flow_kernel`."""
         t = self.table
-        return (t.grad, t.caged, t.wall, self.values, t.geometry, self.phys, self.n_substeps)
+        return KernelArgs(t.grad, t.caged, t.wall, self.values, t.geometry, self.phys,
+                          self.n_substeps)
 
     def run(
         self, pos: NDArray[np.float64], act: NDArray[np.int64], noise: NDArray[np.float64],
@@ -804,11 +836,6 @@ def start_actions(library: EnergyMapLibrary, positions: ArrayLike) -> NDArray[np
     return out
 
 
-def caged_nodes(library: EnergyMapLibrary) -> NDArray[np.int64]:
-    """Flat indices (into (nx, ny)) of the grid nodes caged under at least one map."""
-    return _flow_table(library).caged_nodes
-
-
 class NormalStream:
     """Standard normals for N independent generators, drawn in blocks, taken row by row.
 
@@ -869,7 +896,7 @@ class EnergyFlowDynamics:
         self._actuation = (math.nan, math.nan)
         self._stream: NormalStream | None = None
         self._plan = FlowPlan.build(library, params, params.process_noise)
-        self._kernel_args = self._plan.kernel_args
+        self._kernel_args = tuple(self._plan.kernel_args)  # plain tuple: the per-step call
         self._ramping = self._plan.values.size >= 2
         self._max_change = float(self._plan.phys[_RATE] * self._plan.phys[_PERIOD])
         self._pairs = library.actuations.tolist()
@@ -889,6 +916,11 @@ class EnergyFlowDynamics:
     def actuation(self) -> NDArray[np.float64]:
         """The hand's actuation (a_left, a_right) now: where the servos have got to."""
         return np.array(self._actuation)
+
+    @property
+    def true_position(self) -> NDArray[np.float64]:
+        """The object's true centre, m (a copy of :attr:`position`)."""
+        return self.position.copy()
 
     def reset(self, position: ArrayLike, rng: np.random.Generator) -> Observation:
         """Place the object at ``position`` (m), held by the loosest caging actuation."""
@@ -955,15 +987,29 @@ class EnergyFlowDynamics:
 
 
 # ---------------------------------------------------------------------------- backends
-BACKENDS: dict[str, str] = {
-    "hardware": "hardware.backend:make_hardware_dynamics",
+SIM_BACKEND = "sim"
+"""The energy-flow simulator's backend name (:class:`EnergyFlowDynamics`)."""
+
+BACKENDS: dict[str, str | Callable[..., Dynamics]] = {
     "mujoco": "t42_env.twin.backend:make_mujoco_dynamics",
 }
-"""Non-simulated backends, ``name → "module:factory"``, imported only when asked for. The
-factory is called as ``factory(library=..., control_period=..., **backend_kwargs)`` and returns
-an object satisfying :class:`Dynamics`."""
+"""Non-simulated backends, ``name → factory`` or ``name → "module:factory"`` (imported only
+when asked for). The factory is called as ``factory(library=..., control_period=...,
+**backend_kwargs)`` and returns an object satisfying :class:`Dynamics`. A package that provides
+a backend adds it with :func:`register_backend` when it is imported (the physics names no
+package above it)."""
 
-SIM_BACKEND = "sim"
+
+def register_backend(name: str, factory: str | Callable[..., Dynamics]) -> None:
+    """Make ``backend=name`` build its dynamics with ``factory`` (a callable, or the
+    ``"module:attr"`` path of one, imported lazily). Registering a name again replaces it."""
+    if not (isinstance(name, str) and name) or name == SIM_BACKEND:
+        raise ValueError(f"a backend name must be a non-empty string other than "
+                         f"{SIM_BACKEND!r}, got {name!r}")
+    if not (callable(factory) or (isinstance(factory, str) and ":" in factory)):
+        raise ValueError(f"factory must be a callable or a 'module:attr' path, got {factory!r}")
+    BACKENDS[name] = factory
+
 
 
 def make_dynamics(
@@ -980,9 +1026,15 @@ def make_dynamics(
                              f"{sorted(backend_kwargs)}")
         return EnergyFlowDynamics(library, params)
     if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {[SIM_BACKEND, *BACKENDS]}, got {backend!r}")
-    module_name, _, attr = BACKENDS[backend].partition(":")
-    factory: Callable[..., Dynamics] = getattr(importlib.import_module(module_name), attr)
+        raise ValueError(f"backend must be one of {[SIM_BACKEND, *sorted(BACKENDS)]}, got "
+                         f"{backend!r} (a backend from another package is registered when it "
+                         "is imported)")
+    entry = BACKENDS[backend]
+    if isinstance(entry, str):
+        module_name, _, attr = entry.partition(":")
+        factory: Callable[..., Dynamics] = getattr(importlib.import_module(module_name), attr)
+    else:
+        factory = entry
     dyn = factory(library=library, control_period=params.control_period, **backend_kwargs)
     if not isinstance(dyn, Dynamics):
         raise TypeError(f"backend {backend!r} returned {type(dyn).__name__}, not a Dynamics")

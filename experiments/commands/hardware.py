@@ -37,7 +37,7 @@ def _library(radius_mm: float, progress: bool, synthetic: bool = False):  # -> E
     from t42_env import EnergyMapLibrary, HandParams
 
     if synthetic:
-        from hardware.testing import attractor_library
+        from t42_env.testing import attractor_library
 
         return attractor_library(object_radius=radius_mm / 1000.0)
 
@@ -58,7 +58,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     with contextlib.ExitStack() as stack:
         try:
             if args.emulated:
-                from hardware.hil import EmulatedHand
+                from hardware.emulated import EmulatedHand
 
                 hand = stack.enter_context(EmulatedHand(_library(args.radius_mm, False,
                                                                  args.synthetic),
@@ -111,12 +111,13 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 
 def _hil(args: argparse.Namespace) -> int:
-    from hardware.hil import run_hil
+    from experiments.hil import run_hil
     from hardware.servos import HardwareError
 
     if not args.emulated:
         raise ValueError("`t42 hil` runs on the emulated hand (--emulated); on a real rig use "
-                         "gym.make('T42Caging-v0', backend='hardware', port=..., camera=...)")
+                         "`import hardware` and gym.make('T42Caging-v0', backend='hardware', "
+                         "port=..., camera=...)")
     if args.fault_at is not None and not (0 <= args.fault_at[0] < args.episodes
                                           and 0 <= args.fault_at[1] < args.max_steps):
         raise ValueError(f"--fault-at {args.fault_at[0]} {args.fault_at[1]}: EPISODE must be in "
@@ -211,7 +212,10 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
     h.add_argument("--emulated", action="store_true", help="use the emulated hand (required)")
     h.add_argument("--episodes", type=positive_int, default=3, help="number of episodes")
     h.add_argument("--seed", type=random_seed, default=0)
-    h.add_argument("--policy", choices=("graph", "greedy"), default="graph")
+    from agents.registry import BASELINES  # the agents t42 compare knows, by the same names
+
+    h.add_argument("--policy", choices=BASELINES, default="graph",
+                   help="agent (graph); one without an action of its own gives up")
     h.add_argument("--radius-mm", type=radius_mm, default=18.0, help="object radius (mm)")
     h.add_argument("--tolerance-mm", type=float_range(0.0, 100.0, unit="mm", high_open=True),
                    default=3.0, help="success radius (mm)")
