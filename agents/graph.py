@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -445,6 +445,7 @@ class NodeGrid:
     def __init__(self, library: EnergyMapLibrary, node_step: float) -> None:
         self.gx, self.gy = node_axes(library, node_step)
         self.step = float(node_step)
+        self._tree: Any = None  # KD-tree of the positions, built on the first off-grid query
         gi, gj = np.meshgrid(np.arange(self.gx.size), np.arange(self.gy.size), indexing="ij")
         pts = np.stack([self.gx[gi], self.gy[gj]], axis=-1).reshape(-1, 2)
         ij = np.stack([gi.ravel(), gj.ravel()], axis=-1)
@@ -468,6 +469,19 @@ class NodeGrid:
                         np.clip(nij[..., 1], 0, self.gy.size - 1)],
             -1,
         )
+
+    def node_of(self, xy: ArrayLike) -> int:
+        """The node nearest to one position ``xy`` (m): the candidate at its grid point, else
+        (a point between candidates or off the grid) the nearest candidate at all."""
+        p = np.asarray(xy, dtype=float).reshape(1, 2)
+        node, _ = self.nearest(p)
+        if node[0] >= 0:
+            return int(node[0])
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+
+            self._tree = cKDTree(self.positions)
+        return int(self._tree.query(p[0])[1])
 
     def nearest(self, xy: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """Candidate node at the grid point nearest to each position (−1 if that grid point is

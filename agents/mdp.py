@@ -36,7 +36,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from agents.graph import DEFAULT_NODE_STEP, NodeGrid
 from agents.policies import GreedyGradientPolicy, _Policy, _shape_actions, split_observation
@@ -72,7 +71,8 @@ CHUNK = 65_536
 
 @dataclass(frozen=True)
 class GoalValues:
-    """The solution for one goal: ``value`` (n,) per node, ``q`` (P,) per (node, action) row."""
+    """The solution for one goal: ``value`` per state (a node, or a (node, pair) of the servo
+    MDP), ``q`` (P,) per row."""
 
     goal: NDArray[np.float64]
     value: NDArray[np.float64]
@@ -252,16 +252,9 @@ class SampledMDP:
         return sparse.csr_matrix((np.ones(int(ok.sum())), (src[ok], dst[ok])),
                                  shape=(self.n_nodes, self.n_nodes))
 
-    def node_of(self, xy: NDArray[np.float64]) -> int:
-        """The node nearest to ``xy`` (m): on the node grid, else the nearest node at all."""
-        node, _ = self.grid.nearest(xy.reshape(1, 2))
-        if node[0] >= 0:
-            return int(node[0])
-        return int(self._tree.query(xy)[1])
-
-    @cached_property
-    def _tree(self) -> cKDTree:
-        return cKDTree(self.grid.positions)
+    def node_of(self, xy: ArrayLike) -> int:
+        """The node nearest to ``xy`` (m) (:meth:`NodeGrid.node_of`)."""
+        return self.grid.node_of(xy)
 
 
 class WorldGoalSampler:
@@ -318,14 +311,16 @@ def _value_iteration(row_start, go_on, reward, discount, tolerance, max_iteratio
     return max_iterations
 
 
-class MDPPolicy(_Policy):
-    """Closed-loop policy on a :class:`SampledMDP` (see the module): re-plans from the observed
-    position at every step, recovers greedily where the model sees no way, gives up after
-    ``patience`` such steps (``decide``). Goal solutions are cached (LRU, ``cache``)."""
+class ClosedLoopPolicy(_Policy):
+    """What the closed-loop MDP policies share: the goal-solution cache (LRU, ``cache``), the
+    servo follower, the step loop and the give-up rule. A subclass chooses the action
+    (:meth:`_choose`: ``None`` where its model sees no way) and may change the recovery
+    (:meth:`_recover`, default: greedy toward the goal); after ``patience`` recoveries in a row
+    the policy gives up (``decide``)."""
 
     def __init__(
         self,
-        mdp: SampledMDP,
+        mdp: Any,
         *,
         goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
         discount: float = DEFAULT_DISCOUNT,
@@ -348,23 +343,14 @@ class MDPPolicy(_Policy):
         self.discount = float(discount)
         self.lookahead = int(lookahead)
         self.patience = int(patience)
-        self._cache: OrderedDict[tuple[float, float], GoalValues] = OrderedDict()
+        self._cache: OrderedDict[tuple[float, float], Any] = OrderedDict()
         self._cache_size = int(cache)
         self._greedy = GreedyGradientPolicy(mdp.library)
         self._stuck = 0
         self._last_goal: tuple[float, float] | None = None
         self._actuation: NDArray[np.float64] | None = None
 
-    @classmethod
-    def from_library(cls, library: EnergyMapLibrary, *, node_step: float = DEFAULT_NODE_STEP,
-                     samples: int = DEFAULT_SAMPLES, params: FlowParams = FlowParams(),
-                     seed: int = 0, **kwargs: float) -> MDPPolicy:
-        """Build the MDP (``node_step`` m, ``samples`` per pair, the env's ``params``) and the
-        policy on it."""
-        return cls(SampledMDP.build(library, node_step=node_step, samples=samples,
-                                    params=params, seed=seed), **kwargs)  # type: ignore[arg-type]
-
-    def values(self, goal: ArrayLike) -> GoalValues:
+    def values(self, goal: ArrayLike) -> Any:
         """The (cached) solution for ``goal`` (m)."""
         key = tuple(float(v) for v in np.asarray(goal, dtype=float).reshape(2))
         hit = self._cache.get(key)
@@ -377,38 +363,6 @@ class MDPPolicy(_Policy):
         else:
             self._cache.move_to_end(key)
         return hit
-
-    def action(self, position: ArrayLike, goal: ArrayLike,
-               actuation: ArrayLike | None = None) -> int | None:
-        """The action for the object at ``position`` toward ``goal`` (m) with the hand at
-        ``actuation`` (``None``: at each candidate's own pair), or ``None`` where the model has
-        no way to the goal from here."""
-        p = np.asarray(position, dtype=float).reshape(2)
-        g = np.asarray(goal, dtype=float).reshape(2)
-        sol = self.values(g)
-        rows = self.mdp.rows(self.mdp.node_of(p))
-        q = sol.q[rows]
-        if q.size == 0 or q.max() <= 0.0:
-            return None
-        order = np.argsort(-q, kind="stable")[: self.lookahead]
-        actions = self.mdp.row_action[rows][order]
-        # The one step that matters now, from where the object and the servos really are: the
-        # servos' ramp from the current actuation can cross maps that let the object go.
-        # ``rollouts`` noisy runs each (the env's process noise, from the policy's own seeded
-        # generator): a step that lands on the goal on average but overshoots into a region
-        # with no way back half the time is worth half.
-        k = self.rollouts
-        start = (self._plan.pairs[actions] if actuation is None else np.repeat(
-            np.asarray(actuation, dtype=float).reshape(1, 2), actions.size, axis=0))
-        out, held = self._plan.samples(
-            np.repeat(p[None], actions.size, axis=0), actions.astype(np.int64),
-            self._rng.standard_normal((actions.size, k, 2)), np.ascontiguousarray(start))
-        out, held = out.reshape(-1, 2), held.ravel()
-        node, _ = self.mdp.grid.nearest(out)
-        later = np.where(node >= 0, sol.value[np.maximum(node, 0)], 0.0)
-        reached = np.hypot(out[:, 0] - g[0], out[:, 1] - g[1]) <= self.goal_tolerance
-        score = np.where(held, np.where(reached, 1.0, self.discount * later), 0.0)
-        return int(actions[int(np.argmax(score.reshape(-1, k).mean(axis=1)))])  # ties: better Q
 
     def decide(
         self,
@@ -444,16 +398,20 @@ class MDPPolicy(_Policy):
                              "(observe_actuation=True): the policy follows one hand only")
         for k in range(p.shape[0]):
             goal_key = (float(g[k, 0]), float(g[k, 1]))
+            first = False
             if goal_key != self._last_goal or starts[k]:  # a new task: reset the followers
                 self._stuck, self._last_goal = 0, goal_key
-                held_by = start_actions(self.library, p[k : k + 1])[0]
-                self._actuation = None if held_by < 0 else self.library.actuations[held_by]
+                held_by = self._reset_guess(p[k])
+                self._actuation = (None if held_by < 0
+                                   else self.library.actuations[held_by].copy())
+                first = observed is None  # the pair is the reset rule's guess
             actuation = observed[k] if observed is not None else self._actuation
-            a = self.action(p[k], g[k], actuation) if bool(self.library.contains(p[k])) else None
+            a = (self._choose(p[k], g[k], actuation, first)
+                 if bool(self.library.contains(p[k])) else None)
             if a is None:
                 self._stuck += 1
                 no_path[k] = self._stuck >= self.patience
-                a = int(self._greedy.actions(p[k : k + 1], g[k : k + 1])[0])
+                a = self._recover(p[k], g[k], actuation)
             else:
                 self._stuck = 0
             if actuation is not None:
@@ -461,3 +419,78 @@ class MDPPolicy(_Policy):
                                                   [a], self.mdp.params)[0]
             out[k] = a
         return out, no_path
+
+    def _choose(self, p: NDArray, g: NDArray, actuation: NDArray | None, first: bool
+                ) -> int | None:
+        """The action for the object at ``p`` toward ``g`` (m) with the servos at
+        ``actuation`` (``None``: unknown; ``first``: the reset rule's guess), or ``None``."""
+        raise NotImplementedError
+
+    def _recover(self, p: NDArray, g: NDArray, actuation: NDArray | None) -> int:
+        """The action where the model sees no way: greedy toward the goal."""
+        return int(self._greedy.actions(p[None], g[None])[0])
+
+    def _reset_guess(self, observed: NDArray[np.float64]) -> int:
+        """The pair the env's reset rule most likely chose for an object observed at
+        ``observed`` (m): the rule at the observation, else — an observation just outside the
+        caged workspace — the most common answer over draws of the true position; −1 if none."""
+        held_by = int(start_actions(self.library, observed.reshape(1, 2))[0])
+        if held_by >= 0:
+            return held_by
+        sigma = max(self.mdp.params.observation_noise, 1e-4)
+        draws = start_actions(self.library, observed + sigma * self._rng.standard_normal((32, 2)))
+        draws = draws[draws >= 0]
+        return int(np.bincount(draws).argmax()) if draws.size else -1
+
+
+class MDPPolicy(ClosedLoopPolicy):
+    """Closed-loop policy on a :class:`SampledMDP` (see the module): re-plans from the observed
+    position at every step, recovers greedily where the model sees no way, gives up after
+    ``patience`` such steps (``decide``). Goal solutions are cached (LRU, ``cache``)."""
+
+    mdp: SampledMDP
+
+    @classmethod
+    def from_library(cls, library: EnergyMapLibrary, *, node_step: float = DEFAULT_NODE_STEP,
+                     samples: int = DEFAULT_SAMPLES, params: FlowParams = FlowParams(),
+                     seed: int = 0, **kwargs: float) -> MDPPolicy:
+        """Build the MDP (``node_step`` m, ``samples`` per pair, the env's ``params``) and the
+        policy on it."""
+        return cls(SampledMDP.build(library, node_step=node_step, samples=samples,
+                                    params=params, seed=seed), **kwargs)  # type: ignore[arg-type]
+
+    def action(self, position: ArrayLike, goal: ArrayLike,
+               actuation: ArrayLike | None = None) -> int | None:
+        """The action for the object at ``position`` toward ``goal`` (m) with the hand at
+        ``actuation`` (``None``: at each candidate's own pair), or ``None`` where the model has
+        no way to the goal from here."""
+        p = np.asarray(position, dtype=float).reshape(2)
+        g = np.asarray(goal, dtype=float).reshape(2)
+        sol = self.values(g)
+        rows = self.mdp.rows(self.mdp.node_of(p))
+        q = sol.q[rows]
+        if q.size == 0 or q.max() <= 0.0:
+            return None
+        order = np.argsort(-q, kind="stable")[: self.lookahead]
+        actions = self.mdp.row_action[rows][order]
+        # The one step that matters now, from where the object and the servos really are: the
+        # servos' ramp from the current actuation can cross maps that let the object go.
+        # ``rollouts`` noisy runs each (the env's process noise, from the policy's own seeded
+        # generator): a step that lands on the goal on average but overshoots into a region
+        # with no way back half the time is worth half.
+        k = self.rollouts
+        start = (self._plan.pairs[actions] if actuation is None else np.repeat(
+            np.asarray(actuation, dtype=float).reshape(1, 2), actions.size, axis=0))
+        out, held = self._plan.samples(
+            np.repeat(p[None], actions.size, axis=0), actions.astype(np.int64),
+            self._rng.standard_normal((actions.size, k, 2)), np.ascontiguousarray(start))
+        out, held = out.reshape(-1, 2), held.ravel()
+        node, _ = self.mdp.grid.nearest(out)
+        later = np.where(node >= 0, sol.value[np.maximum(node, 0)], 0.0)
+        reached = np.hypot(out[:, 0] - g[0], out[:, 1] - g[1]) <= self.goal_tolerance
+        score = np.where(held, np.where(reached, 1.0, self.discount * later), 0.0)
+        return int(actions[int(np.argmax(score.reshape(-1, k).mean(axis=1)))])  # ties: better Q
+
+    def _choose(self, p: NDArray, g: NDArray, actuation: NDArray | None, first: bool
+                ) -> int | None:
+        return self.action(p, g, actuation)

@@ -42,6 +42,13 @@ def _mdp(policy: GraphPlannerPolicy, seed: int, strict: bool) -> Agent:
                                   seed=seed)
 
 
+def _mdp_servo(policy: GraphPlannerPolicy, seed: int, strict: bool) -> Agent:
+    from agents.servo_mdp import ServoMDPPolicy  # ≈ 4·10⁶ rows: seconds to build
+
+    return ServoMDPPolicy.from_library(policy.library, node_step=policy.planner.graph.node_step,
+                                       seed=seed)
+
+
 def _greedy(policy: GraphPlannerPolicy, seed: int, strict: bool) -> Agent:
     return GreedyGradientPolicy(policy.library, give_up=strict)
 
@@ -55,6 +62,8 @@ AGENTS: dict[str, AgentEntry] = {e.name: e for e in (
     AgentEntry("graph-flow", _graph_flow, "Algorithm 1 on the flow graph (one control period "
                                           "of the simulator per edge)"),
     AgentEntry("mdp", _mdp, "closed-loop planner on the sampled MDP of the flow"),
+    AgentEntry("mdp-servo", _mdp_servo, "closed-loop planner on the sampled MDP over (node, "
+                                        "servo pair), commands within one period's reach"),
     AgentEntry("greedy", _greedy, "point-to-point: the map whose γ points most at the goal"),
     AgentEntry("random", _random, "uniformly random actuation pairs"),
 )}

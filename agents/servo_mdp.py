@@ -27,19 +27,16 @@ in closed loop from the observed position and the tracked (or observed) actuatio
 from __future__ import annotations
 
 import time
-from collections import OrderedDict
-from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from agents.graph import DEFAULT_NODE_STEP, NodeGrid
-from agents.mdp import DEFAULT_DISCOUNT, DEFAULT_LOOKAHEAD, DEFAULT_PATIENCE, DEFAULT_ROLLOUTS
-from agents.policies import _Policy, _shape_actions, aligned_actions, split_observation
+from agents.mdp import DEFAULT_DISCOUNT, ClosedLoopPolicy, GoalValues
+from agents.policies import aligned_actions
 from t42_env.dynamics import FlowParams, FlowPlan, njit, start_actions
 from t42_env.env import DEFAULT_GOAL_TOLERANCE
 from t42_env.maps import EnergyMapLibrary
@@ -50,17 +47,6 @@ DEFAULT_SERVO_SAMPLES = 4
 seconds per goal solve."""
 CHUNK = 65_536
 """Flow simulations per batch while building (progress and memory)."""
-
-
-@dataclass(frozen=True)
-class ServoGoalValues:
-    """The solution for one goal: ``value`` (S,) per state, ``q`` (P,) per (state, command)."""
-
-    goal: NDArray[np.float64]
-    value: NDArray[np.float64]
-    q: NDArray[np.float64]
-    iterations: int
-    solve_seconds: float
 
 
 def reach_mask(pairs: NDArray[np.float64], reach: float) -> NDArray[np.bool_]:
@@ -185,7 +171,7 @@ class ServoMDP:
         discount: float = DEFAULT_DISCOUNT,
         tolerance: float = 1e-5,
         max_iterations: int = 1000,
-    ) -> ServoGoalValues:
+    ) -> GoalValues:
         """Value iteration for ``goal`` (m): V per state and Q per row (see the module)."""
         if not 0.0 < discount <= 1.0:
             raise ValueError(f"discount must be in (0, 1], got {discount!r}")
@@ -215,7 +201,7 @@ class ServoMDP:
         iterations = _servo_value_iteration(
             self.row_start, self.landing_state, hit_of, hit_mask, float(discount),
             float(tolerance), int(max_iterations), value, q, order)
-        return ServoGoalValues(goal=g, value=value, q=q, iterations=int(iterations),
+        return GoalValues(goal=g, value=value, q=q, iterations=int(iterations),
                                solve_seconds=time.perf_counter() - t0)
 
     def start_state(self, start: ArrayLike) -> int:
@@ -264,16 +250,9 @@ class ServoMDP:
         pair = int(np.argmin(np.abs(self.library.actuations - a).sum(axis=1)))
         return int(self.state_index[node, pair])
 
-    def node_of(self, xy: NDArray[np.float64]) -> int:
-        """The node nearest to ``xy`` (m): on the node grid, else the nearest node at all."""
-        node, _ = self.grid.nearest(np.reshape(xy, (1, 2)))
-        if node[0] >= 0:
-            return int(node[0])
-        return int(self._tree.query(np.reshape(xy, 2))[1])
-
-    @cached_property
-    def _tree(self) -> cKDTree:
-        return cKDTree(self.grid.positions)
+    def node_of(self, xy: ArrayLike) -> int:
+        """The node nearest to ``xy`` (m) (:meth:`NodeGrid.node_of`)."""
+        return self.grid.node_of(xy)
 
 
 @njit(cache=True)
@@ -336,47 +315,21 @@ def _backward_bfs(indptr, indices, sources, n):
     return order[:m]
 
 
-class ServoMDPPolicy(_Policy):
+class ServoMDPPolicy(ClosedLoopPolicy):
     """Closed-loop policy on a :class:`ServoMDP`: at each step, from the observed position and
     the servos' pair, the ``lookahead`` best commands by Q are re-simulated ``rollouts`` times
     from where the object really is and the best expected landing value wins. Where no command
     has value it first re-grips (steps the servos toward a pair that has value at this node),
-    then recovers greedily, and gives up (``last_no_path``) after ``patience`` such decisions in
-    a row. The actuation comes from the observation (``observe_actuation=True``) or is followed
-    from the env's reset rule: every command is within one period's reach, so after it the
-    servos sit exactly at its pair."""
+    then recovers greedily (holding the grip where no map pulls toward the goal), and gives up
+    after ``patience`` such decisions in a row (``decide``). The actuation comes from the
+    observation (``observe_actuation=True``) or is followed from the env's reset rule: every
+    command is within one period's reach, so after it the servos sit exactly at its pair."""
 
-    def __init__(
-        self,
-        mdp: ServoMDP,
-        *,
-        goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
-        discount: float = DEFAULT_DISCOUNT,
-        lookahead: int = DEFAULT_LOOKAHEAD,
-        patience: int = DEFAULT_PATIENCE,
-        rollouts: int = DEFAULT_ROLLOUTS,
-        seed: int = 0,
-        cache: int = 16,
-    ) -> None:
-        if not (isinstance(rollouts, int | np.integer) and rollouts >= 1):
-            raise ValueError(f"rollouts must be a positive integer, got {rollouts!r}")
-        self.mdp = mdp
-        self.library = mdp.library
-        self.n_actions = int(mdp.library.n_maps)
-        self.goal_tolerance = float(goal_tolerance)
-        self.discount = float(discount)
-        self.lookahead = int(lookahead)
-        self.patience = int(patience)
-        self.rollouts = int(rollouts)
-        self._rng = np.random.default_rng(seed)
-        self._plan = FlowPlan.build(mdp.library, mdp.params, mdp.params.process_noise)
+    mdp: ServoMDP
+
+    def __init__(self, mdp: ServoMDP, *, cache: int = 16, **kwargs: Any) -> None:
+        super().__init__(mdp, cache=cache, **kwargs)
         self._near = reach_mask(mdp.library.actuations, mdp.reach)
-        self._cache: OrderedDict[tuple[float, float], ServoGoalValues] = OrderedDict()
-        self._cache_size = int(cache)
-        self._stuck = 0
-        self._last_goal: tuple[float, float] | None = None
-        self._actuation: NDArray[np.float64] | None = None
-        self.last_no_path = np.zeros(0, dtype=bool)
 
     @classmethod
     def from_library(cls, library: EnergyMapLibrary, *, node_step: float = DEFAULT_NODE_STEP,
@@ -386,20 +339,6 @@ class ServoMDPPolicy(_Policy):
         policy on it."""
         return cls(ServoMDP.build(library, node_step=node_step, samples=samples, params=params,
                                   seed=seed), seed=seed, **kwargs)
-
-    def values(self, goal: ArrayLike) -> ServoGoalValues:
-        """The (cached) solution for ``goal`` (m)."""
-        key = tuple(float(v) for v in np.asarray(goal, dtype=float).reshape(2))
-        hit = self._cache.get(key)
-        if hit is None:
-            hit = self.mdp.solve(key, goal_tolerance=self.goal_tolerance,
-                                 discount=self.discount)
-            self._cache[key] = hit
-            while len(self._cache) > self._cache_size:
-                self._cache.popitem(last=False)
-        else:
-            self._cache.move_to_end(key)
-        return hit
 
     def action(self, position: ArrayLike, goal: ArrayLike, actuation: ArrayLike, *,
                first: bool = False) -> int | None:
@@ -462,18 +401,6 @@ class ServoMDPPolicy(_Policy):
             return None
         return int(ok[np.argmin(np.abs(self.library.actuations[ok] - target).sum(axis=1))])
 
-    def _reset_guess(self, observed: NDArray[np.float64]) -> int:
-        """The pair the env's reset rule most likely chose for an object observed at
-        ``observed`` (m): the rule at the observation, else — an observation just outside the
-        caged workspace — the most common answer over draws of the true position; −1 if none."""
-        held_by = int(start_actions(self.library, observed.reshape(1, 2))[0])
-        if held_by >= 0:
-            return held_by
-        sigma = max(self.mdp.params.observation_noise, 1e-4)
-        draws = start_actions(self.library, observed + sigma * self._rng.standard_normal((32, 2)))
-        draws = draws[draws >= 0]
-        return int(np.bincount(draws).argmax()) if draws.size else -1
-
     def _state(self, p: NDArray[np.float64], pair: int) -> int:
         """The state of the object at ``p`` (m) held by ``pair``: at its node, else — where the
         snap to the node lands just outside the pair's caging region, which the object itself
@@ -494,57 +421,15 @@ class ServoMDPPolicy(_Policy):
     def _pair_of(self, actuation: NDArray[np.float64]) -> int:
         return int(np.argmin(np.abs(self.library.actuations - actuation).sum(axis=1)))
 
-    def predict(
-        self,
-        observation: Mapping[str, ArrayLike],
-        state: Any = None,
-        episode_start: ArrayLike | None = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.int64], None]:
-        """SB3-style ``predict`` for one observation (or a batch with the actuation in it)."""
-        p, g, single = split_observation(observation)
-        obs = np.atleast_2d(np.asarray(observation["observation"], dtype=float))
-        observed = obs[:, 2:4] if obs.shape[1] == 4 else None
-        starts = (np.zeros(p.shape[0], dtype=bool) if episode_start is None
-                  else np.broadcast_to(np.asarray(episode_start, dtype=bool), (p.shape[0],)))
-        return _shape_actions(self._decide(p, g, observed, starts), single), None
+    def _choose(self, p: NDArray, g: NDArray, actuation: NDArray | None, first: bool
+                ) -> int | None:
+        if actuation is None:
+            return None
+        a = self.action(p, g, actuation, first=first)
+        return self.regrip(p, g, actuation) if a is None else a
 
-    def _act(self, p: NDArray, g: NDArray, deterministic: bool) -> NDArray[np.int64]:
-        return self._decide(p, g, None, np.zeros(p.shape[0], dtype=bool))
-
-    def _decide(self, p: NDArray, g: NDArray, observed: NDArray | None,
-                starts: NDArray[np.bool_]) -> NDArray[np.int64]:
-        out = np.empty(p.shape[0], dtype=np.int64)
-        no_path = np.zeros(p.shape[0], dtype=bool)
-        if p.shape[0] > 1 and observed is None:
-            raise ValueError("a batch of observations needs the actuation in them "
-                             "(observe_actuation=True): the policy follows one hand only")
-        for k in range(p.shape[0]):
-            goal_key = (float(g[k, 0]), float(g[k, 1]))
-            first = False
-            if goal_key != self._last_goal or starts[k]:  # a new task: reset the followers
-                self._stuck, self._last_goal = 0, goal_key
-                held_by = self._reset_guess(p[k])
-                self._actuation = (None if held_by < 0
-                                   else self.library.actuations[held_by].copy())
-                first = observed is None
-            actuation = observed[k] if observed is not None else self._actuation
-            a = None
-            if actuation is not None and bool(self.library.contains(p[k])):
-                a = self.action(p[k], g[k], actuation, first=first)
-                if a is None:
-                    a = self.regrip(p[k], g[k], actuation)
-            if a is None:
-                self._stuck += 1
-                no_path[k] = self._stuck >= self.patience
-                a = int(aligned_actions(self.library, p[k : k + 1], g[k : k + 1] - p[k : k + 1])[0])
-                if a < 0:  # no map pulls toward the goal: hold the grip rather than open
-                    a = self._pair_of(actuation) if actuation is not None else 0
-            else:
-                self._stuck = 0
-            if actuation is not None:
-                self._actuation = self._plan.ramp(np.reshape(actuation, (1, 2)).astype(float),
-                                                  np.array([a], dtype=np.int64))[0]
-            out[k] = a
-        self.last_no_path = no_path
-        return out
+    def _recover(self, p: NDArray, g: NDArray, actuation: NDArray | None) -> int:
+        a = int(aligned_actions(self.library, p[None], (g - p)[None])[0])
+        if a < 0:  # no map pulls toward the goal: hold the grip rather than open the hand
+            a = self._pair_of(actuation) if actuation is not None else 0
+        return a

@@ -15,7 +15,7 @@ def test_every_baseline_builds_and_predicts():
     lib = bowls()
     graph = GraphPlannerPolicy.from_library(lib)
     obs = {"observation": np.array([0.0, 0.025]), "desired_goal": np.array([0.005, 0.03])}
-    assert BASELINES == ("graph", "graph-flow", "mdp", "greedy", "random")
+    assert BASELINES == ("graph", "graph-flow", "mdp", "mdp-servo", "greedy", "random")
     for name in BASELINES:
         agent = make_agent(name, graph, seed=1)
         action, _ = agent.predict(obs)

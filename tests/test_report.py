@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import re
 
+from agents.registry import BASELINES
 from experiments.cli import main
 from experiments.commands.demo import results_tables
 from experiments.report import TINY, rl_agents, setup_radius, write_report
@@ -16,7 +17,7 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
     results = json.loads((tmp_path / "rep" / "results.json").read_text())
     res = results["radii"]["18"]
     agents = [row["agent"] for row in res["comparison"]["reachable"]]
-    assert agents == ["graph", "graph-flow", "mdp", "greedy", "random", "dqn", "dqn-her", "ppo"]
+    assert agents == [*BASELINES, "dqn", "dqn-her", "ppo"]
     for table in ("reachable", "unrestricted"):
         assert len(res["comparison"][table]) == len(agents)
         for row in res["comparison"][table]:
@@ -66,7 +67,7 @@ def test_compare_json(capsys):
                  "--no-rl", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["task_set"] == "reachable" and out["episodes"] == 3
-    assert [r["agent"] for r in out["rows"]] == ["graph", "graph-flow", "mdp", "greedy", "random"]
+    assert [r["agent"] for r in out["rows"]] == list(BASELINES)
     for row in out["rows"]:
         assert {"agent", "success_rate", "mean_steps", "drop_rate", "decision_ms"} <= set(row)
     # Bad input for these commands: tests/test_cli_errors.py.
