@@ -29,7 +29,7 @@ from agents.planner import DEFAULT_ETA, DEFAULT_M, GraphPlanner
 from agents.policies import GraphPlannerPolicy
 from agents.registry import BASELINES, make_agent
 from experiments.status import Status
-from experiments.worlds import WORLDS
+from experiments.worlds import world_case
 from t42_env.dynamics import DEFAULT_OBSERVATION_NOISE, DEFAULT_PROCESS_NOISE, FlowParams
 from t42_env.env import DEFAULT_GOAL_TOLERANCE
 from t42_env.hand import HandParams
@@ -67,14 +67,26 @@ class ReportConfig:
     twin_episodes: int = 25
     """Tasks of the twin tables: the first of the reachable set. A twin step costs ≈ 8 ms and
     the RL agents mostly time out there (100 steps): 50 tasks add ≈ 5 min to the quick report."""
+    robustness_worlds: tuple[str, ...] = ("noise-x2", "radius+2mm", "radius-2mm")
+    """Simulated worlds the agents were not built from (:data:`ROBUSTNESS_WORLDS`), every agent
+    on the first radius's reachable tasks: doubled noise, an object 2 mm larger or smaller."""
+    robustness_episodes: int = 50
+    """Tasks of the robustness tables: the first of the reachable set (those the world's object
+    can be caged at, for the radius worlds)."""
+
+    @property
+    def worlds(self) -> dict[str, int]:
+        """Every non-default world of the first radius → the tasks it runs."""
+        return {**{w: self.twin_episodes for w in self.twin_worlds},
+                **{w: self.robustness_episodes for w in self.robustness_worlds}}
 
 
 QUICK = ReportConfig()
 BIG = ReportConfig(episodes=500, rl_timesteps=300_000, rl_seeds=(0, 1, 2),
                    rl_radii_mm=(18.0, 22.0, 27.0), sensitivity_episodes=300, eval_episodes=50,
-                   twin_episodes=200)
+                   twin_episodes=200, robustness_episodes=200)
 TINY = ReportConfig(radii_mm=(18.0,), episodes=4, rl_timesteps=256, sensitivity_episodes=3,
-                    twin_worlds=("mujoco",), twin_episodes=2,
+                    twin_worlds=("mujoco",), twin_episodes=2, robustness_episodes=2,
                     process_noise=(0.0, 0.1), observation_noise_mm=(0.5,), epsilon_deg=(22.5,),
                     m=(4,), eta_mm=(3.0,), control_period_s=(0.2,), grid_mm=2.0,
                     eval_points=1, eval_episodes=2, example_search=4)
@@ -274,10 +286,9 @@ def evaluation_runs(config: ReportConfig, models_root: str | Path) -> dict[str, 
                 run = {**base, **agent}
                 runs[parameter_key(run)] = run
             if task_set == "reachable" and r == config.radii_mm[0]:
-                for world in config.twin_worlds:
+                for world, episodes in config.worlds.items():
                     for agent in agents:
-                        run = {**base, **agent, "world": world,
-                               "episodes_used": config.twin_episodes}
+                        run = {**base, **agent, "world": world, "episodes_used": episodes}
                         runs[parameter_key(run)] = run
     return runs
 
@@ -295,10 +306,11 @@ def evaluation_task(run: dict[str, Any]) -> dict[str, Any]:
         agent = make_agent(run["agent"], setup.graph_policy, seed=run["task_seed"])
     tasks = setup.reachable if run["task_set"] == "reachable" else setup.unrestricted
     world = run.get("world", "sim")
-    if world != "sim":  # the twin: the first tasks of the same set
+    if world != "sim":  # another world: the first tasks of the same set
         tasks = tasks.head(run["episodes_used"])
-    return {**evaluate(agent, tasks, setup.library, name=run["agent"],
-                       env_kwargs=WORLDS[world])[0].row(), "world": world}
+    library, tasks, env_kwargs = world_case(world, setup.library, tasks)
+    return {**evaluate(agent, tasks, library, name=run["agent"],
+                       env_kwargs=env_kwargs)[0].row(), "world": world}
 
 
 # ---------------------------------------------------------------------------- sensitivity
@@ -511,6 +523,16 @@ def _learning_curves(config: ReportConfig, models: Path, r: float
     return curves
 
 
+ROBUSTNESS_TEXT = {
+    "noise-x2": "Doubled process noise (0.2 of the travel) and observation noise (1 mm).",
+    "radius+2mm": "The object is 2 mm larger than the one the agents' maps are built for (the "
+                  "tasks its maps can cage at).",
+    "radius-2mm": "The object is 2 mm smaller than the one the agents' maps are built for (the "
+                  "tasks its maps can cage at).",
+}
+"""One sentence per robustness world of the report."""
+
+
 def _comparison_section(config: ReportConfig, r: float, runs: dict[str, dict[str, Any]],
                         evaluated: dict[str, Any], curves: dict[str, list[dict[str, Any]]],
                         res: dict[str, Any]) -> list[str]:
@@ -520,9 +542,13 @@ def _comparison_section(config: ReportConfig, r: float, runs: dict[str, dict[str
                      if run["radius_mm"] == r and run["task_set"] == name
                      and "world" not in run]
               for name in TASK_SETS}
-    twin = {w: [evaluated[k] for k, run in runs.items()
-                if run["radius_mm"] == r and run.get("world") == w]
-            for w in config.twin_worlds if r == config.radii_mm[0]}
+    worlds = {w: [evaluated[k] for k, run in runs.items()
+                  if run["radius_mm"] == r and run.get("world") == w]
+              for w in config.worlds if r == config.radii_mm[0]}
+    if len(config.rl_seeds) > 1:
+        worlds = {w: seed_rows(rows, config.rl_seeds) for w, rows in worlds.items()}
+    twin = {w: rows for w, rows in worlds.items() if w in config.twin_worlds}
+    robust = {w: rows for w, rows in worlds.items() if w in config.robustness_worlds}
     if len(config.rl_seeds) > 1 and curves:
         res["comparison_per_seed"] = tables
         tables = {name: seed_rows(rows, config.rl_seeds) for name, rows in tables.items()}
@@ -537,9 +563,15 @@ def _comparison_section(config: ReportConfig, r: float, runs: dict[str, dict[str
     for name in ("reachable", "unrestricted"):
         md += [f"### {name.capitalize()} goals ({config.episodes} tasks)", "",
                format_table(tables[name], markdown=True), ""]
+    if robust:
+        res["robustness"] = robust
+        for world, rows in robust.items():
+            md += [f"### Robustness: `{world}` (the first {config.robustness_episodes} "
+                   "reachable tasks)", "",
+                   f"{ROBUSTNESS_TEXT[world]} The same agents (built for R = {r:g} mm and the "
+                   "default noise), the same episode seeds.", "",
+                   format_table(rows, markdown=True), ""]
     if twin:
-        if len(config.rl_seeds) > 1:
-            twin = {w: seed_rows(rows, config.rl_seeds) for w, rows in twin.items()}
         res["twin"] = twin
         for world, rows in twin.items():
             md += [f"### The MuJoCo twin: `{world}` (the first {config.twin_episodes} "

@@ -53,7 +53,13 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
     assert missing == {}
     # Every evaluation is a stored task: the rerun (a resumed report) recomputes none and
     # gives the same tables.
-    n_tasks = (2 + len(TINY.twin_worlds)) * len(agents)  # two task sets, then the twin worlds
+    assert set(res["robustness"]) == set(TINY.robustness_worlds)
+    for world, rows in res["robustness"].items():
+        assert [row["agent"] for row in rows] == agents
+        assert all(row["world"] == world and row["episodes"] <= TINY.robustness_episodes
+                   for row in rows)
+        assert f"Robustness: `{world}`" in text
+    n_tasks = (2 + len(TINY.worlds)) * len(agents)  # two task sets, then the other worlds
     assert results["tasks"] == {"evaluations": n_tasks, "computed": n_tasks}
     write_report(tmp_path / "rep", TINY)
     again = json.loads((tmp_path / "rep" / "results.json").read_text())

@@ -16,7 +16,7 @@ from experiments.inputs import (
     radius_mm,
     random_seed,
 )
-from experiments.worlds import WORLDS
+from experiments.worlds import WORLDS, world_case
 
 DEFAULT_MODELS = "models"
 
@@ -100,8 +100,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     worlds = list(dict.fromkeys(args.backend))
     rows, per_seed = [], []
     for world in worlds:  # the same agents on the same tasks in each world
-        world_rows = [{**evaluate(a, tasks, setup.library, name=n, progress=show,
-                                  env_kwargs=WORLDS[world])[0].row(), "world": world}
+        lib, world_tasks, env_kwargs = world_case(world, setup.library, tasks)
+        world_rows = [{**evaluate(a, world_tasks, lib, name=n, progress=show,
+                                  env_kwargs=env_kwargs)[0].row(), "world": world}
                       for n, a in agents.items()]
         per_seed += world_rows
         if len(seeds) > 1:  # each RL algorithm's seeds as one row: mean, interval across seeds
