@@ -82,13 +82,11 @@ class GoalValues:
 
 
 @dataclass(frozen=True, eq=False)
-class SampledMDP:
-    """Outcome samples of every caging (node, action) pair; rows sorted by node, then action.
-
-    ``row_start`` (n + 1,): node n's rows are ``row_start[n]:row_start[n+1]``; ``row_action``
-    (P,); ``landing`` (P, K, 2) m; ``held`` (P, K); ``landing_node`` (P, K), −1 where dropped
-    or off the node set.
-    """
+class SampledRows:
+    """What both sampled MDPs are: per state, a contiguous block of rows (one per action) with
+    ``samples`` outcomes each, from the env's dynamics ``params`` on ``library``'s node
+    ``grid``, noise from one generator seeded ``seed``. ``row_start`` (S + 1,): state s's rows
+    are ``row_start[s]:row_start[s+1]``; ``row_action`` (P,)."""
 
     library: EnergyMapLibrary
     grid: NodeGrid
@@ -97,10 +95,34 @@ class SampledMDP:
     seed: int
     row_start: NDArray[np.int64]
     row_action: NDArray[np.int64]
+    build_seconds: float
+
+    @property
+    def n_rows(self) -> int:
+        """(state, action) rows."""
+        return int(self.row_action.size)
+
+    def rows(self, state: int) -> slice:
+        """State ``state``'s rows."""
+        return slice(int(self.row_start[state]), int(self.row_start[state + 1]))
+
+    def node_of(self, xy: ArrayLike) -> int:
+        """The node nearest to ``xy`` (m) (:meth:`NodeGrid.node_of`)."""
+        return self.grid.node_of(xy)
+
+
+@dataclass(frozen=True, eq=False)
+class SampledMDP(SampledRows):
+    """Outcome samples of every caging (node, action) pair; rows sorted by node, then action.
+
+    ``row_start`` (n + 1,): node n's rows are ``row_start[n]:row_start[n+1]``; ``row_action``
+    (P,); ``landing`` (P, K, 2) m; ``held`` (P, K); ``landing_node`` (P, K), −1 where dropped
+    or off the node set.
+    """
+
     landing: NDArray[np.float64]
     held: NDArray[np.bool_]
     landing_node: NDArray[np.int64]
-    build_seconds: float
 
     @classmethod
     def build(
@@ -183,15 +205,6 @@ class SampledMDP:
         """Nodes of the grid."""
         return self.grid.n
 
-    @property
-    def n_rows(self) -> int:
-        """Caging (node, action) pairs."""
-        return int(self.row_action.size)
-
-    def rows(self, node: int) -> slice:
-        """Node ``node``'s rows."""
-        return slice(int(self.row_start[node]), int(self.row_start[node + 1]))
-
     def solve(
         self,
         goal: ArrayLike,
@@ -251,11 +264,6 @@ class SampledMDP:
         ok = dst >= 0
         return sparse.csr_matrix((np.ones(int(ok.sum())), (src[ok], dst[ok])),
                                  shape=(self.n_nodes, self.n_nodes))
-
-    def node_of(self, xy: ArrayLike) -> int:
-        """The node nearest to ``xy`` (m) (:meth:`NodeGrid.node_of`)."""
-        return self.grid.node_of(xy)
-
 
 class WorldGoalSampler:
     """``goal_sampler(rng, start) -> goal`` (m) whose goals are reachable *in the world the agent

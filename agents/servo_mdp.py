@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from agents.graph import DEFAULT_NODE_STEP, NodeGrid
-from agents.mdp import DEFAULT_DISCOUNT, ClosedLoopPolicy, GoalValues
+from agents.mdp import DEFAULT_DISCOUNT, ClosedLoopPolicy, GoalValues, SampledRows
 from agents.policies import aligned_actions
 from t42_env.dynamics import FlowParams, FlowPlan, njit, start_actions
 from t42_env.env import DEFAULT_GOAL_TOLERANCE
@@ -56,7 +56,7 @@ def reach_mask(pairs: NDArray[np.float64], reach: float) -> NDArray[np.bool_]:
 
 
 @dataclass(frozen=True, eq=False)
-class ServoMDP:
+class ServoMDP(SampledRows):
     """Outcome samples of every (state, reachable caging command) row; rows sorted by state,
     then command; states sorted by node, then pair.
 
@@ -65,22 +65,14 @@ class ServoMDP:
     ``landing_state`` (P, K) int32, −1 where dropped or off the state set.
     """
 
-    library: EnergyMapLibrary
-    grid: NodeGrid
-    params: FlowParams
-    samples: int
-    seed: int
     reach: float
     state_node: NDArray[np.int64]
     state_pair: NDArray[np.int64]
     state_index: NDArray[np.int64]
-    row_start: NDArray[np.int64]
     row_state: NDArray[np.int32]
-    row_action: NDArray[np.int64]
     landing: NDArray[np.float32]
     landing_state: NDArray[np.int32]
     max_travel: float
-    build_seconds: float
 
     @classmethod
     def build(
@@ -153,15 +145,6 @@ class ServoMDP:
     def n_states(self) -> int:
         """(node, caging pair) states."""
         return int(self.state_node.size)
-
-    @property
-    def n_rows(self) -> int:
-        """(state, reachable caging command) rows."""
-        return int(self.row_action.size)
-
-    def rows(self, state: int) -> slice:
-        """State ``state``'s rows."""
-        return slice(int(self.row_start[state]), int(self.row_start[state + 1]))
 
     def solve(
         self,
@@ -249,11 +232,6 @@ class ServoMDP:
         a = np.asarray(actuation, dtype=float).reshape(1, 2)
         pair = int(np.argmin(np.abs(self.library.actuations - a).sum(axis=1)))
         return int(self.state_index[node, pair])
-
-    def node_of(self, xy: ArrayLike) -> int:
-        """The node nearest to ``xy`` (m) (:meth:`NodeGrid.node_of`)."""
-        return self.grid.node_of(xy)
-
 
 @njit(cache=True)
 def _servo_value_iteration(row_start, landing_state, hit_of, hit_mask, discount, tolerance,

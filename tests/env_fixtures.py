@@ -60,3 +60,17 @@ def real_library() -> EnergyMapLibrary:
     nothing is left in the system temp dir)."""
     lib, _ = EnergyMapLibrary.cached(HandParams.t42(), 0.018)
     return lib
+
+
+def lattice_tasks(library: EnergyMapLibrary, *, n: int = 12, seed: int = 1):
+    """A seeded task set on the bowl world whose goals sit at bowl minima (reachable by
+    construction): starts within 1 mm, goals within 0.5 mm of a lattice point, > 4 mm apart."""
+    from agents.evaluation import TaskSet
+
+    rng = np.random.default_rng(seed)
+    c = bowl_centres()
+    starts = c[rng.integers(100, size=n)] + rng.uniform(-0.001, 0.001, (n, 2))
+    goals = c[rng.integers(100, size=n)] + rng.uniform(-0.0005, 0.0005, (n, 2))
+    far = np.linalg.norm(goals - starts, axis=1) > 0.004
+    return TaskSet(object_radius=library.object_radius, starts=starts[far], goals=goals[far],
+                   seeds=np.arange(int(far.sum())), reachable=True, seed=seed)

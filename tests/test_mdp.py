@@ -7,9 +7,9 @@ import itertools
 
 import numpy as np
 import pytest
-from env_fixtures import bowl_centres, bowl_library
+from env_fixtures import bowl_centres, bowl_library, lattice_tasks
 
-from agents.evaluation import TaskSet, evaluate
+from agents.evaluation import evaluate
 from agents.mdp import MDPPolicy, SampledMDP, _value_iteration
 from t42_env.dynamics import FlowParams, flow_step
 
@@ -101,14 +101,7 @@ def test_reachability_is_what_the_bowls_can_do(bowl_mdp):
 def test_policy_reaches_lattice_goals_in_closed_loop(bowl, bowl_mdp):
     """On goals at bowl minima (reachable by construction), the closed-loop MDP policy succeeds
     on every task of a seeded set, tracking the servos' actuation itself."""
-    rng = np.random.default_rng(1)
-    c = bowl_centres()
-    n = 12
-    starts = c[rng.integers(100, size=n)] + rng.uniform(-0.001, 0.001, (n, 2))
-    goals = c[rng.integers(100, size=n)] + rng.uniform(-0.0005, 0.0005, (n, 2))
-    far = np.linalg.norm(goals - starts, axis=1) > 0.004
-    tasks = TaskSet(object_radius=bowl.object_radius, starts=starts[far], goals=goals[far],
-                    seeds=np.arange(int(far.sum())), reachable=True, seed=1)
+    tasks = lattice_tasks(bowl)
     metrics, episodes = evaluate(MDPPolicy(bowl_mdp), tasks, bowl)
     assert metrics.success_rate == 1.0, [e.status for e in episodes]
 

@@ -8,9 +8,9 @@ import itertools
 
 import numpy as np
 import pytest
-from env_fixtures import bowl_centres, bowl_library
+from env_fixtures import bowl_centres, bowl_library, lattice_tasks
 
-from agents.evaluation import TaskSet, evaluate, make_task_set
+from agents.evaluation import evaluate, make_task_set
 from agents.mdp import WorldGoalSampler
 from agents.servo_mdp import (
     CHUNK,
@@ -134,14 +134,7 @@ def test_build_checks_and_determinism(bowl, servo_mdp):
 def test_policy_reaches_lattice_goals_in_closed_loop(bowl, servo_mdp):
     """On goals at bowl minima the closed-loop policy succeeds on every task of a seeded set,
     following the servos itself from the env's reset rule — and with the actuation observed."""
-    rng = np.random.default_rng(1)
-    c = bowl_centres()
-    n = 12
-    starts = c[rng.integers(100, size=n)] + rng.uniform(-0.001, 0.001, (n, 2))
-    goals = c[rng.integers(100, size=n)] + rng.uniform(-0.0005, 0.0005, (n, 2))
-    far = np.linalg.norm(goals - starts, axis=1) > 0.004
-    tasks = TaskSet(object_radius=bowl.object_radius, starts=starts[far], goals=goals[far],
-                    seeds=np.arange(int(far.sum())), reachable=True, seed=1)
+    tasks = lattice_tasks(bowl)
     for kwargs in ({}, {"observe_actuation": True}):
         metrics, episodes = evaluate(ServoMDPPolicy(servo_mdp), tasks, bowl, env_kwargs=kwargs)
         assert metrics.success_rate == 1.0, (kwargs, [e.status for e in episodes])
