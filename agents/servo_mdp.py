@@ -49,6 +49,10 @@ CHUNK = 65_536
 """Flow simulations per batch while building (progress and memory)."""
 
 
+_LAST_BUILT: list[Any] = []
+"""(key, ServoMDP) of the last :meth:`ServoMDP.cached` build in this process, or empty."""
+
+
 def reach_mask(pairs: NDArray[np.float64], reach: float) -> NDArray[np.bool_]:
     """(M, M) bool: command l is within one period's ``reach`` (in units of a, per finger) of
     pair p — both fingers arrive within the period."""
@@ -139,6 +143,22 @@ class ServoMDP(SampledRows):
         )
         _ = mdp._backward  # part of the build: every solve walks it
         object.__setattr__(mdp, "build_seconds", time.perf_counter() - t0)
+        return mdp
+
+    @classmethod
+    def cached(cls, library: EnergyMapLibrary, *, node_step: float = DEFAULT_NODE_STEP,
+               samples: int = DEFAULT_SERVO_SAMPLES, params: FlowParams = FlowParams(),
+               seed: int = 0, progress: bool = False) -> ServoMDP:
+        """:meth:`build`, or the same MDP built last in this process for the same maps
+        (``library.key``) and arguments: a report evaluates one agent on several task sets and
+        worlds, and the build is the slow part (≈ 0.3 GB, so only the last one is kept)."""
+        key = (library.key, float(node_step), int(samples), params, int(seed))
+        if _LAST_BUILT and _LAST_BUILT[0] == key:
+            return _LAST_BUILT[1]
+        _LAST_BUILT.clear()
+        mdp = cls.build(library, node_step=node_step, samples=samples, params=params, seed=seed,
+                        progress=progress)
+        _LAST_BUILT.extend((key, mdp))
         return mdp
 
     @property
@@ -313,10 +333,10 @@ class ServoMDPPolicy(ClosedLoopPolicy):
     def from_library(cls, library: EnergyMapLibrary, *, node_step: float = DEFAULT_NODE_STEP,
                      samples: int = DEFAULT_SERVO_SAMPLES, params: FlowParams = FlowParams(),
                      seed: int = 0, **kwargs: Any) -> ServoMDPPolicy:
-        """Build the MDP (``node_step`` m, ``samples`` per row, the env's ``params``) and the
-        policy on it."""
-        return cls(ServoMDP.build(library, node_step=node_step, samples=samples, params=params,
-                                  seed=seed), seed=seed, **kwargs)
+        """The MDP (``node_step`` m, ``samples`` per row, the env's ``params``; built, or the
+        last one built for the same inputs: :meth:`ServoMDP.cached`) and the policy on it."""
+        return cls(ServoMDP.cached(library, node_step=node_step, samples=samples,
+                                   params=params, seed=seed), seed=seed, **kwargs)
 
     def action(self, position: ArrayLike, goal: ArrayLike, actuation: ArrayLike, *,
                first: bool = False) -> int | None:

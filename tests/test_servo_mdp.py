@@ -155,3 +155,13 @@ def test_world_goal_sampler_on_servo_states(bowl, servo_mdp):
     reach = servo_mdp.reachable_nodes(c[0])
     assert reach[servo_mdp.node_of(c[55])]
     assert not reach[servo_mdp.node_of(c[99] + [0.008, 0.008])]
+
+
+def test_cached_reuses_the_last_build_only_for_the_same_inputs(bowl):
+    """ServoMDP.cached returns the same object for the same maps and arguments, and a new
+    build (with the asked-for seed) for any other."""
+    a = ServoMDP.cached(bowl, node_step=0.002, samples=2, seed=7)
+    assert ServoMDP.cached(bowl, node_step=0.002, samples=2, seed=7) is a
+    b = ServoMDP.cached(bowl, node_step=0.002, samples=2, seed=8)
+    assert b is not a and b.seed == 8
+    assert not np.array_equal(a.landing, b.landing)
