@@ -130,6 +130,18 @@ def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GR
     return RadiusSetup(radius_mm, lib, policy, reach, free)
 
 
+def world_reachable_tasks(setup: RadiusSetup, episodes: int, *, seed: int = 0) -> TaskSet:
+    """``episodes`` seeded tasks whose goals are reachable *in the world the agents act in*:
+    from the state the env resets to, some sequence of commands reaches the goal's node with
+    probability > 0 in the (node, servo pair) MDP of the env's own dynamics (the graph's node
+    step; the same build the mdp-servo agent plans on)."""
+    from agents.mdp import WorldGoalSampler
+    from agents.servo_mdp import ServoMDP
+
+    mdp = ServoMDP.cached(setup.library, node_step=setup.graph_policy.planner.graph.node_step)
+    return make_task_set(setup.library, episodes, seed=seed, goal_sampler=WorldGoalSampler(mdp))
+
+
 def baseline_agents(setup: RadiusSetup, *, seed: int = 0,
                     names: Sequence[str] = BASELINES) -> dict[str, Any]:
     """The non-learning agents ``names`` (default: graph (paper), graph-flow, mdp, greedy,

@@ -68,6 +68,20 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
     assert again["radii"]["18"]["twin"] == res["twin"]
 
 
+def test_compare_world_reachable_and_robustness_worlds(capsys):
+    """``--world-reachable`` draws the honest task set; ``--backend`` takes the robustness
+    worlds, one row per agent and world, the radius worlds on the tasks their object cages."""
+    assert main(["compare", "--radius-mm", "18", "--grid-mm", "2", "--episodes", "2",
+                 "--no-rl", "--json", "--world-reachable",
+                 "--backend", "sim", "noise-x2", "radius-2mm"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["task_set"] == "world-reachable" and out["worlds"] == ["sim", "noise-x2",
+                                                                     "radius-2mm"]
+    assert [r["agent"] for r in out["rows"]] == [f"{a} @ {w}" for w in out["worlds"]
+                                                 for a in BASELINES]
+    assert all(r["episodes"] <= 2 for r in out["rows"])
+
+
 def test_compare_json(capsys):
     assert main(["compare", "--radius-mm", "18", "--grid-mm", "2", "--episodes", "3",
                  "--no-rl", "--json"]) == 0

@@ -72,6 +72,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         seed_rows,
         setup_radius,
         train_seeds,
+        world_reachable_tasks,
     )
 
     if not args.no_rl:
@@ -96,7 +97,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         models, _ = rl_agents(setup, args.models, timesteps=_budget(args), seed=args.seed,
                               progress_bar=show)
         agents.update(models)
+    task_set = ("unrestricted" if args.unrestricted
+                else "world-reachable" if args.world_reachable else "reachable")
     tasks = setup.unrestricted if args.unrestricted else setup.reachable
+    if args.world_reachable:
+        tasks = world_reachable_tasks(setup, args.episodes, seed=args.seed)
     worlds = list(dict.fromkeys(args.backend))
     rows, per_seed = [], []
     for world in worlds:  # the same agents on the same tasks in each world
@@ -112,7 +117,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if args.json:
         extra = {"rl_seeds": seeds, "per_seed_rows": per_seed} if len(seeds) > 1 else {}
         print(json.dumps({"radius_mm": args.radius_mm, "episodes": args.episodes,
-                          "task_set": "unrestricted" if args.unrestricted else "reachable",
+                          "task_set": task_set,
                           "seed": args.seed, "worlds": worlds, "rows": rows, **extra}))
     else:
         print(format_table(rows))
@@ -206,8 +211,12 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
     common(p)
     p.add_argument("--episodes", type=positive_int, default=200, help="tasks (200)")
     p.add_argument("--seed", type=random_seed, default=0, help="task-set and RL seed (0)")
-    p.add_argument("--unrestricted", action="store_true",
-                   help="any caged goal instead of graph-reachable goals")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--unrestricted", action="store_true",
+                       help="any caged goal instead of graph-reachable goals")
+    which.add_argument("--world-reachable", action="store_true",
+                       help="goals reachable in the world the agents act in (the (node, servo "
+                            "pair) MDP of the env's own dynamics) instead of in the paper's graph")
     p.add_argument("--no-rl", action="store_true", help="skip the RL agents")
     p.add_argument("--json", action="store_true", help="one JSON object with a row per agent")
     p.add_argument("--backend", nargs="+", choices=list(WORLDS), default=["sim"],
