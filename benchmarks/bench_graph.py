@@ -26,7 +26,7 @@ import numpy as np
 
 from agents.graph import EnergyGradientGraph
 from agents.planner import GraphPlanner
-from experiments.graph_analysis import load_library
+from experiments.inputs import load_library
 from t42_env.maps import EnergyMapLibrary
 
 

@@ -25,6 +25,7 @@ from agents.graph import (
     angle_between,
     node_gradients,
 )
+from experiments.inputs import load_library
 from experiments.status import Status
 from t42_env.hand import LEFT, HandParams, finger_points
 from t42_env.maps import EnergyMapLibrary
@@ -34,14 +35,6 @@ EPSILONS_DEG = (10.0, 15.0, 22.5, 30.0, 45.0)
 NODE_MM = (1.0, 2.0, 3.0, 4.0)
 _KEYS = ("n_nodes", "n_edges", "n_scc", "scc_sizes", "largest_scc_fraction",
          "reachable_pair_fraction")
-
-
-def load_library(radius_mm: float, hand: HandParams | None = None) -> EnergyMapLibrary:
-    """The physical library for an object of ``radius_mm`` (cached on disk)."""
-    if not (np.isfinite(radius_mm) and radius_mm > 0):
-        raise ValueError(f"--radius-mm must be a positive number of mm, got {radius_mm!r}")
-    lib, _ = EnergyMapLibrary.cached(hand or HandParams.t42(), radius_mm * 1e-3)
-    return lib
 
 
 def _take_up(hand: HandParams) -> float:
@@ -194,7 +187,7 @@ def analyse(*, full: bool = False, progress: bool = False) -> dict[str, object]:
     for k, (name, change) in enumerate(variants.items()):
         status(f"model variant {k + 1}/{len(variants)}: {name}")
         hand = HandParams.t42().replace(**change)
-        lib = load_library(RADII_MM[0], hand)
+        lib = load_library(RADII_MM[0], hand=hand)
         g = EnergyGradientGraph.from_library(lib)
         ev = evidence(lib, g)
         out["model_variants"][name] = {

@@ -234,3 +234,20 @@ def output_file(path: str | os.PathLike[str], flag: str, *, image: bool = False)
         raise ValueError(f"{flag} {path}: cannot write to {parent} "
                          f"({exc.strerror or exc})") from exc
     return p
+
+
+def load_library(radius_mm: float, grid_mm: float | None = None, *, hand: object = None,
+                 progress: bool = False) -> object:
+    """The physical library for an object of ``radius_mm`` on a ``grid_mm`` grid (default: the
+    library's default spacing) of ``hand`` (default: the identified T42), built once and then
+    loaded from the disk cache (``progress``: bars on stderr while it is built). The one
+    loader of the experiments, the CLI and the benchmarks."""
+    from t42_env.hand import HandParams
+    from t42_env.maps import DEFAULT_GRID_SPACING, EnergyMapLibrary
+
+    if not (math.isfinite(radius_mm) and radius_mm > 0):
+        raise ValueError(f"--radius-mm must be a positive number of mm, got {radius_mm!r}")
+    spacing = DEFAULT_GRID_SPACING if grid_mm is None else grid_mm * 1e-3
+    lib, _ = EnergyMapLibrary.cached(hand if hand is not None else HandParams.t42(),
+                                     radius_mm * 1e-3, grid_spacing=spacing, progress=progress)
+    return lib

@@ -28,11 +28,11 @@ from agents.graph import DEFAULT_EPSILON
 from agents.planner import DEFAULT_ETA, DEFAULT_M, GraphPlanner
 from agents.policies import GraphPlannerPolicy
 from agents.registry import BASELINES, make_agent
+from experiments.inputs import load_library
 from experiments.status import Status
 from experiments.worlds import world_case
 from t42_env.dynamics import DEFAULT_OBSERVATION_NOISE, DEFAULT_PROCESS_NOISE, FlowParams
 from t42_env.env import DEFAULT_GOAL_TOLERANCE
-from t42_env.hand import HandParams
 from t42_env.maps import DEFAULT_GRID_SPACING, EnergyMapLibrary
 
 
@@ -102,17 +102,6 @@ class RadiusSetup:
     reachable: TaskSet
     unrestricted: TaskSet
     agents: dict[str, Any] = field(default_factory=dict)
-
-
-def load_library(radius_mm: float, grid_mm: float = DEFAULT_GRID_SPACING * 1e3, *,
-                 progress: bool = False) -> EnergyMapLibrary:
-    """The physical library (cached) for ``radius_mm`` on a ``grid_mm`` grid (``progress``:
-    bars on stderr while it is built)."""
-    if not (math.isfinite(radius_mm) and radius_mm > 0):
-        raise ValueError(f"--radius-mm must be a positive number of mm, got {radius_mm!r}")
-    lib, _ = EnergyMapLibrary.cached(HandParams.t42(), radius_mm * 1e-3,
-                                     grid_spacing=grid_mm * 1e-3, progress=progress)
-    return lib
 
 
 def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GRID_SPACING * 1e3,

@@ -38,7 +38,7 @@ def _build(args: argparse.Namespace, check: Callable[[EnergyMapLibrary], object]
            ) -> tuple[EnergyGradientGraph, EnergyMapLibrary]:
     """The graph and library the flags describe: a figure's ``-o`` is checked first, then
     ``check(library)`` (e.g. positions typed by the user) before the graph is built."""
-    from experiments.graph_analysis import load_library
+    from experiments.inputs import load_library
 
     if getattr(args, "output", None) is not None:
         args.output = str(output_file(args.output, "-o", image=True))

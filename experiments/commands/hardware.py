@@ -34,15 +34,15 @@ EXIT_HARDWARE_FAULT = 1
 
 
 def _library(radius_mm: float, progress: bool, synthetic: bool = False):  # -> EnergyMapLibrary
-    from t42_env import EnergyMapLibrary, HandParams
 
     if synthetic:
         from t42_env.testing import attractor_library
 
         return attractor_library(object_radius=radius_mm / 1000.0)
 
-    lib, _ = EnergyMapLibrary.cached(HandParams.t42(), radius_mm / 1000.0, progress=progress)
-    return lib
+    from experiments.inputs import load_library
+
+    return load_library(radius_mm, progress=progress)
 
 
 def _calibrate(args: argparse.Namespace) -> int:

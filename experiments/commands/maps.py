@@ -40,7 +40,7 @@ def add_library_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def load_library(args: argparse.Namespace) -> tuple[EnergyMapLibrary, bool, float]:
+def _library_from_args(args: argparse.Namespace) -> tuple[EnergyMapLibrary, bool, float]:
     """Build or load the library the flags describe: (library, cache_hit, seconds). A grid too
     fine for this machine's memory is refused before any work."""
     hand = HandParams.t42().replace(actuator_model=args.actuator_model)
@@ -56,7 +56,7 @@ def load_library(args: argparse.Namespace) -> tuple[EnergyMapLibrary, bool, floa
 
 
 def _maps(args: argparse.Namespace) -> int:
-    lib, hit, seconds = load_library(args)
+    lib, hit, seconds = _library_from_args(args)
     summary = {
         "n_maps": lib.n_maps,
         "grid_shape": [int(lib.xs.size), int(lib.ys.size)],
@@ -85,7 +85,7 @@ def _plot_energy_map(args: argparse.Namespace) -> int:
     from experiments.energy_figures import plot_energy_map
 
     out = output_file(args.output, "-o", image=True)
-    lib, _, _ = load_library(args)
+    lib, _, _ = _library_from_args(args)
     obj = None if args.object_mm is None else position_mm(lib, args.object_mm, "--object-mm")
     print(plot_energy_map(lib, args.actuation, str(out), object_xy=obj))
     return 0
