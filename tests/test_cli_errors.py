@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -172,15 +171,13 @@ def _cli(args: list[str], env: dict[str, str], **kwargs: object) -> subprocess.P
 
 def test_ctrl_c_prints_one_line_and_leaves_no_temporary_file(tmp_path):
     env = {**os.environ, "T42_CACHE_DIR": str(tmp_path)}
-    # A build of several seconds; Ctrl-C once it reports a finished chunk: by then the kernels
-    # are compiled (a fresh clone compiles them in the first chunk, and an interrupt that lands
-    # inside numba's compiler is not ours to test; on a loaded machine that took > 1 s).
-    proc = _cli(["maps", "--grid-mm", "0.5"], env)
-    first = b""
-    while not re.search(rb"\| *[1-9][0-9]*/[0-9]+ ", first):
-        more = os.read(proc.stderr.fileno(), 4096)
-        assert more, first.decode()  # the build ended before its first chunk was reported
-        first += more
+    # A build of several seconds; Ctrl-C as soon as it reports progress. The child starts with
+    # SIGINT at its default, so Python installs its KeyboardInterrupt handler even when the
+    # suite itself runs as a background job (non-interactive shells start those with SIGINT
+    # ignored, and an ignored signal is inherited: the build then ran to the end, exit 0).
+    proc = _cli(["maps", "--grid-mm", "0.5"], env,
+                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    first = os.read(proc.stderr.fileno(), 4096)
     proc.send_signal(signal.SIGINT)
     _, rest = proc.communicate(timeout=120)
     err = (first + rest).decode()
