@@ -245,13 +245,6 @@ class ServoMDP(SampledRows):
         """(S, S) CSR of the reversed transitions: t → s when a sample from s lands in t."""
         return self._transitions.T.tocsr()
 
-    def state_of(self, xy: NDArray[np.float64], actuation: ArrayLike) -> int:
-        """The state of the object at ``xy`` (m) with the servos at ``actuation``: its node and
-        the pair nearest the actuation; −1 where that pair does not cage at that node."""
-        node = self.node_of(xy)
-        a = np.asarray(actuation, dtype=float).reshape(1, 2)
-        pair = int(np.argmin(np.abs(self.library.actuations - a).sum(axis=1)))
-        return int(self.state_index[node, pair])
 
 @njit(cache=True)
 def _servo_value_iteration(row_start, landing_state, hit_of, hit_mask, discount, tolerance,
