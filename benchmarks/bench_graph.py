@@ -57,6 +57,32 @@ def _best_of(fn, repeats: int) -> float:
     return min(times)
 
 
+def _time_mdp(build, policy_cls, queries, decision) -> dict:
+    """Build an MDP, then per (start, goal) query its solve time and one decision's time (the
+    goal's solution cached first, as within an episode). ``decision(mdp, policy, start, goal)``
+    returns the decision to time as a no-argument call, or ``None`` to skip the query."""
+    t0 = time.perf_counter()
+    mdp = build()
+    build_seconds = time.perf_counter() - t0
+    policy = policy_cls(mdp)
+    solves, decisions = [], []
+    for start, goal in queries:
+        solves.append(mdp.solve(goal).solve_seconds)
+        policy.values(goal)  # cached from here on
+        call = decision(mdp, policy, start, goal)
+        if call is None:
+            continue
+        t0 = time.perf_counter()
+        call()
+        decisions.append(time.perf_counter() - t0)
+    out = {"rows": mdp.n_rows, "samples": mdp.samples, "build_seconds": build_seconds,
+           "solve_per_goal_median_seconds": float(np.median(solves)),
+           "decision_median_ms": float(np.median(decisions) * 1e3)}
+    if hasattr(mdp, "n_states"):
+        out["states"] = mdp.n_states
+    return out
+
+
 def main() -> None:
     """Run the benchmark and print one JSON object."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -105,37 +131,21 @@ def main() -> None:
         t0 = time.perf_counter()
         planner.next_action(start + 1e-4, goal)
         lat.append(time.perf_counter() - t0)
-    # The sampled MDP (issue 13) side by side: its build, one goal's solve, a decision.
+    # The sampled MDPs (issue 13) side by side: build, one goal's solve, a decision.
     from agents.mdp import MDPPolicy, SampledMDP
-
-    t0 = time.perf_counter()
-    mdp = SampledMDP.build(lib, node_step=args.node_mm * 1e-3)
-    mdp_build = time.perf_counter() - t0
-    policy = MDPPolicy(mdp)
-    solves, decisions = [], []
-    for start, goal in pts[: max(1, args.queries // 10)]:
-        solves.append(mdp.solve(goal).solve_seconds)
-        policy.values(goal)  # cached from here on, as within an episode
-        t0 = time.perf_counter()
-        policy.action(start, goal)
-        decisions.append(time.perf_counter() - t0)
-    # The (node, servo pair) MDP: ≈ 30× the rows, the state the ramping env really has.
     from agents.servo_mdp import ServoMDP, ServoMDPPolicy
 
-    t0 = time.perf_counter()
-    servo = ServoMDP.build(lib, node_step=args.node_mm * 1e-3)
-    servo_build = time.perf_counter() - t0
-    servo_policy = ServoMDPPolicy(servo)
-    servo_solves, servo_decisions = [], []
-    for start, goal in pts[: max(1, args.queries // 10)]:
-        servo_solves.append(servo.solve(goal).solve_seconds)
-        servo_policy.values(goal)
-        state = servo.start_state(start)
-        if state < 0:
-            continue
-        t0 = time.perf_counter()
-        servo_policy.action(start, goal, lib.actuations[servo.state_pair[state]])
-        servo_decisions.append(time.perf_counter() - t0)
+    queries = pts[: max(1, args.queries // 10)]
+    node_mdp = _time_mdp(lambda: SampledMDP.build(lib, node_step=args.node_mm * 1e-3), MDPPolicy,
+                         queries, lambda mdp, policy, s, g: lambda: policy.action(s, g))
+
+    def servo_decision(mdp, policy, start, goal):  # from the state the env resets to
+        state = mdp.start_state(start)
+        return None if state < 0 else (
+            lambda: policy.action(start, goal, lib.actuations[mdp.state_pair[state]]))
+
+    servo_mdp = _time_mdp(lambda: ServoMDP.build(lib, node_step=args.node_mm * 1e-3),
+                          ServoMDPPolicy, queries, servo_decision)
     print(json.dumps({
         "library": args.library, "radius_mm": args.radius_mm, "node_mm": args.node_mm,
         "largest_scc_fraction": g.strongly_connected_components()[0].size / g.n_nodes,
@@ -148,13 +158,8 @@ def main() -> None:
         "next_action_first_call_median_us": float(np.median(first) * 1e6),
         "next_action_median_us": float(np.median(lat) * 1e6),
         "next_action_p90_us": float(np.percentile(lat, 90) * 1e6),
-        "mdp": {"rows": mdp.n_rows, "samples": mdp.samples, "build_seconds": mdp_build,
-                "solve_per_goal_median_seconds": float(np.median(solves)),
-                "decision_median_ms": float(np.median(decisions) * 1e3)},
-        "servo_mdp": {"states": servo.n_states, "rows": servo.n_rows, "samples": servo.samples,
-                      "build_seconds": servo_build,
-                      "solve_per_goal_median_seconds": float(np.median(servo_solves)),
-                      "decision_median_ms": float(np.median(servo_decisions) * 1e3)},
+        "mdp": node_mdp,
+        "servo_mdp": servo_mdp,
         "targets": {"build_seconds": 1.0, "analysis_seconds": 3.0, "analysis_speedup": 20.0,
                     "next_action_median_us": 200.0, "mdp_build_seconds": 30.0,
                     "mdp_decision_median_ms": 1.0},
