@@ -9,8 +9,9 @@ Where tasks run (:func:`run_tasks`): ``workers=1`` runs them one after another i
 process, without importing Ray (debugging, machines without Ray); so does a single task when
 neither ``workers`` nor a cluster is asked for. Otherwise on Ray: an existing
 Ray session is used as it is (tests start one per module); else ``address`` (a flag) or
-``$RAY_ADDRESS`` joins a cluster, and with neither Ray starts locally with ``workers`` CPUs
-(default: all of this machine's cores). A worker process that dies (killed, out of memory) has
+``$RAY_ADDRESS`` joins a cluster (:func:`cluster_address`: an unreachable one fails in seconds),
+and with neither Ray starts a new local instance with ``workers`` CPUs (default: all of this
+machine's cores). A worker process that dies (killed, out of memory) has
 its task retried up to :data:`MAX_RETRIES` times by Ray; an exception raised *inside* a task is
 not retried (it would fail again) and stops the run, with every finished result kept.
 """
@@ -20,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import socket
 import sys
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
@@ -32,6 +34,13 @@ MAX_RETRIES = 3
 """Ray re-runs a task whose worker process died this many times before giving up."""
 
 Task = Callable[[Any], dict[str, Any]]
+
+CONNECT_TIMEOUT = 3.0
+"""s: how long :func:`cluster_address` waits for a cluster's port to accept a connection (Ray
+itself retries an unreachable head for minutes before it gives up)."""
+RAY_OWN_ADDRESSES = ("auto", "local")
+"""Addresses whose meaning is Ray's own: ``auto`` joins the cluster ``ray start`` left running
+on this machine (a ``ConnectionError`` at once if there is none), ``local`` starts a new one."""
 
 
 def parameter_key(parameters: Mapping[str, Any]) -> str:
@@ -86,18 +95,61 @@ def ray_module() -> Any:
     return ray
 
 
+def cluster_address(address: str | None) -> str | None:
+    """The Ray cluster to join: ``address`` (the ``--address`` flag), else ``$RAY_ADDRESS``,
+    else ``None`` (start Ray locally). A concrete address, ``HOST:PORT`` (the head's GCS port,
+    6379 by default) or ``ray://HOST:PORT`` (its Ray Client server, 10001), must accept a TCP
+    connection within :data:`CONNECT_TIMEOUT` s, else a ``ValueError`` naming it — before Ray
+    is imported, so a typo costs seconds, not Ray's minutes of retries. ``auto`` and ``local``
+    (:data:`RAY_OWN_ADDRESSES`) and other schemes (``NAME://…``) go to Ray as they are."""
+    source = "--address"
+    if not address:
+        address, source = os.environ.get("RAY_ADDRESS") or None, "$RAY_ADDRESS"
+    if address is None or address in RAY_OWN_ADDRESSES:
+        return address
+    scheme, sep, rest = address.rpartition("://")
+    if sep and scheme != "ray":
+        return address  # another Ray client module's address: Ray knows its form
+    host, port = _host_port(rest)
+    if port is None:
+        raise ValueError(f"{source} {address}: expected HOST:PORT, ray://HOST:PORT, auto or "
+                         "local")
+    try:
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT).close()
+    except OSError as exc:
+        reason = ("unknown host" if isinstance(exc, socket.gaierror)
+                  else f"no answer within {CONNECT_TIMEOUT:g} s" if isinstance(exc, TimeoutError)
+                  else (exc.strerror or str(exc)).lower())
+        raise ValueError(f"{source} {address}: no Ray cluster reachable at {host}:{port} "
+                         f"({reason}); is its head running (`ray start --head`)?") from None
+    return address
+
+
+def _host_port(text: str) -> tuple[str, int | None]:
+    """``HOST:PORT`` or ``[IPv6]:PORT`` split; the port ``None`` if missing or not in
+    [1, 65535]."""
+    host, sep, port = text.rpartition(":")
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]
+    if not (sep and host and port.isdigit() and 1 <= int(port) <= 65535):
+        return text, None
+    return host, int(port)
+
+
 @contextmanager
 def ray_session(workers: int | None, address: str | None) -> Iterator[Any]:
     """The Ray module with a running session: an existing one as it is; else joined at
-    ``address`` / ``$RAY_ADDRESS``, or started locally with ``workers`` CPUs (``None``: all
-    cores). A session started here is shut down on exit."""
+    ``address`` / ``$RAY_ADDRESS`` (:func:`cluster_address`), or a new local one with
+    ``workers`` CPUs (``None``: all cores). A session started here is shut down on exit."""
     ray = ray_module()
     if ray.is_initialized():
         yield ray
         return
-    address = address or os.environ.get("RAY_ADDRESS") or None
+    # No address is "local", not Ray's default: that would join whatever cluster a `ray start`
+    # left on this machine, whose CPUs are not --workers.
+    address = cluster_address(address) or "local"
     kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True}
-    if address is None:
+    if address == "local":
         kwargs["num_cpus"] = workers or os.cpu_count() or 1
     try:
         ray.init(address=address, **kwargs)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -185,6 +186,51 @@ def test_ctrl_c_prints_one_line_and_leaves_no_temporary_file(tmp_path):
     assert "Traceback" not in err
     assert err.splitlines()[-1] == "t42 maps: interrupted"
     assert not list(tmp_path.glob("*.npz*")), list(tmp_path.iterdir())
+
+
+def _closed_port() -> int:
+    """A local TCP port nothing listens on (the kernel's pick, released again)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+SPEC = {"points": [{"radius_mm": 18}, {"radius_mm": 22}], "fixed": {"grid_mm": 3},
+        "agents": ["greedy"], "episodes": 1}
+
+
+def _cli_run(args: list[str], tmp_path: Path, **env: str) -> subprocess.CompletedProcess:
+    """The real CLI in its own process, without $RAY_ADDRESS unless given. The timeout only
+    keeps a regression from hanging the suite (Ray retries an unreachable head for minutes)."""
+    environ = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    environ.update(T42_CACHE_DIR=str(tmp_path / "cache"), **env)
+    return subprocess.run([sys.executable, "-m", "experiments.cli", *args], env=environ,
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("scheme", ["ray://", ""])
+def test_unreachable_cluster_address_fails_at_once_naming_it(scheme, tmp_path):
+    (tmp_path / "spec.json").write_text(json.dumps(SPEC))
+    address = f"{scheme}127.0.0.1:{_closed_port()}"
+    out = tmp_path / "out"
+    proc = _cli_run(["sweep", str(tmp_path / "spec.json"), "-o", str(out), "--address",
+                     address, "--no-progress"], tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    line = _one_error_line(proc.stderr, " sweep")
+    assert f"--address {address}: no Ray cluster reachable at 127.0.0.1:" in line, line
+    assert "connection refused" in line and "ray start --head" in line
+    assert not out.exists() and proc.stdout == ""  # nothing written, not even spec.json
+
+
+def test_unreachable_ray_address_from_the_environment_is_named(tmp_path):
+    address = f"127.0.0.1:{_closed_port()}"
+    models = tmp_path / "models"
+    proc = _cli_run(["train", "dqn", "--seeds", "2", "--models", str(models)], tmp_path,
+                    RAY_ADDRESS=address)
+    assert proc.returncode == 2, proc.stderr
+    line = _one_error_line(proc.stderr, " train")
+    assert f"$RAY_ADDRESS {address}: no Ray cluster reachable at {address}" in line, line
+    assert not models.exists()
 
 
 def test_negative_camera_index_is_refused_before_opencv_sees_it():

@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
+import socket
 import sys
 from pathlib import Path
 
@@ -150,6 +152,28 @@ def test_interrupted_run_resumes_with_only_the_missing_tasks(tmp_path):
     out = run_tasks(square, payloads, store, workers=1, progress=False)
     assert calls == [0, 1, 2, 3, 4]  # 0 and 1 were not run again
     assert [r["y"] for r in out.values()] == [0, 1, 4, 9, 16]
+
+
+@pytest.mark.parametrize("bad", ["ray://127.0.0.1", "headnode", "h:0", "h:70000", "h:port",
+                                 "[::1]"])
+def test_malformed_cluster_address_is_refused(bad, monkeypatch):
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    with pytest.raises(ValueError, match=re.escape(
+            f"--address {bad}: expected HOST:PORT, ray://HOST:PORT, auto or local")):
+        parallel.cluster_address(bad)
+
+
+def test_ray_own_addresses_and_no_address_pass_unchecked(monkeypatch):
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    assert parallel.cluster_address(None) is None
+    for address in ("auto", "local", "anyscale://cluster"):  # Ray's to interpret
+        assert parallel.cluster_address(address) == address
+    monkeypatch.setenv("RAY_ADDRESS", "auto")
+    assert parallel.cluster_address(None) == "auto"
+    assert parallel.cluster_address("local") == "local"  # the flag wins over the environment
+    with socket.create_server(("127.0.0.1", 0)) as head:  # a port that accepts connections
+        address = f"ray://127.0.0.1:{head.getsockname()[1]}"
+        assert parallel.cluster_address(address) == address
 
 
 def test_ray_gives_the_serial_rows(tmp_path, ray_local):

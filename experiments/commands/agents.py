@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from experiments.commands.sweep import add_parallel_arguments
+from experiments.commands.sweep import add_parallel_arguments, checked_address
 from experiments.inputs import (
     check_library_size,
     grid_mm,
@@ -43,11 +43,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if args.output:
             raise ValueError("-o names one model directory; with --seeds the models go to "
                              "--models MODELS/r{R}mm/{algo}/seed{S}")
+        address = checked_address(args, args.workers)
         output_dir(args.models, "--models")
         check_library_size(args.radius_mm, args.grid_mm)
         runs = train_seeds([args.algo], [args.radius_mm], _seeds(args), args.models,
                            timesteps=_budget(args), grid_mm=args.grid_mm, workers=args.workers,
-                           address=args.address, progress=not args.no_progress)
+                           address=address, progress=not args.no_progress)
         print(json.dumps({"algo": args.algo, "seeds": _seeds(args), "trained": runs}))
         return 0
     out = output_dir(args.output, "-o") if args.output else output_dir(
@@ -75,6 +76,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         world_reachable_tasks,
     )
 
+    seeds = _seeds(args)
+    parallel = not args.no_rl and len(seeds) > 1  # the seeds' training runs are tasks
+    address = checked_address(args, args.workers) if parallel else None
     if not args.no_rl:
         output_dir(args.models, "--models")  # missing models are trained and saved there
     check_library_size(args.radius_mm, args.grid_mm)
@@ -82,12 +86,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     setup = setup_radius(args.radius_mm, args.episodes, grid_mm=args.grid_mm,
                          task_seed=args.seed, progress=show)
     agents = baseline_agents(setup, seed=args.seed)
-    seeds = _seeds(args)
-    if not args.no_rl and len(seeds) > 1:
+    if parallel:
         from agents.rl import ALGOS
 
         train_seeds(ALGOS, [args.radius_mm], seeds, args.models, timesteps=_budget(args),
-                    grid_mm=args.grid_mm, workers=args.workers, address=args.address,
+                    grid_mm=args.grid_mm, workers=args.workers, address=address,
                     progress=show)
         for s in seeds:
             models, _ = rl_agents(setup, args.models, timesteps=_budget(args), seed=s,
@@ -127,13 +130,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def _cmd_report(args: argparse.Namespace) -> int:
     from experiments.report import BIG, QUICK, write_report
 
+    workers = args.workers or (None if args.big or args.address else 1)
+    address = checked_address(args, workers)
     out = output_dir(args.output, "-o")
     if args.models is not None:
         output_dir(args.models, "--models")
     report = write_report(out, BIG if args.big else QUICK, models_root=args.models,
-                          progress_bar=not args.no_progress,
-                          workers=args.workers or (None if args.big or args.address else 1),
-                          address=args.address)
+                          progress_bar=not args.no_progress, workers=workers, address=address)
     print(report)
     return 0
 

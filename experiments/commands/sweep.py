@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 
 from experiments.inputs import output_dir, positive_int
@@ -18,8 +17,18 @@ def add_parallel_arguments(p: argparse.ArgumentParser, *,
                    help="1: serially in this process, without Ray; N: local Ray with N CPUs "
                         f"(default: {default})")
     p.add_argument("--address", default=None,
-                   help="join this Ray cluster (ray://HOST:PORT or HOST:PORT; default "
-                        "$RAY_ADDRESS, else a local Ray)")
+                   help="join this Ray cluster (HOST:PORT or ray://HOST:PORT, refused at "
+                        "once if nothing listens there; auto, local: as Ray means them; "
+                        "default $RAY_ADDRESS, else a new local Ray)")
+
+
+def checked_address(args: argparse.Namespace, workers: int | None) -> str | None:
+    """The cluster the command's tasks join (``--address``, else ``$RAY_ADDRESS``), checked
+    reachable now, before the command writes anything (:func:`experiments.parallel.
+    cluster_address`); ``None`` when they run serially (``workers`` 1) or on a new local Ray."""
+    from experiments.parallel import cluster_address
+
+    return None if workers == 1 else cluster_address(args.address)
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -27,16 +36,17 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from t42_env.maps import default_cache_dir
 
     spec_file = Path(args.spec)
+    data = load_spec_file(spec_file)
+    address = checked_address(args, args.workers)
     # Local workers share this machine's cache; on a cluster each worker uses its own default
     # unless --cache-dir names a directory they all see (a library is rebuilt
     # deterministically wherever it is missing: same key, same maps).
-    joins = args.workers != 1 and bool(args.address or os.environ.get("RAY_ADDRESS"))
+    joins = address not in (None, "local")
     cache = args.cache_dir or (None if joins else str(default_cache_dir()))
-    data = load_spec_file(spec_file)
     spec = parse_spec(data, source=f"spec {spec_file}", cache_dir=cache)
     out = output_dir(args.output or Path("out") / f"sweep-{spec_file.stem}", "-o")
     (out / "spec.json").write_text(json.dumps(data, indent=1))
-    result = run_sweep(spec, out, workers=args.workers, address=args.address,
+    result = run_sweep(spec, out, workers=args.workers, address=address,
                        progress=not args.no_progress)
     errors = sum(1 for r in result.rows if r.get("error"))
     print(json.dumps({"points": len(result.rows), "computed": result.computed,
