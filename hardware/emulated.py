@@ -243,10 +243,9 @@ def _make_plant(
     if plant == "flow":
         return EnergyFlowDynamics(library, flow_params if flow_params is not None else
                                   FlowParams(control_period=control_period))
-    if plant == "mujoco":
-        from t42_env.twin.backend import MujocoDynamics
-        from t42_env.twin.model import DEFAULT_TWIN
+    if plant == "mujoco":  # the twin's own factory: it refuses what the twin cannot apply
+        from t42_env.twin.backend import make_mujoco_dynamics
 
-        period = flow_params.control_period if flow_params is not None else control_period
-        return MujocoDynamics(library, period, twin if twin is not None else DEFAULT_TWIN)
+        return make_mujoco_dynamics(library, flow_params if flow_params is not None else
+                                    FlowParams(control_period=control_period), twin=twin)
     raise ValueError(f"plant must be one of {list(PLANTS)}, got {plant!r}")

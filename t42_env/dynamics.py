@@ -48,8 +48,8 @@ import numbers
 import os
 import warnings
 import weakref
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Collection, Sequence
+from dataclasses import dataclass, fields
 from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
@@ -994,10 +994,12 @@ BACKENDS: dict[str, str | Callable[..., Dynamics]] = {
     "mujoco": "t42_env.twin.backend:make_mujoco_dynamics",
 }
 """Non-simulated backends, ``name → factory`` or ``name → "module:factory"`` (imported only
-when asked for). The factory is called as ``factory(library=..., control_period=...,
-**backend_kwargs)`` and returns an object satisfying :class:`Dynamics`. A package that provides
-a backend adds it with :func:`register_backend` when it is imported (the physics names no
-package above it)."""
+when asked for). The factory is called as ``factory(library=..., params=..., **backend_kwargs)``
+with the env's :class:`FlowParams` (control period, noise, ramp, …: everything the env knows
+about the world's dynamics) and returns an object satisfying :class:`Dynamics`; it applies the
+fields its world has and refuses the others set away from their defaults
+(:func:`refuse_unused_fields`). A package that provides a backend adds it with
+:func:`register_backend` when it is imported (the physics names no package above it)."""
 
 
 def register_backend(name: str, factory: str | Callable[..., Dynamics]) -> None:
@@ -1010,6 +1012,19 @@ def register_backend(name: str, factory: str | Callable[..., Dynamics]) -> None:
         raise ValueError(f"factory must be a callable or a 'module:attr' path, got {factory!r}")
     BACKENDS[name] = factory
 
+
+
+def refuse_unused_fields(params: FlowParams, backend: str, used: Collection[str],
+                         why: str) -> None:
+    """A ``ValueError`` if a :class:`FlowParams` field other than ``used`` is set away from its
+    default: ``backend`` cannot apply it (``why``), and a setting that silently did nothing
+    would mislead (the defaults pass: they describe the simulator, not a demand)."""
+    default = FlowParams()
+    unused = [f"{f.name}={getattr(params, f.name)!r}" for f in fields(FlowParams)
+              if f.name not in used and getattr(params, f.name) != getattr(default, f.name)]
+    if unused:
+        raise ValueError(f"backend {backend!r} cannot apply {', '.join(unused)}: {why} (it "
+                         f"takes {', '.join(sorted(used))} from the env)")
 
 
 def make_dynamics(
@@ -1035,7 +1050,7 @@ def make_dynamics(
         factory: Callable[..., Dynamics] = getattr(importlib.import_module(module_name), attr)
     else:
         factory = entry
-    dyn = factory(library=library, control_period=params.control_period, **backend_kwargs)
+    dyn = factory(library=library, params=params, **backend_kwargs)
     if not isinstance(dyn, Dynamics):
         raise TypeError(f"backend {backend!r} returned {type(dyn).__name__}, not a Dynamics")
     return dyn

@@ -263,7 +263,10 @@ class T42CagingEnv(_SetupAttributes, gym.Env[dict[str, NDArray[np.float32]], np.
       (N, 0.06), ``process_noise`` (fraction of travel, 0.1), ``observation_noise`` (m,
       0.0005) — all estimates, see :mod:`t42_env.dynamics`; ``max_substep``; ``actuation_ramp``
       (True: the servos ramp toward each command at ``HandParams.servo_speed``; False: the
-      paper's instant switch to the commanded map).
+      paper's instant switch to the commanded map). Another backend gets them too and applies
+      those its world has (the twin: period and observation noise; the emulated hand: all but
+      the observation noise; the real hand: the period), refusing any other set away from
+      its default.
     * ``observe_actuation`` (False): add the actuation to the observation (see above).
     * ``task`` (:class:`~t42_env.task.T42Task`) or its fields: ``goal_tolerance`` η (m, 0.003),
       ``reward_type`` (``"sparse"``/``"dense"``), ``drop_penalty`` (1.0), ``start_sampler``,

@@ -317,16 +317,18 @@ def test_backends_resolve_lazily(bowl, tmp_path, monkeypatch):
     (tmp_path / "fake_backend.py").write_text(textwrap.dedent("""
         from t42_env.dynamics import EnergyFlowDynamics, FlowParams
         CALLS = []
-        def factory(*, library, control_period, port):
-            CALLS.append((control_period, port))
-            return EnergyFlowDynamics(library, FlowParams(control_period=control_period))
+        def factory(*, library, params, port):
+            CALLS.append((params, port))
+            return EnergyFlowDynamics(library, params)
     """))
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setitem(BACKENDS, "fake", "fake_backend:factory")
     assert "fake_backend" not in sys.modules
     d = make_dynamics("fake", bowl, FlowParams(control_period=0.3), port="/dev/ttyUSB0")
     assert d.control_period == 0.3
-    assert sys.modules["fake_backend"].CALLS == [(0.3, "/dev/ttyUSB0")]
+    # The backend gets the env's whole FlowParams, not only its period.
+    calls = sys.modules["fake_backend"].CALLS
+    assert calls == [(FlowParams(control_period=0.3), "/dev/ttyUSB0")]
     monkeypatch.delitem(sys.modules, "fake_backend")
 
 
@@ -337,9 +339,9 @@ def test_a_package_registers_its_backend(bowl, monkeypatch):
     assert BACKENDS["hardware"] == "hardware.factory:make_hardware_dynamics"
     calls = []
 
-    def factory(*, library, control_period):
-        calls.append(control_period)
-        return EnergyFlowDynamics(library, FlowParams(control_period=control_period))
+    def factory(*, library, params):
+        calls.append(params.control_period)
+        return EnergyFlowDynamics(library, params)
 
     monkeypatch.setitem(BACKENDS, "callable", None)  # restored after the test
     register_backend("callable", factory)

@@ -22,7 +22,7 @@ from hardware.emulated import EmulatedHand, emulated_calibration
 from hardware.factory import make_hardware_dynamics
 from hardware.servos import HardwareError, ServoFault, ServoLimits, T42Servos
 from hardware.tracker import ArucoTracker, MarkerLayout
-from t42_env.dynamics import Dynamics
+from t42_env.dynamics import Dynamics, EnergyFlowDynamics, FlowParams
 from t42_env.testing import attractor, attractor_library
 
 
@@ -174,8 +174,49 @@ def test_gym_make_with_the_hardware_backend(library):
         env.close()
 
 
+def test_the_envs_flow_settings_reach_the_emulated_hand(library):
+    """gym.make's control period, process noise and ramp setting drive the emulated world: its
+    object follows the energy flow of exactly those parameters."""
+    settings = {"control_period": 0.1, "process_noise": 0.0, "actuation_ramp": False}
+    env = gym.make("T42Caging-v0", library=library, backend="hardware", emulated=True,
+                   **settings)
+    try:
+        dyn = env.unwrapped.dynamics
+        hand = dyn.closers[0].__self__
+        assert dyn.control_period == 0.1
+        env.reset(seed=0, options={"start": attractor(22), "goal": attractor(26)})
+        reference = EnergyFlowDynamics(library, FlowParams(**settings))
+        reference.reset(attractor(22), np.random.default_rng(1))
+        # From the start pair to map 26's is more than the servos' ramp covers in 0.1 s.
+        target = library.actuations[26]
+        assert np.abs(target - hand.plant.actuation).max() > library.hand.actuation_rate * 0.1
+        for _ in range(3):
+            env.step(26)
+            reference.apply(26)
+            np.testing.assert_array_equal(hand.plant.actuation, target)  # switched at once
+            # No process noise: the very flow of these parameters, whatever the seeds.
+            np.testing.assert_allclose(hand.true_position, reference.position, atol=1e-12)
+        assert hand.steps == 3
+    finally:
+        env.close()
+
+
+def test_flow_settings_a_hand_cannot_apply_are_refused(library, tmp_path):
+    # The emulated hand is observed through its camera; the real one has its own physics. Both
+    # refuse before a pseudo-terminal, a port or a camera is opened.
+    with pytest.raises(ValueError, match=r"backend 'hardware' cannot apply "
+                                         r"observation_noise=0\.002: .*synthetic camera"):
+        gym.make("T42Caging-v0", library=library, backend="hardware", emulated=True,
+                 observation_noise=0.002)
+    with pytest.raises(ValueError, match=r"cannot apply process_noise=0\.2, "
+                                         r"actuation_ramp=False: the real hand's physics"):
+        gym.make("T42Caging-v0", library=library, backend="hardware",
+                 port=str(tmp_path / "ttyUSB9"), process_noise=0.2, actuation_ramp=False)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_circle_tracking_backend_on_a_bare_cylinder(library):
-    dyn = make_hardware_dynamics(library=library, control_period=0.2, emulated=True,
+    dyn = make_hardware_dynamics(library=library, emulated=True,
                                  object_mode="circle", seed=5)
     hand = dyn.closers[0].__self__
     try:
@@ -191,12 +232,12 @@ def test_circle_tracking_backend_on_a_bare_cylinder(library):
 
 def test_factory_errors_are_clear(library, tmp_path):
     with pytest.raises(ValueError, match="needs port="):
-        make_hardware_dynamics(library=library, control_period=0.2)
+        make_hardware_dynamics(library=library)
     with pytest.raises(ValueError, match="do not pass port="):
-        make_hardware_dynamics(library=library, control_period=0.2, emulated=True,
+        make_hardware_dynamics(library=library, emulated=True,
                                port="/dev/ttyUSB0")
     with pytest.raises(FileNotFoundError, match="t42 calibrate"):
-        make_hardware_dynamics(library=library, control_period=0.2, port="/dev/null",
+        make_hardware_dynamics(library=library, port="/dev/null",
                                calibration=tmp_path / "none.json")
     with pytest.raises(CameraError, match="no such device"):
         open_camera(str(tmp_path / "video9"))
@@ -285,7 +326,7 @@ def test_calibration_file_round_trip_and_errors(tmp_path):
 
 def test_backend_loads_a_saved_calibration(library, tmp_path):
     path = emulated_calibration().save(tmp_path / "cal.json")
-    dyn = make_hardware_dynamics(library=library, control_period=0.2, emulated=True,
+    dyn = make_hardware_dynamics(library=library, emulated=True,
                                  calibration=path)
     try:
         assert dyn.servos.limits == emulated_calibration().limits

@@ -285,6 +285,25 @@ def test_gym_env_runs_on_the_twin(library) -> None:
     env.close()
 
 
+def test_the_envs_period_and_observation_noise_reach_the_twin(library) -> None:
+    """gym.make(..., backend="mujoco", observation_noise=0, control_period=0.1): the twin
+    observes without noise at that period; a setting only the simulator has is refused."""
+    env = gym.make("T42Caging-v0", library=library, backend="mujoco", observation_noise=0.0,
+                   control_period=0.1)
+    try:
+        dyn = env.unwrapped.dynamics
+        assert dyn.control_period == 0.1
+        obs, _ = env.reset(seed=0)
+        for a in (55, 55, 99):
+            np.testing.assert_allclose(obs["observation"], dyn.position, atol=1e-6)
+            obs, *_ = env.step(a)
+        assert dyn.observe().timestamp == pytest.approx(0.3)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="backend 'mujoco' cannot apply actuation_ramp=False"):
+        gym.make("T42Caging-v0", library=library, backend="mujoco", actuation_ramp=False)
+
+
 def test_compare_runs_agents_in_each_world(capsys) -> None:
     """``t42 compare --backend sim mujoco`` evaluates the same agents on the same tasks in both
     worlds, one row per agent and world."""

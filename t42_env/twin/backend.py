@@ -40,6 +40,7 @@ from t42_env.dynamics import (
     FlowParams,
     Observation,
     observe_positions,
+    refuse_unused_fields,
     start_action,
 )
 from t42_env.energy import caged, hand_equilibrium
@@ -315,25 +316,37 @@ class MujocoDynamics:
         """Nothing to release (the model is freed with the object)."""
 
 
+TWIN_FLOW_FIELDS = ("control_period", "observation_noise")
+"""The env's :class:`FlowParams` fields the twin applies: the rest describe the energy-flow
+simulator's physics, which the twin replaces with its own."""
+
+
 def make_mujoco_dynamics(
     library: EnergyMapLibrary,
-    control_period: float = DEFAULT_CONTROL_PERIOD,
+    params: FlowParams | None = None,
     *,
     twin: TwinParams | None = None,
     frictionless: bool = False,
-    observation_noise: float = DEFAULT_OBSERVATION_NOISE,
     **overrides: Any,
 ) -> MujocoDynamics:
     """The factory :data:`t42_env.dynamics.BACKENDS` names for ``backend="mujoco"``.
 
-    ``twin``: the :class:`TwinParams` (default the sourced defaults); ``overrides``: fields of it
-    to change (``finger_friction=0.5``, …); ``frictionless``: all friction off;
-    ``observation_noise``: m per axis.
+    ``params``: the env's :class:`FlowParams`; its control period (s) and observation noise (m
+    per axis) apply, any other field set away from its default is refused
+    (:data:`TWIN_FLOW_FIELDS`). ``twin``: the :class:`TwinParams` (default the sourced
+    defaults); ``overrides``: fields of it to change (``finger_friction=0.5``, …);
+    ``frictionless``: all friction off.
     """
-    params = (twin or DEFAULT_TWIN).replace(**overrides) if overrides else (twin or DEFAULT_TWIN)
+    flow = params if params is not None else FlowParams()
+    refuse_unused_fields(flow, "mujoco", TWIN_FLOW_FIELDS,
+                         "the MuJoCo twin's own physics moves the object (no process noise, "
+                         "its servos always ramp)")
+    twin_params = twin or DEFAULT_TWIN
+    if overrides:
+        twin_params = twin_params.replace(**overrides)
     if frictionless:
-        params = params.frictionless()
-    return MujocoDynamics(library, control_period, params, observation_noise)
+        twin_params = twin_params.frictionless()
+    return MujocoDynamics(library, flow.control_period, twin_params, flow.observation_noise)
 
 
-__all__ = ["MujocoDynamics", "TwinHand", "make_mujoco_dynamics"]
+__all__ = ["TWIN_FLOW_FIELDS", "MujocoDynamics", "TwinHand", "make_mujoco_dynamics"]
