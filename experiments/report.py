@@ -15,10 +15,10 @@ import itertools
 import json
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,6 +34,9 @@ from experiments.worlds import world_case
 from t42_env.dynamics import DEFAULT_OBSERVATION_NOISE, DEFAULT_PROCESS_NOISE, FlowParams
 from t42_env.env import DEFAULT_GOAL_TOLERANCE
 from t42_env.maps import DEFAULT_GRID_SPACING, EnergyMapLibrary
+
+if TYPE_CHECKING:
+    from experiments.parallel import ResultStore
 
 
 @dataclass(frozen=True)
@@ -258,8 +261,24 @@ def seed_rows(rows: Sequence[dict[str, Any]], seeds: Sequence[int]) -> list[dict
 
 
 REPORT_TASK_VERSION = 1
-"""Bump when what an evaluation task computes changes (stored results are then recomputed)."""
+"""Bump when what a report task computes changes (stored results are then recomputed)."""
 TASK_SETS = ("reachable", "unrestricted")
+
+
+def radius_parameters(config: ReportConfig, r: float) -> dict[str, Any]:
+    """What every task of radius ``r`` mm starts from (:func:`task_setup`): the library, graph
+    and task sets' parameters, with the report's and the energy model's versions."""
+    from t42_env.maps import MODEL_VERSION
+
+    return {"version": REPORT_TASK_VERSION, "model_version": MODEL_VERSION, "radius_mm": r,
+            "grid_mm": config.grid_mm, "episodes": config.episodes,
+            "task_seed": config.task_seed}
+
+
+def task_setup(run: dict[str, Any]) -> RadiusSetup:
+    """The :class:`RadiusSetup` a task's :func:`radius_parameters` describe."""
+    return setup_radius(run["radius_mm"], run["episodes"], grid_mm=run["grid_mm"],
+                        task_seed=run["task_seed"])
 
 
 def evaluation_runs(config: ReportConfig, models_root: str | Path) -> dict[str, dict[str, Any]]:
@@ -268,16 +287,14 @@ def evaluation_runs(config: ReportConfig, models_root: str | Path) -> dict[str, 
     included); agents in the report's order: the baselines, then per seed each algorithm."""
     from agents.rl import ALGOS, model_dir
     from experiments.parallel import parameter_key
-    from t42_env.maps import MODEL_VERSION
 
     runs: dict[str, dict[str, Any]] = {}
     for r in config.radii_mm:
         rl = [(algo, seed) for seed in config.rl_seeds for algo in ALGOS
               if r in config.rl_radii_mm]
         for task_set in TASK_SETS:
-            base = {"version": REPORT_TASK_VERSION, "model_version": MODEL_VERSION,
-                    "radius_mm": r, "grid_mm": config.grid_mm, "episodes": config.episodes,
-                    "task_seed": config.task_seed, "task_set": task_set}
+            base = {**radius_parameters(config, r), "part": "evaluation",
+                    "task_set": task_set}
             agents = [{"agent": name} for name in BASELINES] + [
                 {"agent": algo if len(config.rl_seeds) == 1 else f"{algo}-s{seed}",
                  "algo": algo, "timesteps": config.rl_timesteps,
@@ -297,8 +314,7 @@ def evaluation_runs(config: ReportConfig, models_root: str | Path) -> dict[str, 
 def evaluation_task(run: dict[str, Any]) -> dict[str, Any]:
     """One agent on one task set of one radius (see :func:`evaluation_runs`): the comparison
     row, exactly as evaluated in-process (same library, graph, task sets and seeds)."""
-    setup = setup_radius(run["radius_mm"], run["episodes"], grid_mm=run["grid_mm"],
-                         task_seed=run["task_seed"])
+    setup = task_setup(run)
     if "algo" in run:
         from agents.rl import load_model
 
@@ -315,50 +331,67 @@ def evaluation_task(run: dict[str, Any]) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------- sensitivity
-def sensitivity(setup: RadiusSetup, config: ReportConfig, *, progress: bool = False
-                ) -> dict[str, list[dict[str, Any]]]:
-    """The graph policy on the first ``sensitivity_episodes`` reachable tasks while one knob
-    changes: process noise, observation noise, control period (env), ε (graph), m, η (planner;
-    η also the env's success radius). The task set stays fixed: reachability is always the
-    default graph's. ``progress``: a bar over the settings on stderr."""
-    from tqdm.auto import tqdm
+SENSITIVITY_KNOBS = ("process_noise", "observation_noise_mm", "control_period_s",
+                     "epsilon_deg", "m", "eta_mm")
+"""The knobs of the sensitivity tables, each a :class:`ReportConfig` field listing its values:
+process noise, observation noise, control period (env), ε (graph), m, η (planner; η also the
+env's success radius)."""
 
-    lib = setup.library
-    n = min(config.sensitivity_episodes, len(setup.reachable))
-    tasks = dataclasses.replace(setup.reachable, starts=setup.reachable.starts[:n],
-                                goals=setup.reachable.goals[:n], seeds=setup.reachable.seeds[:n])
-    node = max(0.002, lib.grid_spacing)
-    out: dict[str, list[dict[str, Any]]] = {}
 
-    settings = (len(config.process_noise) + len(config.observation_noise_mm)
-                + len(config.control_period_s) + len(config.epsilon_deg) + len(config.m)
-                + len(config.eta_mm))
-    bar = tqdm(total=settings, desc=f"sensitivity ({n} tasks per setting)", unit="setting",
-               disable=not progress)
+def sensitivity_runs(config: ReportConfig) -> dict[str, dict[str, Any]]:
+    """The graph policy on the first ``sensitivity_episodes`` reachable tasks of the first
+    radius while one knob changes: one task per (knob, value), keyed by its parameters. The
+    task set stays fixed: reachability is always the default graph's."""
+    from experiments.parallel import parameter_key
 
-    def run(policy: GraphPlannerPolicy, **env_kwargs: Any) -> dict[str, Any]:
-        m, _ = evaluate(policy, tasks, lib, name="graph", env_kwargs=env_kwargs)
-        bar.update()
-        return {k: v for k, v in m.row().items() if k != "agent"}
+    base = {**radius_parameters(config, config.radii_mm[0]), "part": "sensitivity",
+            "sensitivity_episodes": config.sensitivity_episodes}
+    runs = [{**base, "knob": knob, "value": value}
+            for knob in SENSITIVITY_KNOBS for value in getattr(config, knob)]
+    return {parameter_key(run): run for run in runs}
 
-    out["process_noise"] = [{"value": v, **run(setup.graph_policy, process_noise=v)}
-                            for v in config.process_noise]
-    out["observation_noise_mm"] = [
-        {"value": v, **run(setup.graph_policy, observation_noise=v * 1e-3)}
-        for v in config.observation_noise_mm]
-    out["control_period_s"] = [{"value": v, **run(setup.graph_policy, control_period=v)}
-                               for v in config.control_period_s]
-    out["epsilon_deg"] = [
-        {"value": v, **run(GraphPlannerPolicy.from_library(lib, node_step=node,
-                                                           epsilon=math.radians(v)))}
-        for v in config.epsilon_deg]
-    out["m"] = [{"value": v, **run(GraphPlannerPolicy(GraphPlanner(
-        setup.graph_policy.planner.graph, lib, m=v)))} for v in config.m]
-    out["eta_mm"] = [{"value": v, **run(GraphPlannerPolicy(GraphPlanner(
-        setup.graph_policy.planner.graph, lib, eta=v * 1e-3)), goal_tolerance=v * 1e-3)}
-        for v in config.eta_mm]
-    bar.close()
-    return out
+
+def sensitivity_task(run: dict[str, Any]) -> dict[str, Any]:
+    """One setting of :func:`sensitivity_runs`: the graph policy's row (``value`` first)."""
+    setup = task_setup(run)
+    lib, graph = setup.library, setup.graph_policy.planner.graph
+    knob, v = run["knob"], run["value"]
+    policy, env_kwargs = setup.graph_policy, {}
+    if knob == "process_noise":
+        env_kwargs = {"process_noise": v}
+    elif knob == "observation_noise_mm":
+        env_kwargs = {"observation_noise": v * 1e-3}
+    elif knob == "control_period_s":
+        env_kwargs = {"control_period": v}
+    elif knob == "epsilon_deg":
+        policy = GraphPlannerPolicy.from_library(lib, node_step=graph.node_step,
+                                                 epsilon=math.radians(v))
+    elif knob == "m":
+        policy = GraphPlannerPolicy(GraphPlanner(graph, lib, m=int(v)))
+    elif knob == "eta_mm":
+        policy = GraphPlannerPolicy(GraphPlanner(graph, lib, eta=v * 1e-3))
+        env_kwargs = {"goal_tolerance": v * 1e-3}
+    else:
+        raise ValueError(f"unknown sensitivity knob {knob!r}; knobs are {SENSITIVITY_KNOBS}")
+    tasks = setup.reachable.head(run["sensitivity_episodes"])
+    m, _ = evaluate(policy, tasks, lib, name="graph", env_kwargs=env_kwargs)
+    return {"value": v, **{k: x for k, x in m.row().items() if k != "agent"}}
+
+
+def radius_task(run: dict[str, Any]) -> dict[str, Any]:
+    """The radius's graph statistics, how closely noise-free episodes follow the first plan
+    (over the first ``sensitivity_episodes`` reachable tasks), and the share of reachable goals
+    toward the palm."""
+    from experiments.trajectory import plan_following
+
+    setup = task_setup(run)
+    graph = setup.graph_policy.planner.graph.statistics()
+    graph.pop("scc_sizes", None)
+    dy = setup.reachable.goals[:, 1] - setup.reachable.starts[:, 1]
+    return {"graph": graph,
+            "plan_following": plan_following(setup.graph_policy, setup.reachable,
+                                             limit=run["sensitivity_episodes"]),
+            "reachable_goals_toward_palm": float(np.mean(dy < 0))}
 
 
 # ---------------------------------------------------------------------------- figures
@@ -415,39 +448,163 @@ def curved_paths(
 
 
 
+FIGURES = ("fig1", "fig4", "fig6", "fig7", "fig5")
+"""The report's figures drawn from a radius's setup, in the report's order (Fig. 1 for the first
+radius only); the learning curves follow, once the comparison has the graph policy's row."""
+
+
+def figure_runs(config: ReportConfig, out: str | Path) -> dict[str, dict[str, Any]]:
+    """Every figure of :data:`FIGURES` per radius as a task keyed by its parameters; ``out``
+    (where it is drawn) is in the payload, not the key."""
+    from experiments.parallel import parameter_key
+
+    runs: dict[str, dict[str, Any]] = {}
+    for r in config.radii_mm:
+        for name in FIGURES:
+            if name == "fig1" and r != config.radii_mm[0]:
+                continue
+            run = {**radius_parameters(config, r), "part": "figure", "figure": name}
+            if name == "fig5":
+                run["example_search"] = config.example_search
+            runs[parameter_key(run)] = {**run, "out": str(out)}
+    return runs
+
+
+def learning_curve_runs(config: ReportConfig, models: str | Path, out: str | Path,
+                        references: dict[float, float]) -> dict[str, dict[str, Any]]:
+    """The learning-curve figure of each RL radius as a task keyed by its parameters: the
+    budget, the seeds, the models' directory and ``references[r]``, the graph policy's success
+    on the reachable tasks (the dashed line)."""
+    from experiments.parallel import parameter_key
+
+    runs: dict[str, dict[str, Any]] = {}
+    for r, reference in references.items():
+        run = {**radius_parameters(config, r), "part": "figure", "figure": "learning_curves",
+               "rl_timesteps": config.rl_timesteps, "rl_seeds": list(config.rl_seeds),
+               "models": str(models), "reference": reference}
+        runs[parameter_key(run)] = {**run, "out": str(out)}
+    return runs
+
+
+def figure_task(run: dict[str, Any]) -> dict[str, Any]:
+    """One figure of :func:`figure_runs` or :func:`learning_curve_runs`, drawn into
+    ``run["out"]``: ``{"figures": [[caption, file name], …]}`` (Fig. 7 draws up to two, Fig. 5
+    none when no episode of its search succeeds)."""
+    figures = (_curve_figure(run) if run["figure"] == "learning_curves"
+               else _setup_figure(run))
+    return {"figures": [[caption, Path(f).name] for caption, f in figures]}
+
+
+def _curve_figure(run: dict[str, Any]) -> list[tuple[str, str]]:
+    """The learning curves of one radius with the graph policy's success as the reference."""
+    r = run["radius_mm"]
+    curves = learning_curves(run["models"], r, run["rl_seeds"])
+    return [(f"Learning curves, {r:g} mm", plot_learning_curves(
+        curves, Path(run["out"]) / f"learning_curves_r{r:g}.png", reference=run["reference"],
+        title=f"R = {r:g} mm, {run['rl_timesteps']} steps"))]
+
+
+def _setup_figure(run: dict[str, Any]) -> list[tuple[str, str]]:
+    """A figure of :data:`FIGURES`, drawn from the radius's setup: (caption, file) each."""
+    from experiments.energy_figures import plot_energy_map
+    from experiments.graph_figures import plot_components, plot_path, plot_path_lengths
+    from experiments.trajectory import find_example, plot_trajectory
+
+    name, out, r = run["figure"], Path(run["out"]), run["radius_mm"]
+    tag = f"r{r:g}"
+    figures: list[tuple[str, str]] = []
+    setup = task_setup(run)
+    lib, planner = setup.library, setup.graph_policy.planner
+    if name == "fig1":
+        figures.append(("Fig. 1: energy map a = (0.4, 0.4)",
+                        plot_energy_map(lib, (0.4, 0.4), str(out / f"fig1_{tag}.png"))))
+    elif name == "fig4":
+        figures.append((f"Fig. 4: strongly connected components, {r:g} mm",
+                        str(plot_components(planner.graph, lib, out / f"fig4_{tag}.png"))))
+    elif name == "fig6":
+        figures.append((f"Fig. 6: summed shortest-path length, {r:g} mm",
+                        str(plot_path_lengths(planner.graph, lib, out / f"fig6_{tag}.png"))))
+    elif name == "fig7":
+        for k, (s, g) in enumerate(curved_paths(setup)):
+            figures.append((f"Fig. 7: a non-straight shortest path, {r:g} mm",
+                            str(plot_path(planner.graph, lib, s, g, out / f"fig7_{tag}_{k}.png",
+                                          planner=planner))))
+    elif name == "fig5":
+        example = find_example(setup.graph_policy, setup.reachable,
+                               limit=run["example_search"])
+        if example is not None:
+            figures.append((f"Fig. 5: executed trajectory with re-planning, {r:g} mm",
+                            plot_trajectory(example, lib, out / f"fig5_{tag}.png")))
+    else:
+        raise ValueError(f"unknown figure {name!r}; figures are {FIGURES}")
+    return figures
+
+
+REPORT_PARTS: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
+    "evaluation": evaluation_task, "sensitivity": sensitivity_task, "radius": radius_task,
+    "figure": figure_task,
+}
+"""Every kind of report task, by the ``part`` its payload names."""
+
+
+def report_task(run: dict[str, Any]) -> dict[str, Any]:
+    """Any report task (:data:`REPORT_PARTS`): one function, so one batch of tasks on one Ray
+    session holds them all."""
+    return REPORT_PARTS[run["part"]](run)
+
+
 # ---------------------------------------------------------------------------- the report
 def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
                  models_root: str | Path | None = None, progress_bar: bool = False,
                  workers: int | None = 1, address: str | None = None) -> Path:
     """Run everything in ``config`` and write ``report.md``, ``results.json`` and the figures
-    to ``out_dir``; returns the path of ``report.md``. The RL runs (algorithm × seed) are
-    independent tasks (``workers``, ``address``: :func:`experiments.parallel.run_tasks`).
-    One function per section: the setup, the RL training, the evaluations, per radius its
-    comparison tables, figures, plan following and (first radius) sensitivity, then the
-    figures and the reading."""
+    to ``out_dir``; returns the path of ``report.md``. Every run is an independent task
+    (``workers``, ``address``: :func:`experiments.parallel.run_tasks`): the RL training runs
+    first, then the evaluations, sensitivity settings, per-radius graph summaries and figures
+    (:data:`REPORT_PARTS`), each stored in ``out_dir/tasks`` keyed by its parameters — a
+    resumed report computes only what is missing — and last the learning-curve figures, which
+    need the comparison's graph row. The rest assembles the stored results into the sections."""
+    from experiments.parallel import ResultStore
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     models = Path(models_root) if models_root is not None else out / "models"
     t_start = time.perf_counter()
     status = Status(progress_bar)
-    results: dict[str, Any] = {"config": dataclasses.asdict(config), "radii": {}}
+    results: dict[str, Any] = {"config": dataclasses.asdict(config), "radii": {}, "tasks": {}}
     md = _setup_section(config)
-    figures: list[tuple[str, str]] = []
     _train_rl(config, models, status, workers=workers, address=address, progress=progress_bar)
-    runs, evaluated = _evaluate(config, models, out, status, results, workers=workers,
-                                address=address, progress=progress_bar)
+    store = ResultStore(out / "tasks")
+    evaluations = evaluation_runs(config, models)
+    runs = {**evaluations, **sensitivity_runs(config), **_radius_runs(config),
+            **figure_runs(config, out)}
+    status(f"report tasks: {_count_parts(runs)}")
+    done = _run_report_tasks(runs, store, out, results, workers=workers, address=address,
+                             progress=progress_bar, desc="report tasks")
+    references: dict[float, float] = {}
     for r in config.radii_mm:
-        setup = setup_radius(r, config.episodes, grid_mm=config.grid_mm,
-                             task_seed=config.task_seed, progress=status)
-        res: dict[str, Any] = {"graph": setup.graph_policy.planner.graph.statistics()}
-        res["graph"].pop("scc_sizes", None)
-        curves = _learning_curves(config, models, r)
-        md += _comparison_section(config, r, runs, evaluated, curves, res)
-        figures += _radius_figures(config, setup, out, curves, res, status)
-        _plan_following(config, setup, res, status)
+        res = dict(next(done[k] for k, run in runs.items()
+                        if run["part"] == "radius" and run["radius_mm"] == r))
+        curves = (learning_curves(models, r, config.rl_seeds) if r in config.rl_radii_mm
+                  else {})
+        md += _comparison_section(config, r, evaluations, done, curves, res)
+        if curves:
+            references[r] = next(row["success_rate"] for row in res["comparison"]["reachable"]
+                                 if row["agent"] == "graph")
         if r == config.radii_mm[0]:
-            md += _sensitivity_section(config, setup, res, status, progress=progress_bar)
+            res["sensitivity"] = _sensitivity_results(runs, done)
+            md += [f"### Sensitivity of the graph policy ({r:g} mm, reachable goals, "
+                   f"{min(config.sensitivity_episodes, config.episodes)} tasks)", "",
+                   *_sensitivity_tables(res["sensitivity"])]
         results["radii"][f"{r:g}"] = res
+    # Plotting only, from files already there: starting Ray would cost more than drawing.
+    curve_runs = learning_curve_runs(config, models, out, references)
+    runs.update(curve_runs)
+    done.update(_run_report_tasks(curve_runs, store, out, results, workers=1,
+                                  progress=progress_bar, desc="learning curves"))
+    figures = [(caption, name) for r in config.radii_mm for k, run in runs.items()
+               if run["part"] == "figure" and run["radius_mm"] == r
+               for caption, name in done[k]["figures"]]
     md += _figures_section(figures)
     md += ["## How to read the numbers", "", *_reading(results), ""]
     results["seconds"] = time.perf_counter() - t_start
@@ -455,6 +612,56 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
     report = out / "report.md"
     report.write_text("\n".join(md) + "\n")
     return report
+
+
+def _radius_runs(config: ReportConfig) -> dict[str, dict[str, Any]]:
+    """The per-radius summary (:func:`radius_task`) of every radius, keyed by its parameters."""
+    from experiments.parallel import parameter_key
+
+    runs = [{**radius_parameters(config, r), "part": "radius",
+             "sensitivity_episodes": config.sensitivity_episodes} for r in config.radii_mm]
+    return {parameter_key(run): run for run in runs}
+
+
+def _count_parts(runs: dict[str, dict[str, Any]]) -> str:
+    """"N evaluation, M sensitivity, …": the tasks per part."""
+    counts: dict[str, int] = {}
+    for run in runs.values():
+        counts[run["part"]] = counts.get(run["part"], 0) + 1
+    return ", ".join(f"{n} {part}" for part, n in counts.items())
+
+
+def _run_report_tasks(runs: dict[str, dict[str, Any]], store: ResultStore, out: Path,
+                      results: dict[str, Any], *, workers: int | None,
+                      address: str | None = None, progress: bool, desc: str
+                      ) -> dict[str, dict[str, Any]]:
+    """:func:`report_task` for every run not yet in ``store`` (a stored figure whose file is
+    gone is drawn again); counts each part's tasks and how many were computed in
+    ``results["tasks"]``."""
+    from experiments.parallel import run_tasks
+
+    for key, run in runs.items():
+        stored = store.get(key) if run["part"] == "figure" else None
+        if stored is not None and not all((out / f).is_file() for _, f in stored["figures"]):
+            store.path(key).unlink()
+    computed: set[str] = set()
+    done = run_tasks(report_task, runs, store, workers=workers, address=address,
+                     progress=progress, desc=desc, on_result=lambda key, _: computed.add(key))
+    for key, run in runs.items():
+        tally = results["tasks"].setdefault(run["part"], {"tasks": 0, "computed": 0})
+        tally["tasks"] += 1
+        tally["computed"] += key in computed
+    return done
+
+
+def _sensitivity_results(runs: dict[str, dict[str, Any]], done: dict[str, dict[str, Any]]
+                         ) -> dict[str, list[dict[str, Any]]]:
+    """Knob → its rows in the configuration's order (from the sensitivity tasks)."""
+    sens: dict[str, list[dict[str, Any]]] = {}
+    for key, run in runs.items():
+        if run["part"] == "sensitivity":
+            sens.setdefault(run["knob"], []).append(done[key])
+    return sens
 
 
 def _setup_section(config: ReportConfig) -> list[str]:
@@ -492,35 +699,17 @@ def _train_rl(config: ReportConfig, models: Path, status: Status, *, workers: in
                 progress=progress)
 
 
-def _evaluate(config: ReportConfig, models: Path, out: Path, status: Status,
-              results: dict[str, Any], *, workers: int | None, address: str | None,
-              progress: bool) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
-    """Every comparison row as a task keyed by its parameters, stored in ``out/tasks``: a
-    rerun or a resumed report evaluates only what is missing. Returns the runs and rows."""
-    from experiments.parallel import ResultStore, run_tasks
+def learning_curves(models: str | Path, r: float, seeds: Sequence[int]
+                    ) -> dict[str, list[dict[str, Any]]]:
+    """The RL learning curves of radius ``r`` mm under ``models``, per algorithm one per
+    seed."""
+    from agents.rl import ALGOS, model_dir
 
-    runs = evaluation_runs(config, models)
-    status(f"evaluating: {len(runs)} (radius, task set, agent) tasks of {config.episodes} "
-           "episodes")
-    computed: list[str] = []
-    evaluated = run_tasks(evaluation_task, runs, ResultStore(out / "tasks"), workers=workers,
-                          address=address, progress=progress, desc="evaluations",
-                          on_result=lambda key, _: computed.append(key))
-    results["tasks"] = {"evaluations": len(runs), "computed": len(computed)}
-    return runs, evaluated
-
-
-def _learning_curves(config: ReportConfig, models: Path, r: float
-                     ) -> dict[str, list[dict[str, Any]]]:
-    """The RL learning curves of radius ``r`` mm, per algorithm one per seed."""
     curves: dict[str, list[dict[str, Any]]] = {}
-    if r in config.rl_radii_mm:
-        from agents.rl import ALGOS, model_dir
-
-        for seed in config.rl_seeds:
-            for algo in ALGOS:
-                curve = model_dir(models, algo, r, seed) / "curve.json"
-                curves.setdefault(algo, []).append(json.loads(curve.read_text()))
+    for seed in seeds:
+        for algo in ALGOS:
+            curve = model_dir(models, algo, r, seed) / "curve.json"
+            curves.setdefault(algo, []).append(json.loads(curve.read_text()))
     return curves
 
 
@@ -581,69 +770,6 @@ def _comparison_section(config: ReportConfig, r: float, runs: dict[str, dict[str
                    "tasks and agents, the same episode seeds.", "",
                    format_table(rows, markdown=True), ""]
     return md
-
-
-def _radius_figures(config: ReportConfig, setup: RadiusSetup, out: Path,
-                    curves: dict[str, list[dict[str, Any]]], res: dict[str, Any],
-                    status: Status) -> list[tuple[str, str]]:
-    """Fig. 1 (first radius only), 4, 6, 7, 5 and the learning curves of one radius:
-    (caption, file) each."""
-    from experiments.energy_figures import plot_energy_map
-    from experiments.graph_figures import plot_components, plot_path, plot_path_lengths
-    from experiments.trajectory import find_example, plot_trajectory
-
-    r, lib, tag = setup.radius_mm, setup.library, f"r{setup.radius_mm:g}"
-    figures: list[tuple[str, str]] = []
-    status(f"R = {r:g} mm: figures (Fig. 5 searches {config.example_search} tasks)")
-    if r == config.radii_mm[0]:
-        figures.append(("Fig. 1: energy map a = (0.4, 0.4)",
-                        plot_energy_map(lib, (0.4, 0.4), str(out / f"fig1_{tag}.png"))))
-    graph = setup.graph_policy.planner.graph
-    figures.append((f"Fig. 4: strongly connected components, {r:g} mm",
-                    str(plot_components(graph, lib, out / f"fig4_{tag}.png"))))
-    figures.append((f"Fig. 6: summed shortest-path length, {r:g} mm",
-                    str(plot_path_lengths(graph, lib, out / f"fig6_{tag}.png"))))
-    for k, (s, g) in enumerate(curved_paths(setup)):
-        figures.append((f"Fig. 7: a non-straight shortest path, {r:g} mm",
-                        str(plot_path(graph, lib, s, g, out / f"fig7_{tag}_{k}.png",
-                                      planner=setup.graph_policy.planner))))
-    example = find_example(setup.graph_policy, setup.reachable, limit=config.example_search)
-    if example is not None:
-        figures.append((f"Fig. 5: executed trajectory with re-planning, {r:g} mm",
-                        plot_trajectory(example, lib, out / f"fig5_{tag}.png")))
-    if curves:
-        ref = next(row["success_rate"] for row in res["comparison"]["reachable"]
-                   if row["agent"] == "graph")
-        figures.append((f"Learning curves, {r:g} mm", plot_learning_curves(
-            curves, out / f"learning_curves_{tag}.png", reference=ref,
-            title=f"R = {r:g} mm, {config.rl_timesteps} steps")))
-    return figures
-
-
-def _plan_following(config: ReportConfig, setup: RadiusSetup, res: dict[str, Any],
-                    status: Status) -> None:
-    """How closely noise-free episodes follow the first plan (``res["plan_following"]``), and
-    the share of reachable goals toward the palm."""
-    from experiments.trajectory import plan_following
-
-    status(f"R = {setup.radius_mm:g} mm: plan following, {config.sensitivity_episodes} "
-           "noise-free tasks")
-    res["plan_following"] = plan_following(setup.graph_policy, setup.reachable,
-                                           limit=config.sensitivity_episodes)
-    dy = setup.reachable.goals[:, 1] - setup.reachable.starts[:, 1]
-    res["reachable_goals_toward_palm"] = float(np.mean(dy < 0))
-
-
-def _sensitivity_section(config: ReportConfig, setup: RadiusSetup, res: dict[str, Any],
-                         status: Status, *, progress: bool) -> list[str]:
-    """The sensitivity of the graph policy (:func:`sensitivity`, first radius): its tables."""
-    r = setup.radius_mm
-    status(f"R = {r:g} mm: sensitivity of the graph policy")
-    sens = sensitivity(setup, config, progress=progress)
-    res["sensitivity"] = sens
-    return [f"### Sensitivity of the graph policy ({r:g} mm, reachable goals, "
-            f"{min(config.sensitivity_episodes, config.episodes)} tasks)", "",
-            *_sensitivity_tables(sens)]
 
 
 def _figures_section(figures: list[tuple[str, str]]) -> list[str]:

@@ -59,13 +59,30 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
         assert all(row["world"] == world and row["episodes"] <= TINY.robustness_episodes
                    for row in rows)
         assert f"Robustness: `{world}`" in text
-    n_tasks = (2 + len(TINY.worlds)) * len(agents)  # two task sets, then the other worlds
-    assert results["tasks"] == {"evaluations": n_tasks, "computed": n_tasks}
+    # Every part of the report is a stored task: evaluations (two task sets, then the other
+    # worlds), sensitivity settings, the radius's graph summary and plan following, and the
+    # figures (Fig. 1, 4, 6, 7, 5, then the learning curves).
+    n_tasks = {"evaluation": (2 + len(TINY.worlds)) * len(agents),
+               "sensitivity": len(TINY.process_noise) + 5, "radius": 1, "figure": 6}
+    assert results["tasks"] == {part: {"tasks": n, "computed": n} for part, n in n_tasks.items()}
+    figures = {f: f.stat().st_mtime_ns for f in (tmp_path / "rep").glob("*.png")}
+    assert len(figures) >= 5
+    # The rerun (a resumed report) recomputes none, draws no figure again and gives the same
+    # report.
     write_report(tmp_path / "rep", TINY)
     again = json.loads((tmp_path / "rep" / "results.json").read_text())
-    assert again["tasks"] == {"evaluations": n_tasks, "computed": 0}
-    assert again["radii"]["18"]["comparison"] == res["comparison"]
-    assert again["radii"]["18"]["twin"] == res["twin"]
+    assert again["tasks"] == {part: {"tasks": n, "computed": 0} for part, n in n_tasks.items()}
+    assert {f: f.stat().st_mtime_ns for f in (tmp_path / "rep").glob("*.png")} == figures
+    for key in ("comparison", "twin", "sensitivity", "plan_following", "graph"):
+        assert again["radii"]["18"][key] == res[key], key
+    assert report.read_text() == text
+    # A figure whose file is gone is drawn again, alone.
+    fig4 = tmp_path / "rep" / "fig4_r18.png"
+    fig4.unlink()
+    write_report(tmp_path / "rep", TINY)
+    third = json.loads((tmp_path / "rep" / "results.json").read_text())
+    assert third["tasks"]["figure"] == {"tasks": 6, "computed": 1}
+    assert sum(t["computed"] for t in third["tasks"].values()) == 1 and fig4.is_file()
 
 
 def test_compare_world_reachable_and_robustness_worlds(capsys):
