@@ -99,9 +99,10 @@ def cluster_address(address: str | None) -> str | None:
     """The Ray cluster to join: ``address`` (the ``--address`` flag), else ``$RAY_ADDRESS``,
     else ``None`` (start Ray locally). A concrete address, ``HOST:PORT`` (the head's GCS port,
     6379 by default) or ``ray://HOST:PORT`` (its Ray Client server, 10001), must accept a TCP
-    connection within :data:`CONNECT_TIMEOUT` s, else a ``ValueError`` naming it — before Ray
-    is imported, so a typo costs seconds, not Ray's minutes of retries. ``auto`` and ``local``
-    (:data:`RAY_OWN_ADDRESSES`) and other schemes (``NAME://…``) go to Ray as they are."""
+    connection within :data:`CONNECT_TIMEOUT` s, else a ``ValueError`` naming it — checked
+    before Ray is asked to connect, so a typo costs seconds, not Ray's minutes of retries.
+    ``auto`` and ``local`` (:data:`RAY_OWN_ADDRESSES`) and other schemes (``NAME://…``) go to
+    Ray as they are."""
     source = "--address"
     if not address:
         address, source = os.environ.get("RAY_ADDRESS") or None, "$RAY_ADDRESS"
