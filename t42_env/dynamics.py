@@ -295,13 +295,20 @@ def _flow_table(library: EnergyMapLibrary) -> _FlowTable:
     return table
 
 
+_flow_jit = njit(cache=True, _nrt=False)
+"""The decorator of the flow's helpers and of the single object's kernel: they only read arrays
+and allocate nothing, so they are compiled without numba's reference counting. With it, each
+helper call (hundreds per control period) paid an atomic incref/decref per array argument: over
+half the kernel's time. Same machine code otherwise, so the same numbers."""
+
+
 # Entries of the kernels' ``geometry`` array (compile-time constants in numba, as those of
 # ``phys`` below): the grid's lower and upper corners (m), its spacings (m) and the palm wall,
 # the lowest centre height y = R (m).
 _X0, _Y0, _X1, _Y1, _DX, _DY, _PALM = range(7)
 
 
-@njit(cache=True)
+@_flow_jit
 def _node(x, y, geo, nx, ny):
     """(i, j) of the grid node nearest to (x, y), or (−1, −1) off the grid (the one rule of the
     kernels; np.rint rounds half to even, exactly as the library's nearest-node look-up)."""
@@ -312,14 +319,14 @@ def _node(x, y, geo, nx, ny):
     return i, j
 
 
-@njit(cache=True)
+@_flow_jit
 def _held(caged, m, x, y, geo):
     """Inside the grid and the nearest node is caged under map m (as EnergyMapLibrary.is_caged)."""
     i, j = _node(x, y, geo, caged.shape[1], caged.shape[2])
     return i >= 0 and caged[m, i, j]
 
 
-@njit(cache=True)
+@_flow_jit
 def _walled(wall, x, y, geo):
     """Inside the grid and the nearest node is a wall: a place the object cannot be because the
     palm or a finger at its open joint limit is there (EnergyMapLibrary.feasible is False)."""
@@ -341,7 +348,7 @@ def _start_actions_kernel(start, pos, geo, out):
         out[k] = _start_action_at(start, pos[k, 0], pos[k, 1], geo)
 
 
-@njit(cache=True)
+@_flow_jit
 def _slide(caged, wall, m, x, y, h, geo, vx, vy):
     """The object is pushed into a wall: keep the velocity component that the wall allows
     (the larger one first), or stay where it is. Returns the new (x, y)."""
@@ -358,7 +365,7 @@ def _slide(caged, wall, m, x, y, h, geo, vx, vy):
 _DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING = range(8)
 
 
-@njit(cache=True)
+@_flow_jit
 def _cell(caged, x, y, geo):
     """Lower corner (i0, j0) of the grid cell holding (x, y) and the position in it (tx, ty)."""
     fx = (x - geo[_X0]) / geo[_DX]
@@ -368,7 +375,7 @@ def _cell(caged, x, y, geo):
     return i0, j0, fx - i0, fy - j0
 
 
-@njit(cache=True)
+@_flow_jit
 def _map_force(grad, caged, m, i0, j0, tx, ty):
     """Bilinear γ of map m in cell (i0, j0) at (tx, ty) over its caged corners:
     (Σwγx, Σwγy, Σw), not normalised."""
@@ -386,7 +393,7 @@ def _map_force(grad, caged, m, i0, j0, tx, ty):
     return sx, sy, ws
 
 
-@njit(cache=True)
+@_flow_jit
 def _fraction(values, a, phys):
     """Fractional index of actuation a in the increasing value set (clamped to its ends):
     one division for an evenly spaced set, a scan otherwise."""
@@ -403,7 +410,7 @@ def _fraction(values, a, phys):
     return k + (a - values[k]) / (values[k + 1] - values[k])
 
 
-@njit(cache=True)
+@_flow_jit
 def _nearest_map(values, al, ar, phys):
     """The map whose actuation pair is nearest to (al, ar) (the caged test during a ramp)."""
     n = values.shape[0]
@@ -411,7 +418,7 @@ def _nearest_map(values, al, ar, phys):
             + math.floor(_fraction(values, ar, phys) + 0.5))
 
 
-@njit(cache=True)
+@_flow_jit
 def _ramp(a0, target, max_change):
     """A servo moving from a0 toward target by at most max_change (≥ 0); exactly target once
     it arrives."""
@@ -421,7 +428,7 @@ def _ramp(a0, target, max_change):
     return a0 + max_change if d > 0.0 else a0 - max_change
 
 
-@njit(cache=True)
+@_flow_jit
 def _velocity(grad, caged, values, m, al, ar, x, y, geo, phys, blend):
     """Object velocity (m/s) at (x, y): γ of map m — or, with ``blend``, of actuation (al, ar)
     between the value set's grid values: the bilinear blend of the four surrounding maps — over
@@ -466,7 +473,7 @@ def _velocity(grad, caged, values, m, al, ar, x, y, geo, phys, blend):
     return speed * sx / g, speed * sy / g
 
 
-@njit(cache=True)
+@_flow_jit
 def _midpoint(grad, caged, values, m, al, ar, x, y, h, geo, phys, vx, vy, blend):
     """One explicit-midpoint step of length h (s) from (x, y), whose velocity is (vx, vy), in
     the landscape of actuation (al, ar) at the step's middle; positions projected onto the palm
@@ -481,7 +488,7 @@ def _midpoint(grad, caged, values, m, al, ar, x, y, h, geo, phys, vx, vy, blend)
     return x, y, _held(caged, m, x, y, geo)
 
 
-@njit(cache=True)
+@_flow_jit
 def _flow_object(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar, z0, z1):
     """Integrate one object from (xs, ys) for one control period while the servos ramp from
     actuation (al, ar) toward map m's pair; (z0, z1) are its standard-normal process-noise
@@ -492,7 +499,7 @@ def _flow_object(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar,
     return x, y, ok, end_l, end_r
 
 
-@njit(cache=True)
+@_flow_jit
 def _perturb(caged, wall, geo, phys, held_map, xs, ys, x, y, ok, z0, z1):
     """Process noise after one period: per-axis σ × the distance travelled from (xs, ys), never
     through a wall; the caged test under ``held_map`` again. Returns (x, y, still held)."""
@@ -506,7 +513,7 @@ def _perturb(caged, wall, geo, phys, held_map, xs, ys, x, y, ok, z0, z1):
     return x, y, ok
 
 
-@njit(cache=True)
+@_flow_jit
 def _integrate(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar):
     """The noise-free part of :func:`_flow_object`: (x, y, still held, the map the caged test
     uses at the end, a_left, a_right at the end)."""
