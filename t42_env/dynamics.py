@@ -886,6 +886,34 @@ class NormalStream:
         return rows
 
 
+class NormalPairs:
+    """One generator's standard normals, two at a time, as Python floats: the numbers
+    ``NormalStream([rng])`` serves row by row (blocks of ``block`` rows of
+    ``rng.standard_normal((block, 2))``), for the single object's hot path, which would
+    otherwise index an array and convert the row on every draw."""
+
+    def __init__(self, rng: np.random.Generator, block: int = NOISE_BLOCK) -> None:
+        self.rng = rng
+        self.block = int(block)
+        self._rows: list[list[float]] = []
+        self._next = self.block
+
+    def set_rng(self, rng: np.random.Generator) -> None:
+        """Replace the generator (a reseed) and discard the buffered numbers."""
+        if rng is not self.rng:
+            self.rng = rng
+            self._next = self.block
+
+    def take(self) -> list[float]:
+        """The next row [z0, z1] (do not modify it)."""
+        i = self._next
+        if i >= self.block:
+            self._rows = self.rng.standard_normal((self.block, 2)).tolist()
+            i = 0
+        self._next = i + 1
+        return self._rows[i]
+
+
 class EnergyFlowDynamics:
     """The simulator backend: one object moved by :func:`flow_step`, observed with noise.
 
@@ -897,11 +925,13 @@ class EnergyFlowDynamics:
     def __init__(self, library: EnergyMapLibrary, params: FlowParams = FlowParams()) -> None:
         self.library = library
         self.params = params
-        self.position = np.full(2, np.nan)
+        # The true centre as two floats (m): the hot path works on floats, ``position`` makes
+        # the array when asked.
+        self._x = self._y = math.nan
         self.caged = False
         self.action = -1
         self._actuation = (math.nan, math.nan)
-        self._stream: NormalStream | None = None
+        self._stream: NormalPairs | None = None
         self._plan = FlowPlan.build(library, params, params.process_noise)
         self._kernel_args = tuple(self._plan.kernel_args)  # plain tuple: the per-step call
         self._ramping = self._plan.values.size >= 2
@@ -911,6 +941,7 @@ class EnergyFlowDynamics:
         # Observation clip bounds and noise level as floats: the single object's hot path.
         (self._x0, self._x1), (self._y0, self._y1) = library.bounds
         self._sigma_obs = float(params.observation_noise)
+        self._period = float(params.control_period)
         self._last: Observation | None = None
         self._time = 0.0
 
@@ -925,9 +956,18 @@ class EnergyFlowDynamics:
         return np.array(self._actuation)
 
     @property
+    def position(self) -> NDArray[np.float64]:
+        """The object's true centre, m, shape (2,) (a new array on every access)."""
+        return np.array([self._x, self._y])
+
+    @position.setter
+    def position(self, value: ArrayLike) -> None:
+        self._x, self._y = (float(v) for v in np.asarray(value, dtype=float).reshape(2))
+
+    @property
     def true_position(self) -> NDArray[np.float64]:
-        """The object's true centre, m (a copy of :attr:`position`)."""
-        return self.position.copy()
+        """The object's true centre, m (:attr:`position`)."""
+        return self.position
 
     def reset(self, position: ArrayLike, rng: np.random.Generator) -> Observation:
         """Place the object at ``position`` (m), held by the loosest caging actuation."""
@@ -936,13 +976,13 @@ class EnergyFlowDynamics:
             raise ValueError(f"position must be a finite (2,) array in m, got {position!r}")
         self.action = start_action(self.library, p)
         self._actuation = tuple(self._pairs[self.action])
-        self.position = p.copy()
+        self._x, self._y = p.tolist()
         self.caged = True
         self._time = 0.0
         if self._stream is None:
-            self._stream = NormalStream([rng])
+            self._stream = NormalPairs(rng)
         else:
-            self._stream.set_rng(0, rng)
+            self._stream.set_rng(rng)
         return self._observe()
 
     def apply(self, action: int) -> Observation:
@@ -954,33 +994,30 @@ class EnergyFlowDynamics:
                 and 0 <= action < self._n_maps):
             raise ValueError(f"action must be an integer in [0, {self.library.n_maps}), "
                              f"got {action!r}")
-        z0, z1 = self._stream.take_one(0).tolist()
-        self.action = int(action)
+        z0, z1 = self._stream.take()
+        self.action = action = int(action)
         al, ar = self._actuation
         if self.caged:
-            px, py = self.position.tolist()
-            x, y, held, el, er = _flow_object(*self._kernel_args, self.action, px, py, al, ar,
-                                              z0, z1)
-            self.position = np.array([x, y])
+            self._x, self._y, held, el, er = _flow_object(*self._kernel_args, action, self._x,
+                                                          self._y, al, ar, z0, z1)
             self.caged = bool(held)
         elif self._ramping:  # nothing to push, but the servos still move
-            tl, tr = self._pairs[self.action]
+            tl, tr = self._pairs[action]
             el, er = _ramp(al, tl, self._max_change), _ramp(ar, tr, self._max_change)
         if not self._ramping:  # the commanded pair holds at once
-            el, er = self._pairs[self.action]
+            el, er = self._pairs[action]
         self._actuation = (el, er)
-        self._time += self.params.control_period
+        self._time += self._period
         return self._observe()
 
     def _observe(self) -> Observation:
         assert self._stream is not None
-        zx, zy = self._stream.take_one(0).tolist()
-        px, py = self.position.tolist()
+        zx, zy = self._stream.take()
         # observe_positions for one object, in floats (the same operations, the same numbers).
-        x = min(max(px + self._sigma_obs * zx, self._x0), self._x1)
-        y = min(max(py + self._sigma_obs * zy, self._y0), self._y1)
-        self._last = Observation(position=np.array([x, y]), caged=self.caged, valid=True,
-                                 timestamp=self._time)
+        x = min(max(self._x + self._sigma_obs * zx, self._x0), self._x1)
+        y = min(max(self._y + self._sigma_obs * zy, self._y0), self._y1)
+        # Positional: a named tuple's keywords cost a dict per step.
+        self._last = Observation(np.array([x, y]), self.caged, True, self._time)
         return self._last
 
     def observe(self) -> Observation:

@@ -18,6 +18,7 @@ from t42_env.dynamics import (
     Dynamics,
     EnergyFlowDynamics,
     FlowParams,
+    NormalPairs,
     NormalStream,
     flow_step,
     make_dynamics,
@@ -251,6 +252,19 @@ def test_normal_stream_single_and_batched_agree():
         rows = batched.take(sel)
         for r, k in zip(rows, sel, strict=True):
             np.testing.assert_array_equal(r, singles[k].take(zero)[0])
+
+
+def test_normal_pairs_serve_the_normal_streams_rows():
+    """The single object's float stream gives NormalStream's rows, across blocks and reseeds."""
+    pairs = NormalPairs(np.random.default_rng(4), block=3)
+    stream = NormalStream([np.random.default_rng(4)], block=3)
+    for step in range(10):
+        if step == 5:  # a reseed mid-block discards the rest of the block in both
+            pairs.set_rng(np.random.default_rng(8))
+            stream.set_rng(0, np.random.default_rng(8))
+        row = pairs.take()
+        assert all(type(z) is float for z in row)
+        np.testing.assert_array_equal(row, stream.take_one(0))
 
 
 def test_start_action_is_the_loosest_caging_one(bowl):
