@@ -300,6 +300,11 @@ _flow_jit = njit(cache=True, _nrt=False)
 and allocate nothing, so they are compiled without numba's reference counting. With it, each
 helper call (hundreds per control period) paid an atomic incref/decref per array argument: over
 half the kernel's time. Same machine code otherwise, so the same numbers."""
+_flow_leaf = njit(cache=True, _nrt=False, inline="always")
+"""The decorator of the small leaf helpers (grid look-ups, one map's bilinear force, the ramp):
+inlined where they are called, as LLVM does not inline across numba functions: the same
+operations without a call each (≈ 20 % of the kernel; the first compile takes a few seconds
+longer)."""
 
 
 # Entries of the kernels' ``geometry`` array (compile-time constants in numba, as those of
@@ -308,7 +313,7 @@ half the kernel's time. Same machine code otherwise, so the same numbers."""
 _X0, _Y0, _X1, _Y1, _DX, _DY, _PALM = range(7)
 
 
-@_flow_jit
+@_flow_leaf
 def _node(x, y, geo, nx, ny):
     """(i, j) of the grid node nearest to (x, y), or (−1, −1) off the grid (the one rule of the
     kernels; np.rint rounds half to even, exactly as the library's nearest-node look-up)."""
@@ -319,14 +324,14 @@ def _node(x, y, geo, nx, ny):
     return i, j
 
 
-@_flow_jit
+@_flow_leaf
 def _held(caged, m, x, y, geo):
     """Inside the grid and the nearest node is caged under map m (as EnergyMapLibrary.is_caged)."""
     i, j = _node(x, y, geo, caged.shape[1], caged.shape[2])
     return i >= 0 and caged[m, i, j]
 
 
-@_flow_jit
+@_flow_leaf
 def _walled(wall, x, y, geo):
     """Inside the grid and the nearest node is a wall: a place the object cannot be because the
     palm or a finger at its open joint limit is there (EnergyMapLibrary.feasible is False)."""
@@ -365,7 +370,7 @@ def _slide(caged, wall, m, x, y, h, geo, vx, vy):
 _DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING = range(8)
 
 
-@_flow_jit
+@_flow_leaf
 def _cell(caged, x, y, geo):
     """Lower corner (i0, j0) of the grid cell holding (x, y) and the position in it (tx, ty)."""
     fx = (x - geo[_X0]) / geo[_DX]
@@ -375,7 +380,7 @@ def _cell(caged, x, y, geo):
     return i0, j0, fx - i0, fy - j0
 
 
-@_flow_jit
+@_flow_leaf
 def _map_force(grad, caged, m, i0, j0, tx, ty):
     """Bilinear γ of map m in cell (i0, j0) at (tx, ty) over its caged corners:
     (Σwγx, Σwγy, Σw), not normalised."""
@@ -393,7 +398,7 @@ def _map_force(grad, caged, m, i0, j0, tx, ty):
     return sx, sy, ws
 
 
-@_flow_jit
+@_flow_leaf
 def _fraction(values, a, phys):
     """Fractional index of actuation a in the increasing value set (clamped to its ends):
     one division for an evenly spaced set, a scan otherwise."""
@@ -410,7 +415,7 @@ def _fraction(values, a, phys):
     return k + (a - values[k]) / (values[k + 1] - values[k])
 
 
-@_flow_jit
+@_flow_leaf
 def _nearest_map(values, al, ar, phys):
     """The map whose actuation pair is nearest to (al, ar) (the caged test during a ramp)."""
     n = values.shape[0]
@@ -418,7 +423,7 @@ def _nearest_map(values, al, ar, phys):
             + math.floor(_fraction(values, ar, phys) + 0.5))
 
 
-@_flow_jit
+@_flow_leaf
 def _ramp(a0, target, max_change):
     """A servo moving from a0 toward target by at most max_change (≥ 0); exactly target once
     it arrives."""
