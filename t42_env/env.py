@@ -344,18 +344,22 @@ class T42CagingEnv(_SetupAttributes, gym.Env[dict[str, NDArray[np.float32]], np.
         self, action: int | np.integer
     ) -> tuple[dict[str, NDArray[np.float32]], float, bool, bool, dict[str, Any]]:
         """Apply actuation pair ``action`` for one control period."""
-        if isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu":
-            action = action.item()
-        if (not (type(action) is int or isinstance(action, np.integer))
-                or not 0 <= action < self._n_actions):
+        a = action
+        if type(a) is not int:  # a Python int needs no conversion (the common case first)
+            if isinstance(a, np.ndarray) and a.shape == () and a.dtype.kind in "iu":
+                a = a.item()
+            elif isinstance(a, np.integer):
+                a = int(a)
+        if type(a) is not int or not 0 <= a < self._n_actions:
             raise ValueError(f"action must be an integer in the action space "
                              f"Discrete({self.action_space.n}), i.e. 0…{self.action_space.n - 1}, "
                              f"got {action!r}")
-        self._action = int(action)
-        obs = self.dynamics.apply(self._action)
-        self._dropped = not obs.caged
-        o, reward, info = self._result(obs.position, obs.caged, obs.valid)
-        return o, reward, bool(info["is_success"] or info["dropped"]), False, info
+        self._action = a
+        obs = self.dynamics.apply(a)
+        caged = obs.caged
+        self._dropped = not caged
+        o, reward, info = self._result(obs.position, caged, obs.valid)
+        return o, reward, info["is_success"] or not caged, False, info
 
     def render(self) -> NDArray[np.uint8] | None:
         """An HxWx3 uint8 frame (``render_mode="rgb_array"``), else ``None``."""
@@ -383,32 +387,34 @@ class T42CagingEnv(_SetupAttributes, gym.Env[dict[str, NDArray[np.float32]], np.
         self, position: NDArray, caged: bool, valid: bool
     ) -> tuple[dict[str, NDArray[np.float32]], float, dict[str, Any]]:
         p = position.astype(np.float32)
-        g = self._goal32
         self._obs = p
         actuation = self.dynamics.actuation
         observation = (np.concatenate([p, actuation.astype(np.float32)])
                        if self.observe_actuation else p)
-        obs = {"observation": observation, "achieved_goal": p.copy(), "desired_goal": g.copy()}
+        obs = {"observation": observation, "achieved_goal": p.copy(),
+               "desired_goal": self._goal32.copy()}
         # goal_distance for one env, in floats (float64 differences of the float32 positions,
         # hypot): the same numbers as the vector env's; the task's formulas take floats.
-        (px, py), (gx, gy) = p.tolist(), self._goal_xy
+        px, py = p.tolist()
+        gx, gy = self._goal_xy
         dist = point_distance(px, py, gx, gy)
         dropped = not caged
+        valid = bool(valid)
         task = self.task
         terms = task.reward_terms(dist, dropped)
+        goal, drop = terms["goal"], terms["drop"]
         info = {
             # Judged on an observation the backend trusts (hardware: the marker was seen).
-            "is_success": bool(valid) and task.is_success(dist, caged),
+            "is_success": valid and task.is_success(dist, caged),
             "dropped": dropped,
             "distance": dist,
             "actuation": actuation,
             "action": self._action,
-            "valid": bool(valid),
-            "reward_goal": terms["goal"],
-            "reward_drop": terms["drop"],
+            "valid": valid,
+            "reward_goal": goal,
+            "reward_drop": drop,
         }
-        reward = terms["goal"] + terms["drop"]
-        return obs, reward, info
+        return obs, goal + drop, info
 
 
 def as_positions(values: ArrayLike | Sequence[ArrayLike], n: int, name: str) -> list[Any]:
