@@ -831,9 +831,13 @@ def start_action(library: EnergyMapLibrary, position: ArrayLike) -> int:
     """The actuation the hand holds at reset: the loosest (smallest a_left + a_right, then
     lowest index) among the maps that cage the object at ``position`` (nearest node); raises
     ``ValueError`` if none does."""
-    x, y = (float(v) for v in np.asarray(position, dtype=float).reshape(2))
-    t = _flow_table(library)
-    l_start = int(_start_action_at(t.start_actions, x, y, t.geometry))
+    x, y = np.asarray(position, dtype=float).reshape(2).tolist()
+    return _loosest_hold(_flow_table(library), x, y)
+
+
+def _loosest_hold(table: _FlowTable, x: float, y: float) -> int:
+    """:func:`start_action` at (x, y), m, from the library's flow table."""
+    l_start = int(_start_action_at(table.start_actions, x, y, table.geometry))
     if l_start < 0:
         raise ValueError(f"position {[x, y]} m is not caged under any map")
     return l_start
@@ -977,11 +981,12 @@ class EnergyFlowDynamics:
     def reset(self, position: ArrayLike, rng: np.random.Generator) -> Observation:
         """Place the object at ``position`` (m), held by the loosest caging actuation."""
         p = np.asarray(position, dtype=float)
-        if p.shape != (2,) or not np.all(np.isfinite(p)):
+        x, y = p.tolist() if p.shape == (2,) else (math.nan, math.nan)
+        if not (math.isfinite(x) and math.isfinite(y)):
             raise ValueError(f"position must be a finite (2,) array in m, got {position!r}")
-        self.action = start_action(self.library, p)
+        self.action = _loosest_hold(self._plan.table, x, y)
         self._actuation = tuple(self._pairs[self.action])
-        self._x, self._y = p.tolist()
+        self._x, self._y = x, y
         self.caged = True
         self._time = 0.0
         if self._stream is None:

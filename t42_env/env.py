@@ -164,7 +164,9 @@ class EnvSetup:
 
     def reset_options(self, options: Mapping[str, Any] | None) -> dict[str, Any]:
         """``reset(options=...)`` checked: only :data:`RESET_OPTIONS`."""
-        opts = dict(options or {})
+        if not options:  # the common case: nothing to check
+            return {}
+        opts = dict(options)
         unknown = set(opts) - set(RESET_OPTIONS)
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: 'start', "

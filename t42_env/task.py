@@ -14,9 +14,10 @@ arrays (the vector env, HER's relabelling) with the same operations, hence the s
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -60,20 +61,41 @@ def caged_nodes(library: EnergyMapLibrary) -> NDArray[np.int64]:
     return nodes
 
 
+class _Nodes(NamedTuple):
+    """What :func:`sample_caged_position` reads of a library, as Python numbers (m)."""
+
+    nodes: list[int]  # caged_nodes
+    ny: int
+    xs: list[float]
+    ys: list[float]
+    spacing: float
+
+
+_NODES: weakref.WeakKeyDictionary[EnergyMapLibrary, _Nodes] = weakref.WeakKeyDictionary()
+
+
+def _nodes(library: EnergyMapLibrary) -> _Nodes:
+    """The library's :class:`_Nodes`, made once (every reset of every env draws from them)."""
+    table = _NODES.get(library)
+    if table is None:
+        table = _Nodes(caged_nodes(library).tolist(), int(library.ys.size),
+                       library.xs.tolist(), library.ys.tolist(), float(library.grid_spacing))
+        _NODES[library] = table
+    return table
+
+
 def sample_caged_position(library: EnergyMapLibrary, rng: np.random.Generator
                           ) -> NDArray[np.float64]:
     """A uniformly drawn position (m) caged under at least one map: a caged node, jittered
     within its cell (< half a spacing, so the node stays the nearest one). The default
     start sampler, and the default goal draw."""
-    nodes = caged_nodes(library)
-    k = int(nodes[rng.integers(nodes.size)])
-    i, j = divmod(k, library.ys.size)
-    jx, jy = (rng.uniform(-JITTER, JITTER, size=2) * library.grid_spacing).tolist()
-    # Scalar arithmetic: resets are a per-env Python loop in the vector env, so keep it lean.
-    x0, x1 = float(library.xs[0]), float(library.xs[-1])
-    y0, y1 = float(library.ys[0]), float(library.ys[-1])
-    return np.array([min(max(float(library.xs[i]) + jx, x0), x1),
-                     min(max(float(library.ys[j]) + jy, y0), y1)])
+    t = _nodes(library)
+    i, j = divmod(t.nodes[rng.integers(len(t.nodes))], t.ny)
+    ux, uy = rng.uniform(-JITTER, JITTER, size=2).tolist()
+    # Scalar arithmetic on Python floats (the same IEEE operations as on arrays): resets are
+    # a per-env Python loop in the vector env, and one every ~30 steps of the single env.
+    return np.array([min(max(t.xs[i] + ux * t.spacing, t.xs[0]), t.xs[-1]),
+                     min(max(t.ys[j] + uy * t.spacing, t.ys[0]), t.ys[-1])])
 
 
 def _as_position(library: EnergyMapLibrary, value: ArrayLike, name: str) -> NDArray[np.float64]:
