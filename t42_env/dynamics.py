@@ -1023,9 +1023,12 @@ class EnergyFlowDynamics:
     def _observe(self) -> Observation:
         assert self._stream is not None
         zx, zy = self._stream.take()
-        # observe_positions for one object, in floats (the same operations, the same numbers).
-        x = min(max(self._x + self._sigma_obs * zx, self._x0), self._x1)
-        y = min(max(self._y + self._sigma_obs * zy, self._y0), self._y1)
+        # observe_positions for one object, in floats (the same operations, the same numbers;
+        # comparisons rather than min/max calls, which cost more than the arithmetic).
+        x = self._x + self._sigma_obs * zx
+        x = self._x0 if x < self._x0 else self._x1 if x > self._x1 else x
+        y = self._y + self._sigma_obs * zy
+        y = self._y0 if y < self._y0 else self._y1 if y > self._y1 else y
         # Positional: a named tuple's keywords cost a dict per step.
         self._last = Observation(np.array([x, y]), self.caged, True, self._time)
         return self._last
