@@ -3,7 +3,9 @@
     .venv/bin/python benchmarks/bench_env.py            # small defaults (~1 min)
     .venv/bin/python benchmarks/bench_env.py --big      # longer runs, steadier numbers
 
-Single env: ``gym.make`` (with its wrappers) for both, random actions, reset on episode end.
+Single env: ``gym.make`` (with its wrappers) for both, random actions, reset on episode end;
+``single_env_step_parts_us`` splits one T42 step into its parts (kernel, backend, env, wrappers,
+reset), from the run of ``--repeats`` with the fastest step.
 Vector env: the native vector entry points at ``--num-envs`` (1024) for both. SB3: PPO training
 steps/s on each env through ``gym.make``. Measurements alternate T42 / CartPole and keep the
 best of ``--repeats`` so that load from other processes on the machine hits both alike.
@@ -37,6 +39,64 @@ def single_steps_per_s(env_id: str, steps: int, seed: int = 0, **kwargs: object)
         if te or tr:
             env.reset()
     return steps / (time.perf_counter() - t0)
+
+
+def single_step_parts_us(steps: int, seed: int = 0) -> dict[str, float]:
+    """Where one T42 step's time goes, µs: the flow kernel alone on the states a random-action
+    run visits (split into periods whose servos ramp and static ones), the backend's
+    ``apply`` (kernel + noise + observation), the env's ``step`` without and with
+    ``gym.make``'s wrappers (resets included, amortised), and one ``reset``."""
+    from t42_env.dynamics import _flow_object
+
+    env = gym.make("T42Caging-v0")
+    env.reset(seed=seed)
+    base = env.unwrapped
+    dyn = base.dynamics
+    actions = np.random.default_rng(seed).integers(0, base.action_space.n, steps).tolist()
+    calls: list[tuple[bool, tuple]] = []  # (ramping, kernel arguments after the tables)
+    for a in actions:
+        if dyn.caged:
+            x, y = dyn.position.tolist()
+            al, ar = dyn.actuation.tolist()
+            calls.append((tuple(dyn.library.actuations[a]) != (al, ar), (a, x, y, al, ar, 0.0,
+                                                                           0.0)))
+        dyn.apply(a)
+        if not dyn.caged:
+            base.reset()
+    tables = dyn._kernel_args
+
+    def kernel_us(ramping: bool) -> float:
+        chosen = [c for r, c in calls if r == ramping] or [calls[0][1]]
+        t0 = time.perf_counter()
+        for c in chosen:
+            _flow_object(*tables, *c)
+        return (time.perf_counter() - t0) / len(chosen) * 1e6
+
+    def loop_us(step: Callable[[int], tuple], reset: Callable[[], object]) -> float:
+        t0 = time.perf_counter()
+        for a in actions:
+            out = step(a)
+            if out[2] or out[3]:
+                reset()
+        return (time.perf_counter() - t0) / len(actions) * 1e6
+
+    def apply(a: int) -> tuple:
+        caged = dyn.apply(a).caged
+        return (None, None, not caged, False)
+
+    def reset_us(n: int = 1000) -> float:
+        t0 = time.perf_counter()
+        for _ in range(n):
+            base.reset()
+        return (time.perf_counter() - t0) / n * 1e6
+
+    return {"kernel_ramping": round(kernel_us(True), 2),
+            "kernel_static": round(kernel_us(False), 2),
+            "ramping_share": round(sum(r for r, _ in calls) / len(calls), 3),
+            "backend_apply": round(loop_us(apply, base.reset), 2),
+            "env_step_unwrapped": round(loop_us(base.step, base.reset), 2),
+            "env_step_gym_make": round(loop_us(env.step, env.reset), 2),
+            "reset": round(reset_us(), 2)}
 
 
 def vector_steps_per_s(env_id: str, num_envs: int, steps: int, seed: int = 0) -> float:
@@ -101,6 +161,9 @@ def main() -> None:
                                    "CartPole-v1": round(cp_vec),
                                    "ratio": round(t42_vec / cp_vec, 3)},
         "targets": {"single_ratio_min": 0.5, "vector_ratio_min": 0.5},
+        "single_env_step_parts_us": min(
+            (single_step_parts_us(single_steps) for _ in range(args.repeats)),
+            key=lambda parts: parts["env_step_gym_make"]),
     }
     if not args.no_sb3:
         t42_ppo, cp_ppo = best_of(1, (
