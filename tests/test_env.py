@@ -85,6 +85,28 @@ def test_spaces_and_info_keys(bowl):
         float(np.linalg.norm(obs["achieved_goal"].astype(float) - obs["desired_goal"])))
 
 
+@pytest.mark.parametrize(("ramp", "pinned"), [(True, 349.79433807865576),
+                                                (False, 358.4932708732094)])
+def test_a_seeded_trajectory_is_pinned(bowl, ramp, pinned):
+    """300 random steps of seed 11 give the numbers recorded before issue 9's speed-up (the
+    kernel compiled without reference counting, the env's scalar paths): speed work must not
+    move a trajectory by a single bit. A deliberate change of the physics updates them."""
+    env = gym.make("T42Caging-v0", library=bowl, actuation_ramp=ramp)
+    obs, _ = env.reset(seed=11)
+    rng = np.random.default_rng(5)
+    rows = []
+    for _ in range(300):
+        obs, r, te, tr, info = env.step(int(rng.integers(100)))
+        rows.append([*env.unwrapped.dynamics.true_position, *obs["observation"],
+                     *info["actuation"], info["distance"], r])
+        if te or tr:
+            obs, _ = env.reset()
+            rows.append([*env.unwrapped.dynamics.true_position, *obs["observation"],
+                         *obs["desired_goal"], 0.0, 0.0])
+    assert len(rows) == 303
+    assert float(np.array(rows).sum()) == pinned
+
+
 def test_seeded_determinism(bowl):
     def rollout(seed):
         env = gym.make("T42Caging-v0", library=bowl)
