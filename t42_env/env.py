@@ -361,7 +361,8 @@ class T42CagingEnv(_SetupAttributes, gym.Env[dict[str, NDArray[np.float32]], np.
         caged = obs.caged
         self._dropped = not caged
         o, reward, info = self._result(obs.position, caged, obs.valid)
-        return o, reward, info["is_success"] or not caged, False, info
+        # bool(): a backend's caged flag may be a numpy bool, and is_success with it
+        return o, reward, bool(info["is_success"]) or not caged, False, info
 
     def render(self) -> NDArray[np.uint8] | None:
         """An HxWx3 uint8 frame (``render_mode="rgb_array"``), else ``None``."""
