@@ -247,8 +247,8 @@ MAX_SUBSTEPS = 100_000
 class _FlowTable:
     """Per-library arrays laid out for the kernel, computed once per library."""
 
-    grad: NDArray[np.float64]  # (L, nx, ny, 2) γ, N; 0 where not caged (weight 0 there anyway)
-    caged: NDArray[np.bool_]  # (L, nx, ny)
+    grad: NDArray[np.float64]  # (nx, ny, L, 2) γ, N; 0 where not caged (weight 0 there anyway)
+    caged: NDArray[np.bool_]  # (nx, ny, L)
     wall: NDArray[np.bool_]  # (nx, ny) the object cannot be there: palm or an open finger
     geometry: NDArray[np.float64]  # indexed by _X0, _Y0, _X1, _Y1, _DX, _DY, _PALM (m)
     low: NDArray[np.float64]  # (x0, y0), m
@@ -278,7 +278,10 @@ def _flow_table(library: EnergyMapLibrary) -> _FlowTable:
         # Uncaged nodes get weight 0 in the interpolation, so their value is irrelevant: 0 keeps
         # the kernel free of NaN tests.
         g = np.where(caged[:, None], np.nan_to_num(library.gradient), 0.0)
-        grad = np.ascontiguousarray(np.moveaxis(g, 1, -1))
+        # Node-major, maps innermost: the four maps a ramp blends at a node (l, l + 1, l + n,
+        # l + n + 1) lie within a few cache lines and one page instead of four maps apart.
+        grad = np.ascontiguousarray(np.transpose(g, (2, 3, 0, 1)))
+        node_caged = np.ascontiguousarray(np.transpose(caged, (1, 2, 0)))
         (x0, x1), (y0, y1) = library.bounds
         dx = float(library.xs[1] - library.xs[0])
         dy = float(library.ys[1] - library.ys[0])
@@ -288,7 +291,7 @@ def _flow_table(library: EnergyMapLibrary) -> _FlowTable:
         # Palm wall at y = R; never below the grid's first row (which is R up to rounding).
         geometry = np.array([x0, y0, x1, y1, dx, dy, max(library.object_radius, y0)])  # _X0…
         wall = np.ascontiguousarray(~library.feasible)
-        table = _FlowTable(grad, caged, wall, geometry, geometry[[_X0, _Y0]],
+        table = _FlowTable(grad, node_caged, wall, geometry, geometry[[_X0, _Y0]],
                            geometry[[_X1, _Y1]], start,
                            np.ascontiguousarray(ramp_values(library), dtype=np.float64))
         _TABLES[library] = table
@@ -327,8 +330,8 @@ def _node(x, y, geo, nx, ny):
 @_flow_leaf
 def _held(caged, m, x, y, geo):
     """Inside the grid and the nearest node is caged under map m (as EnergyMapLibrary.is_caged)."""
-    i, j = _node(x, y, geo, caged.shape[1], caged.shape[2])
-    return i >= 0 and caged[m, i, j]
+    i, j = _node(x, y, geo, caged.shape[0], caged.shape[1])
+    return i >= 0 and caged[i, j, m]
 
 
 @_flow_leaf
@@ -375,8 +378,8 @@ def _cell(caged, x, y, geo):
     """Lower corner (i0, j0) of the grid cell holding (x, y) and the position in it (tx, ty)."""
     fx = (x - geo[_X0]) / geo[_DX]
     fy = (y - geo[_Y0]) / geo[_DY]
-    i0 = min(max(math.floor(fx), 0), caged.shape[1] - 2)
-    j0 = min(max(math.floor(fy), 0), caged.shape[2] - 2)
+    i0 = min(max(math.floor(fx), 0), caged.shape[0] - 2)
+    j0 = min(max(math.floor(fy), 0), caged.shape[1] - 2)
     return i0, j0, fx - i0, fy - j0
 
 
@@ -390,10 +393,10 @@ def _map_force(grad, caged, m, i0, j0, tx, ty):
     for di in range(2):
         wx = tx if di == 1 else 1.0 - tx
         for dj in range(2):
-            if caged[m, i0 + di, j0 + dj]:
+            if caged[i0 + di, j0 + dj, m]:
                 w = wx * (ty if dj == 1 else 1.0 - ty)
-                sx += w * grad[m, i0 + di, j0 + dj, 0]
-                sy += w * grad[m, i0 + di, j0 + dj, 1]
+                sx += w * grad[i0 + di, j0 + dj, m, 0]
+                sy += w * grad[i0 + di, j0 + dj, m, 1]
                 ws += w
     return sx, sy, ws
 
@@ -719,9 +722,9 @@ class KernelArgs(NamedTuple):
     numba kernels: a tuple argument would cost a typing pass on every call)."""
 
     grad: NDArray[np.float64]
-    """(L, nx, ny, 2) γ of each map, N (0 where not caged)."""
+    """(nx, ny, L, 2) γ of each map, N (0 where not caged): node-major, maps innermost."""
     caged: NDArray[np.bool_]
-    """(L, nx, ny)."""
+    """(nx, ny, L), node-major as ``grad``."""
     wall: NDArray[np.bool_]
     """(nx, ny): the palm or an open finger is there."""
     values: NDArray[np.float64]
