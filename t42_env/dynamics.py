@@ -247,8 +247,8 @@ MAX_SUBSTEPS = 100_000
 class _FlowTable:
     """Per-library arrays laid out for the kernel, computed once per library."""
 
-    grad: NDArray[np.float64]  # (L, nx, ny, 2) γ, N; 0 where not caged (weight 0 there anyway)
-    caged: NDArray[np.bool_]  # (L, nx, ny)
+    grad: NDArray[np.float64]  # (nx, ny, L, 2) γ, N; 0 where not caged (weight 0 there anyway)
+    caged: NDArray[np.bool_]  # (nx, ny, L)
     wall: NDArray[np.bool_]  # (nx, ny) the object cannot be there: palm or an open finger
     geometry: NDArray[np.float64]  # indexed by _X0, _Y0, _X1, _Y1, _DX, _DY, _PALM (m)
     low: NDArray[np.float64]  # (x0, y0), m
@@ -278,7 +278,10 @@ def _flow_table(library: EnergyMapLibrary) -> _FlowTable:
         # Uncaged nodes get weight 0 in the interpolation, so their value is irrelevant: 0 keeps
         # the kernel free of NaN tests.
         g = np.where(caged[:, None], np.nan_to_num(library.gradient), 0.0)
-        grad = np.ascontiguousarray(np.moveaxis(g, 1, -1))
+        # Node-major, maps innermost: the four maps a ramp blends at a node (l, l + 1, l + n,
+        # l + n + 1) lie within a few cache lines and one page instead of four maps apart.
+        grad = np.ascontiguousarray(np.transpose(g, (2, 3, 0, 1)))
+        node_caged = np.ascontiguousarray(np.transpose(caged, (1, 2, 0)))
         (x0, x1), (y0, y1) = library.bounds
         dx = float(library.xs[1] - library.xs[0])
         dy = float(library.ys[1] - library.ys[0])
@@ -288,11 +291,23 @@ def _flow_table(library: EnergyMapLibrary) -> _FlowTable:
         # Palm wall at y = R; never below the grid's first row (which is R up to rounding).
         geometry = np.array([x0, y0, x1, y1, dx, dy, max(library.object_radius, y0)])  # _X0…
         wall = np.ascontiguousarray(~library.feasible)
-        table = _FlowTable(grad, caged, wall, geometry, geometry[[_X0, _Y0]],
+        table = _FlowTable(grad, node_caged, wall, geometry, geometry[[_X0, _Y0]],
                            geometry[[_X1, _Y1]], start,
                            np.ascontiguousarray(ramp_values(library), dtype=np.float64))
         _TABLES[library] = table
     return table
+
+
+_flow_jit = njit(cache=True, _nrt=False)
+"""The decorator of the flow's helpers and of the single object's kernel: they only read arrays
+and allocate nothing, so they are compiled without numba's reference counting. With it, each
+helper call (hundreds per control period) paid an atomic incref/decref per array argument: over
+half the kernel's time. Same machine code otherwise, so the same numbers."""
+_flow_leaf = njit(cache=True, _nrt=False, inline="always")
+"""The decorator of the small leaf helpers (grid look-ups, one map's bilinear force, the ramp):
+inlined where they are called, as LLVM does not inline across numba functions: the same
+operations without a call each (≈ 20 % of the kernel; the first compile takes a few seconds
+longer)."""
 
 
 # Entries of the kernels' ``geometry`` array (compile-time constants in numba, as those of
@@ -301,7 +316,7 @@ def _flow_table(library: EnergyMapLibrary) -> _FlowTable:
 _X0, _Y0, _X1, _Y1, _DX, _DY, _PALM = range(7)
 
 
-@njit(cache=True)
+@_flow_leaf
 def _node(x, y, geo, nx, ny):
     """(i, j) of the grid node nearest to (x, y), or (−1, −1) off the grid (the one rule of the
     kernels; np.rint rounds half to even, exactly as the library's nearest-node look-up)."""
@@ -312,14 +327,14 @@ def _node(x, y, geo, nx, ny):
     return i, j
 
 
-@njit(cache=True)
+@_flow_leaf
 def _held(caged, m, x, y, geo):
     """Inside the grid and the nearest node is caged under map m (as EnergyMapLibrary.is_caged)."""
-    i, j = _node(x, y, geo, caged.shape[1], caged.shape[2])
-    return i >= 0 and caged[m, i, j]
+    i, j = _node(x, y, geo, caged.shape[0], caged.shape[1])
+    return i >= 0 and caged[i, j, m]
 
 
-@njit(cache=True)
+@_flow_leaf
 def _walled(wall, x, y, geo):
     """Inside the grid and the nearest node is a wall: a place the object cannot be because the
     palm or a finger at its open joint limit is there (EnergyMapLibrary.feasible is False)."""
@@ -341,7 +356,7 @@ def _start_actions_kernel(start, pos, geo, out):
         out[k] = _start_action_at(start, pos[k, 0], pos[k, 1], geo)
 
 
-@njit(cache=True)
+@_flow_jit
 def _slide(caged, wall, m, x, y, h, geo, vx, vy):
     """The object is pushed into a wall: keep the velocity component that the wall allows
     (the larger one first), or stay where it is. Returns the new (x, y)."""
@@ -358,17 +373,17 @@ def _slide(caged, wall, m, x, y, h, geo, vx, vy):
 _DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING = range(8)
 
 
-@njit(cache=True)
+@_flow_leaf
 def _cell(caged, x, y, geo):
     """Lower corner (i0, j0) of the grid cell holding (x, y) and the position in it (tx, ty)."""
     fx = (x - geo[_X0]) / geo[_DX]
     fy = (y - geo[_Y0]) / geo[_DY]
-    i0 = min(max(math.floor(fx), 0), caged.shape[1] - 2)
-    j0 = min(max(math.floor(fy), 0), caged.shape[2] - 2)
+    i0 = min(max(math.floor(fx), 0), caged.shape[0] - 2)
+    j0 = min(max(math.floor(fy), 0), caged.shape[1] - 2)
     return i0, j0, fx - i0, fy - j0
 
 
-@njit(cache=True)
+@_flow_leaf
 def _map_force(grad, caged, m, i0, j0, tx, ty):
     """Bilinear γ of map m in cell (i0, j0) at (tx, ty) over its caged corners:
     (Σwγx, Σwγy, Σw), not normalised."""
@@ -378,15 +393,15 @@ def _map_force(grad, caged, m, i0, j0, tx, ty):
     for di in range(2):
         wx = tx if di == 1 else 1.0 - tx
         for dj in range(2):
-            if caged[m, i0 + di, j0 + dj]:
+            if caged[i0 + di, j0 + dj, m]:
                 w = wx * (ty if dj == 1 else 1.0 - ty)
-                sx += w * grad[m, i0 + di, j0 + dj, 0]
-                sy += w * grad[m, i0 + di, j0 + dj, 1]
+                sx += w * grad[i0 + di, j0 + dj, m, 0]
+                sy += w * grad[i0 + di, j0 + dj, m, 1]
                 ws += w
     return sx, sy, ws
 
 
-@njit(cache=True)
+@_flow_leaf
 def _fraction(values, a, phys):
     """Fractional index of actuation a in the increasing value set (clamped to its ends):
     one division for an evenly spaced set, a scan otherwise."""
@@ -403,7 +418,7 @@ def _fraction(values, a, phys):
     return k + (a - values[k]) / (values[k + 1] - values[k])
 
 
-@njit(cache=True)
+@_flow_leaf
 def _nearest_map(values, al, ar, phys):
     """The map whose actuation pair is nearest to (al, ar) (the caged test during a ramp)."""
     n = values.shape[0]
@@ -411,7 +426,7 @@ def _nearest_map(values, al, ar, phys):
             + math.floor(_fraction(values, ar, phys) + 0.5))
 
 
-@njit(cache=True)
+@_flow_leaf
 def _ramp(a0, target, max_change):
     """A servo moving from a0 toward target by at most max_change (≥ 0); exactly target once
     it arrives."""
@@ -421,7 +436,7 @@ def _ramp(a0, target, max_change):
     return a0 + max_change if d > 0.0 else a0 - max_change
 
 
-@njit(cache=True)
+@_flow_jit
 def _velocity(grad, caged, values, m, al, ar, x, y, geo, phys, blend):
     """Object velocity (m/s) at (x, y): γ of map m — or, with ``blend``, of actuation (al, ar)
     between the value set's grid values: the bilinear blend of the four surrounding maps — over
@@ -466,7 +481,7 @@ def _velocity(grad, caged, values, m, al, ar, x, y, geo, phys, blend):
     return speed * sx / g, speed * sy / g
 
 
-@njit(cache=True)
+@_flow_jit
 def _midpoint(grad, caged, values, m, al, ar, x, y, h, geo, phys, vx, vy, blend):
     """One explicit-midpoint step of length h (s) from (x, y), whose velocity is (vx, vy), in
     the landscape of actuation (al, ar) at the step's middle; positions projected onto the palm
@@ -481,7 +496,7 @@ def _midpoint(grad, caged, values, m, al, ar, x, y, h, geo, phys, vx, vy, blend)
     return x, y, _held(caged, m, x, y, geo)
 
 
-@njit(cache=True)
+@_flow_jit
 def _flow_object(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar, z0, z1):
     """Integrate one object from (xs, ys) for one control period while the servos ramp from
     actuation (al, ar) toward map m's pair; (z0, z1) are its standard-normal process-noise
@@ -492,7 +507,7 @@ def _flow_object(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar,
     return x, y, ok, end_l, end_r
 
 
-@njit(cache=True)
+@_flow_jit
 def _perturb(caged, wall, geo, phys, held_map, xs, ys, x, y, ok, z0, z1):
     """Process noise after one period: per-axis σ × the distance travelled from (xs, ys), never
     through a wall; the caged test under ``held_map`` again. Returns (x, y, still held)."""
@@ -506,7 +521,7 @@ def _perturb(caged, wall, geo, phys, held_map, xs, ys, x, y, ok, z0, z1):
     return x, y, ok
 
 
-@njit(cache=True)
+@_flow_jit
 def _integrate(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar):
     """The noise-free part of :func:`_flow_object`: (x, y, still held, the map the caged test
     uses at the end, a_left, a_right at the end)."""
@@ -707,9 +722,9 @@ class KernelArgs(NamedTuple):
     numba kernels: a tuple argument would cost a typing pass on every call)."""
 
     grad: NDArray[np.float64]
-    """(L, nx, ny, 2) γ of each map, N (0 where not caged)."""
+    """(nx, ny, L, 2) γ of each map, N (0 where not caged): node-major, maps innermost."""
     caged: NDArray[np.bool_]
-    """(L, nx, ny)."""
+    """(nx, ny, L), node-major as ``grad``."""
     wall: NDArray[np.bool_]
     """(nx, ny): the palm or an open finger is there."""
     values: NDArray[np.float64]
@@ -819,9 +834,13 @@ def start_action(library: EnergyMapLibrary, position: ArrayLike) -> int:
     """The actuation the hand holds at reset: the loosest (smallest a_left + a_right, then
     lowest index) among the maps that cage the object at ``position`` (nearest node); raises
     ``ValueError`` if none does."""
-    x, y = (float(v) for v in np.asarray(position, dtype=float).reshape(2))
-    t = _flow_table(library)
-    l_start = int(_start_action_at(t.start_actions, x, y, t.geometry))
+    x, y = np.asarray(position, dtype=float).reshape(2).tolist()
+    return _loosest_hold(_flow_table(library), x, y)
+
+
+def _loosest_hold(table: _FlowTable, x: float, y: float) -> int:
+    """:func:`start_action` at (x, y), m, from the library's flow table."""
+    l_start = int(_start_action_at(table.start_actions, x, y, table.geometry))
     if l_start < 0:
         raise ValueError(f"position {[x, y]} m is not caged under any map")
     return l_start
@@ -879,6 +898,34 @@ class NormalStream:
         return rows
 
 
+class NormalPairs:
+    """One generator's standard normals, two at a time, as Python floats: the numbers
+    ``NormalStream([rng])`` serves row by row (blocks of ``block`` rows of
+    ``rng.standard_normal((block, 2))``), for the single object's hot path, which would
+    otherwise index an array and convert the row on every draw."""
+
+    def __init__(self, rng: np.random.Generator, block: int = NOISE_BLOCK) -> None:
+        self.rng = rng
+        self.block = int(block)
+        self._rows: list[list[float]] = []
+        self._next = self.block
+
+    def set_rng(self, rng: np.random.Generator) -> None:
+        """Replace the generator (a reseed) and discard the buffered numbers."""
+        if rng is not self.rng:
+            self.rng = rng
+            self._next = self.block
+
+    def take(self) -> list[float]:
+        """The next row [z0, z1] (do not modify it)."""
+        i = self._next
+        if i >= self.block:
+            self._rows = self.rng.standard_normal((self.block, 2)).tolist()
+            i = 0
+        self._next = i + 1
+        return self._rows[i]
+
+
 class EnergyFlowDynamics:
     """The simulator backend: one object moved by :func:`flow_step`, observed with noise.
 
@@ -890,11 +937,13 @@ class EnergyFlowDynamics:
     def __init__(self, library: EnergyMapLibrary, params: FlowParams = FlowParams()) -> None:
         self.library = library
         self.params = params
-        self.position = np.full(2, np.nan)
+        # The true centre as two floats (m): the hot path works on floats, ``position`` makes
+        # the array when asked.
+        self._x = self._y = math.nan
         self.caged = False
         self.action = -1
         self._actuation = (math.nan, math.nan)
-        self._stream: NormalStream | None = None
+        self._stream: NormalPairs | None = None
         self._plan = FlowPlan.build(library, params, params.process_noise)
         self._kernel_args = tuple(self._plan.kernel_args)  # plain tuple: the per-step call
         self._ramping = self._plan.values.size >= 2
@@ -904,6 +953,7 @@ class EnergyFlowDynamics:
         # Observation clip bounds and noise level as floats: the single object's hot path.
         (self._x0, self._x1), (self._y0, self._y1) = library.bounds
         self._sigma_obs = float(params.observation_noise)
+        self._period = float(params.control_period)
         self._last: Observation | None = None
         self._time = 0.0
 
@@ -918,24 +968,34 @@ class EnergyFlowDynamics:
         return np.array(self._actuation)
 
     @property
+    def position(self) -> NDArray[np.float64]:
+        """The object's true centre, m, shape (2,) (a new array on every access)."""
+        return np.array([self._x, self._y])
+
+    @position.setter
+    def position(self, value: ArrayLike) -> None:
+        self._x, self._y = (float(v) for v in np.asarray(value, dtype=float).reshape(2))
+
+    @property
     def true_position(self) -> NDArray[np.float64]:
-        """The object's true centre, m (a copy of :attr:`position`)."""
-        return self.position.copy()
+        """The object's true centre, m (:attr:`position`)."""
+        return self.position
 
     def reset(self, position: ArrayLike, rng: np.random.Generator) -> Observation:
         """Place the object at ``position`` (m), held by the loosest caging actuation."""
         p = np.asarray(position, dtype=float)
-        if p.shape != (2,) or not np.all(np.isfinite(p)):
+        x, y = p.tolist() if p.shape == (2,) else (math.nan, math.nan)
+        if not (math.isfinite(x) and math.isfinite(y)):
             raise ValueError(f"position must be a finite (2,) array in m, got {position!r}")
-        self.action = start_action(self.library, p)
+        self.action = _loosest_hold(self._plan.table, x, y)
         self._actuation = tuple(self._pairs[self.action])
-        self.position = p.copy()
+        self._x, self._y = x, y
         self.caged = True
         self._time = 0.0
         if self._stream is None:
-            self._stream = NormalStream([rng])
+            self._stream = NormalPairs(rng)
         else:
-            self._stream.set_rng(0, rng)
+            self._stream.set_rng(rng)
         return self._observe()
 
     def apply(self, action: int) -> Observation:
@@ -947,33 +1007,33 @@ class EnergyFlowDynamics:
                 and 0 <= action < self._n_maps):
             raise ValueError(f"action must be an integer in [0, {self.library.n_maps}), "
                              f"got {action!r}")
-        z0, z1 = self._stream.take_one(0).tolist()
-        self.action = int(action)
+        z0, z1 = self._stream.take()
+        self.action = action = int(action)
         al, ar = self._actuation
         if self.caged:
-            px, py = self.position.tolist()
-            x, y, held, el, er = _flow_object(*self._kernel_args, self.action, px, py, al, ar,
-                                              z0, z1)
-            self.position = np.array([x, y])
+            self._x, self._y, held, el, er = _flow_object(*self._kernel_args, action, self._x,
+                                                          self._y, al, ar, z0, z1)
             self.caged = bool(held)
         elif self._ramping:  # nothing to push, but the servos still move
-            tl, tr = self._pairs[self.action]
+            tl, tr = self._pairs[action]
             el, er = _ramp(al, tl, self._max_change), _ramp(ar, tr, self._max_change)
         if not self._ramping:  # the commanded pair holds at once
-            el, er = self._pairs[self.action]
+            el, er = self._pairs[action]
         self._actuation = (el, er)
-        self._time += self.params.control_period
+        self._time += self._period
         return self._observe()
 
     def _observe(self) -> Observation:
         assert self._stream is not None
-        zx, zy = self._stream.take_one(0).tolist()
-        px, py = self.position.tolist()
-        # observe_positions for one object, in floats (the same operations, the same numbers).
-        x = min(max(px + self._sigma_obs * zx, self._x0), self._x1)
-        y = min(max(py + self._sigma_obs * zy, self._y0), self._y1)
-        self._last = Observation(position=np.array([x, y]), caged=self.caged, valid=True,
-                                 timestamp=self._time)
+        zx, zy = self._stream.take()
+        # observe_positions for one object, in floats (the same operations, the same numbers;
+        # comparisons rather than min/max calls, which cost more than the arithmetic).
+        x = self._x + self._sigma_obs * zx
+        x = self._x0 if x < self._x0 else self._x1 if x > self._x1 else x
+        y = self._y + self._sigma_obs * zy
+        y = self._y0 if y < self._y0 else self._y1 if y > self._y1 else y
+        # Positional: a named tuple's keywords cost a dict per step.
+        self._last = Observation(np.array([x, y]), self.caged, True, self._time)
         return self._last
 
     def observe(self) -> Observation:
