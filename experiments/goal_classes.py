@@ -1,0 +1,114 @@
+"""Where the mdp-servo planner fails: its success on the world-reachable tasks, broken down by
+what the world offers at each goal — how far above the palm it lies and how hard the maps push
+the object there (the *holding force*: the smallest |γ| among the maps that cage it at the
+goal; near 0 where some map's energy minimum is close, so the object can be stopped there).
+
+    .venv/bin/python -m experiments.goal_classes              # 18 mm, 100 tasks, JSON (≈ 5 min)
+    .venv/bin/python -m experiments.goal_classes --node-step-mm 1 --lookahead 16
+
+The task set is always the default build's world-reachable set (``t42 compare
+--world-reachable``), so runs with other MDP settings are compared on the same goals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from agents.evaluation import evaluate, wilson_interval
+from agents.graph import DEFAULT_NODE_STEP
+from agents.mdp import DEFAULT_LOOKAHEAD
+from agents.servo_mdp import DEFAULT_SERVO_SAMPLES, ServoMDP, ServoMDPPolicy
+from experiments.report import setup_radius, world_reachable_tasks
+from t42_env.maps import EnergyMapLibrary
+
+CLEARANCE_EDGES_MM = (10.0, 20.0, 30.0)
+"""Bands of the goal's clearance above the palm (y − R), mm."""
+HOLDING_EDGES_N = (0.5, 2.0, 5.0)
+"""Bands of the holding force at the goal, N."""
+
+
+def goal_features(library: EnergyMapLibrary, goals: ArrayLike) -> dict[str, NDArray[np.float64]]:
+    """Per goal (N, 2) m: ``clearance_m`` (y − R: the gap between object and palm) and
+    ``holding_force_n`` (min |γ| over the maps that cage the object there; inf where none)."""
+    g = np.asarray(goals, dtype=float).reshape(-1, 2)
+    maps = np.arange(library.n_maps)
+    holding = np.full(g.shape[0], np.inf)
+    for i, goal in enumerate(g):
+        at = np.broadcast_to(goal, (library.n_maps, 2))
+        caging = maps[library.is_caged(maps, at)]
+        if caging.size:
+            gamma = library.gamma(caging, at[: caging.size])
+            holding[i] = float(np.hypot(gamma[:, 0], gamma[:, 1]).min())
+    return {"clearance_m": g[:, 1] - library.object_radius, "holding_force_n": holding}
+
+
+def breakdown(success: ArrayLike, feature: ArrayLike, edges: Sequence[float]
+              ) -> list[dict[str, Any]]:
+    """Success per band [lo, hi) of ``feature`` cut at ``edges`` (ascending; the last band
+    also holds inf): one row per band with its bounds, the tasks in it, the success rate and
+    its Wilson 95 % interval."""
+    ok = np.asarray(success, dtype=bool)
+    x = np.asarray(feature, dtype=float)
+    if ok.shape != x.shape:
+        raise ValueError(f"success {ok.shape} and feature {x.shape} differ in shape")
+    bounds = [-np.inf, *edges, np.inf]
+    rows = []
+    for lo, hi in itertools.pairwise(bounds):
+        inside = (x >= lo) & ((x < hi) | (hi == np.inf))  # the last band keeps inf
+        n, k = int(inside.sum()), int(ok[inside].sum())
+        rows.append({"from": float(lo), "to": float(hi), "tasks": n,
+                     "success_rate": k / n if n else None,
+                     "success_ci95": list(wilson_interval(k, n))})
+    return rows
+
+
+def run(radius_mm: float = 18.0, episodes: int = 100, *, node_step: float = DEFAULT_NODE_STEP,
+        samples: int = DEFAULT_SERVO_SAMPLES, lookahead: int = DEFAULT_LOOKAHEAD,
+        seed: int = 0) -> dict[str, Any]:
+    """The mdp-servo agent (MDP with ``node_step`` m and ``samples`` per row, ``lookahead``
+    commands re-simulated per decision) on ``episodes`` world-reachable tasks, broken down by
+    goal class; ``tasks`` lists each goal's features and the episode's status."""
+    setup = setup_radius(radius_mm, 2, task_seed=seed)
+    tasks = world_reachable_tasks(setup, episodes, seed=seed)
+    mdp = ServoMDP.cached(setup.library, node_step=node_step, samples=samples)
+    agent = ServoMDPPolicy(mdp, lookahead=lookahead, seed=seed)
+    metrics, eps = evaluate(agent, tasks, setup.library, name="mdp-servo", progress=True)
+    status = np.array([str(e.status) for e in eps])
+    success = status == "success"
+    feats = goal_features(setup.library, tasks.goals)
+    return {
+        "radius_mm": radius_mm, "node_step_mm": node_step * 1e3, "samples": samples,
+        "lookahead": lookahead, "mdp_states": mdp.n_states, "mdp_rows": mdp.n_rows,
+        "build_s": mdp.build_seconds, "overall": metrics.row(),
+        "by_clearance_mm": breakdown(success, feats["clearance_m"] * 1e3, CLEARANCE_EDGES_MM),
+        "by_holding_force_n": breakdown(success, feats["holding_force_n"], HOLDING_EDGES_N),
+        "tasks": [{"goal_m": [float(v) for v in tasks.goals[i]], "status": str(status[i]),
+                   "clearance_mm": float(feats["clearance_m"][i] * 1e3),
+                   "holding_force_n": float(feats["holding_force_n"][i])}
+                  for i in range(len(eps))],
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m experiments.goal_classes",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--radius-mm", type=float, default=18.0)
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--node-step-mm", type=float, default=DEFAULT_NODE_STEP * 1e3)
+    ap.add_argument("--samples", type=int, default=DEFAULT_SERVO_SAMPLES)
+    ap.add_argument("--lookahead", type=int, default=DEFAULT_LOOKAHEAD)
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args(argv)
+    print(json.dumps(run(a.radius_mm, a.episodes, node_step=a.node_step_mm * 1e-3,
+                         samples=a.samples, lookahead=a.lookahead, seed=a.seed), indent=1))
+
+
+if __name__ == "__main__":
+    main()
