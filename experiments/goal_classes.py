@@ -3,7 +3,7 @@ what the world offers at each goal — how far above the palm it lies and how ha
 the object there (the *holding force*: the smallest |γ| among the maps that cage it at the
 goal; near 0 where some map's energy minimum is close, so the object can be stopped there).
 
-    .venv/bin/python -m experiments.goal_classes              # 18 mm, 100 tasks, JSON (≈ 5 min)
+    .venv/bin/python -m experiments.goal_classes              # 18 mm, 100 tasks, JSON (≈ 3 min)
     .venv/bin/python -m experiments.goal_classes --node-step-mm 1 --lookahead 16
 
 The task set is always the default build's world-reachable set (``t42 compare
