@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agents.episode import Status
 from agents.evaluation import evaluate, wilson_interval
 from agents.graph import DEFAULT_NODE_STEP
 from agents.mdp import DEFAULT_LOOKAHEAD
@@ -81,7 +82,7 @@ def run(radius_mm: float = 18.0, episodes: int = 100, *, node_step: float = DEFA
     agent = ServoMDPPolicy(mdp, lookahead=lookahead, seed=seed)
     metrics, eps = evaluate(agent, tasks, setup.library, name="mdp-servo", progress=True)
     status = np.array([str(e.status) for e in eps])
-    success = status == "success"
+    success = status == Status.SUCCESS
     feats = goal_features(setup.library, tasks.goals)
     return {
         "radius_mm": radius_mm, "node_step_mm": node_step * 1e3, "samples": samples,
