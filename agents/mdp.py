@@ -32,7 +32,7 @@ from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,6 +49,9 @@ from t42_env.dynamics import (
 )
 from t42_env.env import DEFAULT_GOAL_TOLERANCE
 from t42_env.maps import EnergyMapLibrary
+
+if TYPE_CHECKING:  # the annotation only: a sampler works without a search
+    from agents.flow_search import FlowSearch
 
 DEFAULT_SAMPLES = 8
 """Noisy runs per (node, action). The process noise is 10 % of the travel (≤ 1 mm per action at
@@ -270,23 +273,38 @@ class WorldGoalSampler:
     acts in* — the sampled MDP of the env's own dynamics — not in the paper's gradient graph: a
     node :meth:`SampledMDP.reachable_nodes` finds from the start, farther than η, jittered by up
     to a quarter node step (its landings, within 1.4 mm of the node, then fall inside η = 3 mm
-    of the goal). ``None`` when the start reaches nothing."""
+    of the goal). ``None`` when the start reaches nothing.
 
-    def __init__(self, mdp: SampledMDP, *, goal_tolerance: float = DEFAULT_GOAL_TOLERANCE
-                 ) -> None:
+    The MDP chains snapped landings, which can promise goals no command sequence reaches from
+    where the object really is (17 of 100 such 18 mm goals; README, "honest reachability").
+    With ``search`` (an :class:`agents.flow_search.FlowSearch` of the same world) a candidate
+    counts only where the noise-free world itself reaches it from the start; up to
+    ``max_tries`` candidates per start (then ``None``: the task set redraws the start)."""
+
+    def __init__(self, mdp: SampledRows, *, goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
+                 search: FlowSearch | None = None, max_tries: int = 4) -> None:
+        if not (isinstance(max_tries, int | np.integer) and max_tries >= 1):
+            raise ValueError(f"max_tries must be a positive integer, got {max_tries!r}")
         self.mdp = mdp
         self.goal_tolerance = float(goal_tolerance)
+        self.search = search
+        self.max_tries = int(max_tries)
+        self.rejected = 0
+        """Candidates the flow search did not confirm."""
 
     def __call__(self, rng: np.random.Generator, start: ArrayLike) -> NDArray[np.float64] | None:
         s = np.asarray(start, dtype=float)
         pos = self.mdp.grid.positions
         far = np.hypot(pos[:, 0] - s[0], pos[:, 1] - s[1]) > self.goal_tolerance
         nodes = np.flatnonzero(self.mdp.reachable_nodes(s) & far)
-        if nodes.size == 0:
-            return None
-        p = pos[nodes[rng.integers(nodes.size)]]
-        g = p + rng.uniform(-0.25, 0.25, size=2) * self.mdp.grid.step
-        return g if bool(self.mdp.library.contains(g)) else p
+        for _ in range(self.max_tries if nodes.size else 0):
+            p = pos[nodes[rng.integers(nodes.size)]]
+            g = p + rng.uniform(-0.25, 0.25, size=2) * self.mdp.grid.step
+            g = g if bool(self.mdp.library.contains(g)) else p
+            if self.search is None or self.search.reaches(s, g):
+                return g
+            self.rejected += 1
+        return None
 
 
 @njit(cache=True)

@@ -3,8 +3,9 @@
 Side by side in one run on the same graph: build time; the full analysis (every shortest-path
 tree + SCC) with scipy.sparse.csgraph vs networkx, and their ratio; median ``next_action``
 latency after the first call for a goal; the node MDP's and the (node, servo pair) MDP's build,
-solve per goal and decision. Targets (issues 3, 13): build ≤ 1 s, analysis ≥ 20× faster than
-networkx and ≤ 3 s, next_action ≤ 200 µs; an MDP build ≤ 30 s, a decision ≤ 1 ms.
+solve per goal and decision; the noise-free flow search (``agents.flow_search``) per query.
+Targets (issues 3, 13): build ≤ 1 s, analysis ≥ 20× faster than networkx and ≤ 3 s,
+next_action ≤ 200 µs; an MDP build ≤ 30 s, a decision ≤ 1 ms.
 
     T42_CACHE_DIR=/tmp/t42 .venv/bin/python benchmarks/bench_graph.py [--radius-mm 18]
         [--node-mm 2] [--queries 200] [--seed 0] [--library physical|synthetic]
@@ -146,6 +147,20 @@ def main() -> None:
 
     servo_mdp = _time_mdp(lambda: ServoMDP.build(lib, node_step=args.node_mm * 1e-3),
                           ServoMDPPolicy, queries, servo_decision)
+    # The noise-free flow search that confirms world-reachable goals, on the same queries.
+    from agents.flow_search import FlowSearch
+
+    search = FlowSearch(lib)
+    found = [search.search(s, g) for s, g in queries]
+    hit = [r.seconds for r in found if r.reached]
+    miss = [r.seconds for r in found if not r.reached]
+    flow_search = {
+        "queries": len(found), "reached": len(hit),
+        "reached_median_s": float(np.median(hit)) if hit else None,
+        "unreached_median_s": float(np.median(miss)) if miss else None,
+        "max_s": float(max(r.seconds for r in found)),
+        "max_states": int(max(r.states for r in found)),
+    }
     print(json.dumps({
         "library": args.library, "radius_mm": args.radius_mm, "node_mm": args.node_mm,
         "largest_scc_fraction": g.strongly_connected_components()[0].size / g.n_nodes,
@@ -160,6 +175,7 @@ def main() -> None:
         "next_action_p90_us": float(np.percentile(lat, 90) * 1e6),
         "mdp": node_mdp,
         "servo_mdp": servo_mdp,
+        "flow_search": flow_search,
         "targets": {"build_seconds": 1.0, "analysis_seconds": 3.0, "analysis_speedup": 20.0,
                     "next_action_median_us": 200.0, "mdp_build_seconds": 30.0,
                     "mdp_decision_median_ms": 1.0},

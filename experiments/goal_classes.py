@@ -3,11 +3,13 @@ what the world offers at each goal — how far above the palm it lies and how ha
 the object there (the *holding force*: the smallest |γ| among the maps that cage it at the
 goal; near 0 where some map's energy minimum is close, so the object can be stopped there).
 
-    .venv/bin/python -m experiments.goal_classes              # 18 mm, 100 tasks, JSON (≈ 3 min)
+    .venv/bin/python -m experiments.goal_classes              # 18 mm, 100 tasks, JSON (≈ 6 min)
     .venv/bin/python -m experiments.goal_classes --node-step-mm 1 --lookahead 16
+    .venv/bin/python -m experiments.goal_classes --unconfirmed  # the MDP's candidates alone
 
 The task set is always the default build's world-reachable set (``t42 compare
---world-reachable``), so runs with other MDP settings are compared on the same goals.
+--world-reachable``: the servo MDP's candidates, confirmed by the noise-free flow search), so
+runs with other MDP settings are compared on the same goals.
 """
 
 from __future__ import annotations
@@ -72,12 +74,13 @@ def breakdown(success: ArrayLike, feature: ArrayLike, edges: Sequence[float]
 
 def run(radius_mm: float = 18.0, episodes: int = 100, *, node_step: float = DEFAULT_NODE_STEP,
         samples: int = DEFAULT_SERVO_SAMPLES, lookahead: int = DEFAULT_LOOKAHEAD,
-        seed: int = 0) -> dict[str, Any]:
+        seed: int = 0, confirm: bool = True) -> dict[str, Any]:
     """The mdp-servo agent (MDP with ``node_step`` m and ``samples`` per row, ``lookahead``
     commands re-simulated per decision) on ``episodes`` world-reachable tasks, broken down by
-    goal class; ``tasks`` lists each goal's features and the episode's status."""
+    goal class; ``tasks`` lists each goal's features and the episode's status. ``confirm``:
+    the task set's goals are confirmed by the flow search (:func:`world_reachable_tasks`)."""
     setup = setup_radius(radius_mm, 2, task_seed=seed)
-    tasks = world_reachable_tasks(setup, episodes, seed=seed)
+    tasks = world_reachable_tasks(setup, episodes, seed=seed, confirm=confirm)
     mdp = ServoMDP.cached(setup.library, node_step=node_step, samples=samples)
     agent = ServoMDPPolicy(mdp, lookahead=lookahead, seed=seed)
     metrics, eps = evaluate(agent, tasks, setup.library, name="mdp-servo", progress=True)
@@ -85,7 +88,8 @@ def run(radius_mm: float = 18.0, episodes: int = 100, *, node_step: float = DEFA
     success = status == Status.SUCCESS
     feats = goal_features(setup.library, tasks.goals)
     return {
-        "radius_mm": radius_mm, "node_step_mm": node_step * 1e3, "samples": samples,
+        "radius_mm": radius_mm, "confirmed": confirm, "node_step_mm": node_step * 1e3,
+        "samples": samples,
         "lookahead": lookahead, "mdp_states": mdp.n_states, "mdp_rows": mdp.n_rows,
         "build_s": mdp.build_seconds, "overall": metrics.row(),
         "by_clearance_mm": breakdown(success, feats["clearance_m"] * 1e3, CLEARANCE_EDGES_MM),
@@ -106,9 +110,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--samples", type=int, default=DEFAULT_SERVO_SAMPLES)
     ap.add_argument("--lookahead", type=int, default=DEFAULT_LOOKAHEAD)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--unconfirmed", action="store_true",
+                    help="goals the servo MDP proposes, without the flow search's confirmation")
     a = ap.parse_args(argv)
     print(json.dumps(run(a.radius_mm, a.episodes, node_step=a.node_step_mm * 1e-3,
-                         samples=a.samples, lookahead=a.lookahead, seed=a.seed), indent=1))
+                         samples=a.samples, lookahead=a.lookahead, seed=a.seed,
+                         confirm=not a.unconfirmed), indent=1))
 
 
 if __name__ == "__main__":

@@ -122,16 +122,22 @@ def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GR
     return RadiusSetup(radius_mm, lib, policy, reach, free)
 
 
-def world_reachable_tasks(setup: RadiusSetup, episodes: int, *, seed: int = 0) -> TaskSet:
+def world_reachable_tasks(setup: RadiusSetup, episodes: int, *, seed: int = 0,
+                          confirm: bool = True) -> TaskSet:
     """``episodes`` seeded tasks whose goals are reachable *in the world the agents act in*:
-    from the state the env resets to, some sequence of commands reaches the goal's node with
-    probability > 0 in the (node, servo pair) MDP of the env's own dynamics (the graph's node
-    step; the same build the mdp-servo agent plans on)."""
+    a goal the (node, servo pair) MDP of the env's own dynamics reaches from the state the env
+    resets to with probability > 0 (the graph's node step; the same build the mdp-servo agent
+    plans on), confirmed by a search of the noise-free world itself from the true start (the
+    MDP's snapped chains alone promise goals no command sequence reaches:
+    :class:`agents.flow_search.FlowSearch`). ``confirm=False``: the MDP's candidates alone (the
+    set the README's earlier variants were measured on)."""
+    from agents.flow_search import FlowSearch
     from agents.mdp import WorldGoalSampler
     from agents.servo_mdp import ServoMDP
 
     mdp = ServoMDP.cached(setup.library, node_step=setup.graph_policy.planner.graph.node_step)
-    return make_task_set(setup.library, episodes, seed=seed, goal_sampler=WorldGoalSampler(mdp))
+    sampler = WorldGoalSampler(mdp, search=FlowSearch(setup.library) if confirm else None)
+    return make_task_set(setup.library, episodes, seed=seed, goal_sampler=sampler)
 
 
 def baseline_agents(setup: RadiusSetup, *, seed: int = 0,

@@ -219,7 +219,8 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
                        help="any caged goal instead of graph-reachable goals")
     which.add_argument("--world-reachable", action="store_true",
                        help="goals reachable in the world the agents act in (the (node, servo "
-                            "pair) MDP of the env's own dynamics) instead of in the paper's graph")
+                            "pair) MDP of the env's own dynamics proposes, a search of the "
+                            "noise-free world confirms) instead of in the paper's graph")
     p.add_argument("--no-rl", action="store_true", help="skip the RL agents")
     p.add_argument("--json", action="store_true", help="one JSON object with a row per agent")
     p.add_argument("--backend", nargs="+", choices=list(WORLDS), default=["sim"],
