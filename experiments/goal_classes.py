@@ -6,6 +6,7 @@ goal; near 0 where some map's energy minimum is close, so the object can be stop
     .venv/bin/python -m experiments.goal_classes              # 18 mm, 100 tasks, JSON (≈ 6 min)
     .venv/bin/python -m experiments.goal_classes --node-step-mm 1 --lookahead 16
     .venv/bin/python -m experiments.goal_classes --unconfirmed  # the MDP's candidates alone
+    .venv/bin/python -m experiments.goal_classes --policy-seed 1 --world noise-x2
 
 The task set is always the default build's world-reachable set (``t42 compare
 --world-reachable``: the servo MDP's candidates, confirmed by the noise-free flow search), so
@@ -29,6 +30,7 @@ from agents.graph import DEFAULT_NODE_STEP
 from agents.mdp import DEFAULT_LOOKAHEAD
 from agents.servo_mdp import DEFAULT_SERVO_SAMPLES, ServoMDP, ServoMDPPolicy
 from experiments.report import setup_radius, world_reachable_tasks
+from experiments.worlds import WORLDS, world_case
 from t42_env.maps import EnergyMapLibrary
 
 CLEARANCE_EDGES_MM = (10.0, 20.0, 30.0)
@@ -74,21 +76,29 @@ def breakdown(success: ArrayLike, feature: ArrayLike, edges: Sequence[float]
 
 def run(radius_mm: float = 18.0, episodes: int = 100, *, node_step: float = DEFAULT_NODE_STEP,
         samples: int = DEFAULT_SERVO_SAMPLES, lookahead: int = DEFAULT_LOOKAHEAD,
-        seed: int = 0, confirm: bool = True) -> dict[str, Any]:
+        seed: int = 0, confirm: bool = True, policy_seed: int | None = None,
+        world: str = "sim") -> dict[str, Any]:
     """The mdp-servo agent (MDP with ``node_step`` m and ``samples`` per row, ``lookahead``
     commands re-simulated per decision) on ``episodes`` world-reachable tasks, broken down by
     goal class; ``tasks`` lists each goal's features and the episode's status. ``confirm``:
-    the task set's goals are confirmed by the flow search (:func:`world_reachable_tasks`)."""
+    the task set's goals are confirmed by the flow search (:func:`world_reachable_tasks`);
+    ``policy_seed`` seeds the agent's rollouts (default ``seed``, which also draws the tasks);
+    ``world`` one of :data:`experiments.worlds.WORLDS` (the agent is built for the default)."""
     setup = setup_radius(radius_mm, 2, task_seed=seed)
     tasks = world_reachable_tasks(setup, episodes, seed=seed, confirm=confirm)
     mdp = ServoMDP.cached(setup.library, node_step=node_step, samples=samples)
-    agent = ServoMDPPolicy(mdp, lookahead=lookahead, seed=seed)
-    metrics, eps = evaluate(agent, tasks, setup.library, name="mdp-servo", progress=True)
+    agent = ServoMDPPolicy(mdp, lookahead=lookahead,
+                           seed=seed if policy_seed is None else policy_seed)
+    lib, tasks, env_kwargs = world_case(world, setup.library, tasks)
+    metrics, eps = evaluate(agent, tasks, lib, name="mdp-servo", env_kwargs=env_kwargs,
+                            progress=True)
     status = np.array([str(e.status) for e in eps])
     success = status == Status.SUCCESS
-    feats = goal_features(setup.library, tasks.goals)
+    feats = goal_features(lib, tasks.goals)
     return {
-        "radius_mm": radius_mm, "confirmed": confirm, "node_step_mm": node_step * 1e3,
+        "radius_mm": radius_mm, "world": world, "confirmed": confirm,
+        "policy_seed": seed if policy_seed is None else policy_seed,
+        "node_step_mm": node_step * 1e3,
         "samples": samples,
         "lookahead": lookahead, "mdp_states": mdp.n_states, "mdp_rows": mdp.n_rows,
         "build_s": mdp.build_seconds, "overall": metrics.row(),
@@ -110,12 +120,17 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--samples", type=int, default=DEFAULT_SERVO_SAMPLES)
     ap.add_argument("--lookahead", type=int, default=DEFAULT_LOOKAHEAD)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--policy-seed", type=int, default=None,
+                    help="seed of the agent's rollouts (default: --seed, which draws the tasks)")
+    ap.add_argument("--world", choices=list(WORLDS), default="sim",
+                    help="world the agent (built for the default) acts in")
     ap.add_argument("--unconfirmed", action="store_true",
                     help="goals the servo MDP proposes, without the flow search's confirmation")
     a = ap.parse_args(argv)
     print(json.dumps(run(a.radius_mm, a.episodes, node_step=a.node_step_mm * 1e-3,
                          samples=a.samples, lookahead=a.lookahead, seed=a.seed,
-                         confirm=not a.unconfirmed), indent=1))
+                         confirm=not a.unconfirmed, policy_seed=a.policy_seed,
+                         world=a.world), indent=1))
 
 
 if __name__ == "__main__":
