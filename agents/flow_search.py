@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agents.servo_mdp import reach_mask
 from t42_env.dynamics import FlowParams, FlowPlan, start_actions
 from t42_env.maps import EnergyMapLibrary
 from t42_env.task import DEFAULT_GOAL_TOLERANCE
@@ -42,7 +43,8 @@ DEFAULT_BATCH = 256
 """States expanded per round (one kernel call of ≈ 7 000 periods on the T42's 28 commands per
 pair): large enough for the kernel's threads, small enough to stay best first."""
 DEFAULT_MAX_STATES = 2_000_000
-"""States kept before the search gives up undecided (memory: ≈ 50 B each)."""
+"""States kept before the search gives up undecided (memory: ≈ 0.1 kB each, most of it the
+set of visited keys)."""
 
 
 @dataclass(frozen=True)
@@ -90,8 +92,6 @@ class FlowSearch:
                         ("batch", batch)):
             if not (isinstance(v, int | np.integer) and v >= 1):
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
-        from agents.servo_mdp import reach_mask
-
         self.library = library
         self.params = params
         self.goal_tolerance = float(goal_tolerance)
