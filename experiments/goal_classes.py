@@ -87,8 +87,8 @@ def run(radius_mm: float = 18.0, episodes: int = 100, *, node_step: float = DEFA
     setup = setup_radius(radius_mm, 2, task_seed=seed)
     tasks = world_reachable_tasks(setup, episodes, seed=seed, confirm=confirm)
     mdp = ServoMDP.cached(setup.library, node_step=node_step, samples=samples)
-    agent = ServoMDPPolicy(mdp, lookahead=lookahead,
-                           seed=seed if policy_seed is None else policy_seed)
+    policy_seed = seed if policy_seed is None else policy_seed
+    agent = ServoMDPPolicy(mdp, lookahead=lookahead, seed=policy_seed)
     lib, tasks, env_kwargs = world_case(world, setup.library, tasks)
     metrics, eps = evaluate(agent, tasks, lib, name="mdp-servo", env_kwargs=env_kwargs,
                             progress=True)
@@ -97,7 +97,7 @@ def run(radius_mm: float = 18.0, episodes: int = 100, *, node_step: float = DEFA
     feats = goal_features(lib, tasks.goals)
     return {
         "radius_mm": radius_mm, "world": world, "confirmed": confirm,
-        "policy_seed": seed if policy_seed is None else policy_seed,
+        "policy_seed": policy_seed,
         "node_step_mm": node_step * 1e3,
         "samples": samples,
         "lookahead": lookahead, "mdp_states": mdp.n_states, "mdp_rows": mdp.n_rows,
