@@ -65,6 +65,30 @@ class TaskSet:
         """Start-to-goal distance per task, m."""
         return np.linalg.norm(self.goals - self.starts, axis=1)
 
+    def to_json(self) -> dict[str, Any]:
+        """The task set as JSON-ready values (floats exact: JSON keeps a float's repr)."""
+        return {"object_radius": self.object_radius, "starts": self.starts.tolist(),
+                "goals": self.goals.tolist(), "seeds": self.seeds.tolist(),
+                "reachable": self.reachable, "seed": self.seed}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> TaskSet:
+        """The task set :meth:`to_json` wrote; ``ValueError`` naming what is missing or
+        malformed."""
+        try:
+            starts = np.asarray(data["starts"], dtype=float).reshape(-1, 2)
+            goals = np.asarray(data["goals"], dtype=float).reshape(-1, 2)
+            seeds = np.asarray(data["seeds"], dtype=np.int64).reshape(-1)
+            radius, reachable, seed = (float(data["object_radius"]), bool(data["reachable"]),
+                                       int(data["seed"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"not a task set: {exc!r}") from None
+        if not starts.shape[0] == goals.shape[0] == seeds.size:
+            raise ValueError(f"task set arrays differ in length: {starts.shape[0]} starts, "
+                             f"{goals.shape[0]} goals, {seeds.size} seeds")
+        return cls(object_radius=radius, starts=starts, goals=goals, seeds=seeds,
+                   reachable=reachable, seed=seed)
+
 
 def reachable_goal_fn(planner: GraphPlanner) -> Callable[[NDArray, NDArray], bool]:
     """The paper's validity check: ``fn(start, goal)`` is True when the planner finds a path

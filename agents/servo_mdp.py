@@ -27,7 +27,7 @@ in closed loop from the observed position and the tracked (or observed) actuatio
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Any
 
@@ -45,12 +45,26 @@ DEFAULT_SERVO_SAMPLES = 4
 """Noisy runs per (state, command). The process noise is 10 % of the travel, a small cloud;
 4 samples (not the node MDP's 8) keep the ≈ 4·10⁶ rows at 18 mm within memory and a few
 seconds per goal solve."""
+DEFAULT_NOISE_MARGIN = 3.0
+"""The noise the planner plans for, as a multiple of the world's: its MDP samples and its
+rollouts draw process and observation noise ``DEFAULT_NOISE_MARGIN`` × the env's. The env's
+noise levels are estimates (``t42_env.dynamics``), and a planner that expects more scatter than
+it meets keeps clear of the states where a little more would drop the object (README, "a
+margin on the noise"; measured over 1–3×)."""
 CHUNK = 65_536
 """Flow simulations per batch while building (progress and memory)."""
 
 
 _LAST_BUILT: list[Any] = []
 """(key, ServoMDP) of the last :meth:`ServoMDP.cached` build in this process, or empty."""
+
+
+def planning_params(params: FlowParams, noise_margin: float) -> FlowParams:
+    """``params`` with the process and observation noise scaled by ``noise_margin`` (≥ 1)."""
+    if not (np.isfinite(noise_margin) and noise_margin >= 1.0):
+        raise ValueError(f"noise_margin must be a finite number ≥ 1, got {noise_margin!r}")
+    return replace(params, process_noise=params.process_noise * noise_margin,
+                   observation_noise=params.observation_noise * noise_margin)
 
 
 def reach_mask(pairs: NDArray[np.float64], reach: float) -> NDArray[np.bool_]:
@@ -66,7 +80,11 @@ class ServoMDP(SampledRows):
 
     ``state_node``/``state_pair`` (S,); ``state_index`` (n, M), −1 where pair p does not cage
     at node n; ``row_start`` (S + 1,); ``row_action`` (P,); ``landing`` (P, K, 2) float32 m;
-    ``landing_state`` (P, K) int32, −1 where dropped or off the state set.
+    ``landing_state`` (P, K) int32, −1 where dropped or off the state set (the nearest node's
+    state). With ``interpolate``: ``corner_state`` (P, K, 4) int32 and ``corner_weight``
+    (P, K, 4) float32, the states at the four nodes around each landing (same pair) and their
+    bilinear weights — a landing's value is the weighted mean of theirs, not its nearest
+    node's; ``None`` otherwise.
     """
 
     reach: float
@@ -77,6 +95,8 @@ class ServoMDP(SampledRows):
     landing: NDArray[np.float32]
     landing_state: NDArray[np.int32]
     max_travel: float
+    corner_state: NDArray[np.int32] | None
+    corner_weight: NDArray[np.float32] | None
 
     @classmethod
     def build(
@@ -87,10 +107,12 @@ class ServoMDP(SampledRows):
         samples: int = DEFAULT_SERVO_SAMPLES,
         params: FlowParams = FlowParams(),
         seed: int = 0,
+        interpolate: bool = False,
         progress: bool = False,
     ) -> ServoMDP:
         """Sample ``samples`` noisy control periods of every row (the env's dynamics
-        ``params``, noise from one generator seeded ``seed``)."""
+        ``params``, noise from one generator seeded ``seed``); ``interpolate``: value a
+        landing by the bilinear interpolation of the four states around it (see the class)."""
         from tqdm.auto import tqdm
 
         if not (isinstance(samples, int | np.integer) and samples >= 1):
@@ -114,6 +136,8 @@ class ServoMDP(SampledRows):
         rng = np.random.default_rng(seed)
         landing = np.empty((n_rows, samples, 2), dtype=np.float32)
         landing_state = np.empty((n_rows, samples), dtype=np.int32)
+        corner_state = np.empty((n_rows, samples, 4), dtype=np.int32) if interpolate else None
+        corner_weight = np.empty((n_rows, samples, 4), dtype=np.float32) if interpolate else None
         acts = row_action.astype(np.int64)
         step = max(1, CHUNK // samples)
         travel = 0.0  # the farthest any landing lies from its row's node, m
@@ -132,6 +156,11 @@ class ServoMDP(SampledRows):
             d = out - grid.positions[state_node[s]][:, None, :]
             travel = max(travel, float(np.sqrt((d ** 2).sum(axis=-1)).max(initial=0.0)))
             landing_state[lo:hi] = np.where(ok, nxt, -1).reshape(hi - lo, samples)
+            if corner_state is not None and corner_weight is not None:
+                st, w = corner_values(grid, state_index, out.reshape(-1, 2),
+                                      np.repeat(acts[lo:hi], samples), held.ravel())
+                corner_state[lo:hi] = st.reshape(hi - lo, samples, 4)
+                corner_weight[lo:hi] = w.reshape(hi - lo, samples, 4)
         row_start = np.searchsorted(row_state, np.arange(n_states + 1)).astype(np.int64)
         mdp = cls(
             library=library, grid=grid, params=params, samples=int(samples), seed=int(seed),
@@ -140,6 +169,7 @@ class ServoMDP(SampledRows):
             row_start=row_start, row_state=row_state.astype(np.int32),
             row_action=row_action.astype(np.int64), landing=landing,
             landing_state=landing_state, max_travel=travel, build_seconds=0.0,
+            corner_state=corner_state, corner_weight=corner_weight,
         )
         _ = mdp._backward  # part of the build: every solve walks it
         object.__setattr__(mdp, "build_seconds", time.perf_counter() - t0)
@@ -148,16 +178,16 @@ class ServoMDP(SampledRows):
     @classmethod
     def cached(cls, library: EnergyMapLibrary, *, node_step: float = DEFAULT_NODE_STEP,
                samples: int = DEFAULT_SERVO_SAMPLES, params: FlowParams = FlowParams(),
-               seed: int = 0, progress: bool = False) -> ServoMDP:
+               seed: int = 0, interpolate: bool = False, progress: bool = False) -> ServoMDP:
         """:meth:`build`, or the same MDP built last in this process for the same maps
         (``library.key``) and arguments: a report evaluates one agent on several task sets and
         worlds, and the build is the slow part (≈ 0.3 GB, so only the last one is kept)."""
-        key = (library.key, float(node_step), int(samples), params, int(seed))
+        key = (library.key, float(node_step), int(samples), params, int(seed), bool(interpolate))
         if _LAST_BUILT and _LAST_BUILT[0] == key:
             return _LAST_BUILT[1]
         _LAST_BUILT.clear()
         mdp = cls.build(library, node_step=node_step, samples=samples, params=params, seed=seed,
-                        progress=progress)
+                        interpolate=interpolate, progress=progress)
         _LAST_BUILT.extend((key, mdp))
         return mdp
 
@@ -201,9 +231,14 @@ class ServoMDP(SampledRows):
         # ``hit_of[row]``: index into hit_mask, −1 for the (almost all) rows that cannot hit.
         hit_of = np.full(self.n_rows, -1, dtype=np.int64)
         hit_of[hit_rows] = np.arange(hit_rows.size)
-        iterations = _servo_value_iteration(
-            self.row_start, self.landing_state, hit_of, hit_mask, float(discount),
-            float(tolerance), int(max_iterations), value, q, order)
+        if self.corner_state is not None and self.corner_weight is not None:
+            iterations = _servo_value_iteration_interpolated(
+                self.row_start, self.corner_state, self.corner_weight, hit_of, hit_mask,
+                float(discount), float(tolerance), int(max_iterations), value, q, order)
+        else:
+            iterations = _servo_value_iteration(
+                self.row_start, self.landing_state, hit_of, hit_mask, float(discount),
+                float(tolerance), int(max_iterations), value, q, order)
         return GoalValues(goal=g, value=value, q=q, iterations=int(iterations),
                                solve_seconds=time.perf_counter() - t0)
 
@@ -240,10 +275,54 @@ class ServoMDP(SampledRows):
         return sparse.csr_matrix((np.ones(int(ok.sum()), dtype=np.int8), (src[ok], dst[ok])),
                                  shape=(self.n_states, self.n_states))
 
+    def landing_value(self, value: NDArray[np.float64], xy: ArrayLike, pair: ArrayLike
+                      ) -> NDArray[np.float64]:
+        """The value (``value`` per state) of objects landed at ``xy`` (N, 2) m held by
+        ``pair`` (N,): the bilinear interpolation of the states around them with
+        ``interpolate``, else their nearest node's state's; 0 off the state set."""
+        p = np.asarray(xy, dtype=float).reshape(-1, 2)
+        pairs = np.asarray(pair, dtype=np.int64).reshape(-1)
+        node, _ = self.grid.nearest(p)
+        near = np.where(node >= 0, self.state_index[np.maximum(node, 0), pairs], -1)
+        if self.corner_state is None:
+            return np.where(near >= 0, value[np.maximum(near, 0)], 0.0)
+        st, w32 = corner_values(self.grid, self.state_index, p, pairs,
+                                np.ones(pairs.size, dtype=bool))
+        w = w32.astype(np.float64)
+        total = w.sum(axis=1)
+        mean = (np.where(st >= 0, value[np.maximum(st, 0)], 0.0) * w).sum(axis=1)
+        return np.divide(mean, total, out=np.zeros_like(mean), where=total > 0)
+
     @cached_property
     def _backward(self) -> Any:
-        """(S, S) CSR of the reversed transitions: t → s when a sample from s lands in t."""
-        return self._transitions.T.tocsr()
+        """(S, S) CSR of what each state's value depends on, reversed: t → s when a sample
+        from s lands in t (with ``interpolate``: when t is one of the states around it)."""
+        if self.corner_state is None:
+            return self._transitions.T.tocsr()
+        from scipy import sparse
+
+        src = np.repeat(self.row_state, self.samples * 4)
+        dst = self.corner_state.ravel()
+        ok = (dst >= 0) & (self.corner_weight.ravel() > 0)
+        return sparse.csr_matrix((np.ones(int(ok.sum()), dtype=np.int8), (dst[ok], src[ok])),
+                                 shape=(self.n_states, self.n_states))
+
+
+def corner_values(grid: NodeGrid, state_index: NDArray[np.int64], xy: NDArray[np.float64],
+                  pairs: NDArray[np.int64], held: NDArray[np.bool_]
+                  ) -> tuple[NDArray[np.int32], NDArray[np.float32]]:
+    """States (N, 4) at the four nodes around each landing ``xy`` (N, 2) m under its ``pairs``
+    (N,) and their bilinear weights (N, 4), renormalised over the corners that are states (a
+    corner where the pair does not cage carries no value of its own); −1 and weight 0 where
+    none is, or where the object was not ``held`` (N,)."""
+    node, w = grid.corners(xy)
+    st = np.where(node >= 0, state_index[np.maximum(node, 0), pairs[:, None]], -1)
+    st[~held] = -1
+    w = np.where(st >= 0, w, 0.0)
+    total = w.sum(axis=1, keepdims=True)
+    w = np.divide(w, total, out=np.zeros_like(w), where=total > 1e-9)
+    st[total[:, 0] <= 1e-9] = -1
+    return st.astype(np.int32), w.astype(np.float32)
 
 
 @njit(cache=True)
@@ -268,6 +347,49 @@ def _servo_value_iteration(row_start, landing_state, hit_of, hit_mask, discount,
                         won += 1.0
                     elif t >= 0:
                         acc += value[t]
+                qr = (won + discount * acc) / k_samples
+                q[r] = qr
+                if qr > best:
+                    best = qr
+            change = abs(best - value[s])
+            if change > delta:
+                delta = change
+            value[s] = best
+        if delta < tolerance:
+            return it + 1
+    return max_iterations
+
+
+@njit(cache=True)
+def _servo_value_iteration_interpolated(row_start, corner_state, corner_weight, hit_of, hit_mask,
+                                        discount, tolerance, max_iterations, value, q, order):
+    """:func:`_servo_value_iteration` with each sample that goes on valued by the weighted
+    mean of the states around its landing (``corner_state``/``corner_weight`` (P, K, 4); the
+    weights of a sample normalised to sum 1)."""
+    k_samples = corner_state.shape[1]
+    for it in range(max_iterations):
+        delta = 0.0
+        for s in order:
+            best = 0.0
+            for r in range(row_start[s], row_start[s + 1]):
+                h = hit_of[r]
+                acc = 0.0
+                won = 0.0
+                for k in range(k_samples):
+                    if h >= 0 and hit_mask[h, k]:
+                        won += 1.0
+                        continue
+                    # Divided by the weights' sum: float32 weights add up to 1 only within
+                    # rounding, and at γ = 1 a sum above 1 would let values grow past 1.
+                    total = 0.0
+                    mean = 0.0
+                    for c in range(4):
+                        t = corner_state[r, k, c]
+                        if t >= 0:
+                            total += corner_weight[r, k, c]
+                            mean += corner_weight[r, k, c] * value[t]
+                    if total > 0.0:
+                        acc += mean / total
                 qr = (won + discount * acc) / k_samples
                 q[r] = qr
                 if qr > best:
@@ -325,11 +447,14 @@ class ServoMDPPolicy(ClosedLoopPolicy):
     @classmethod
     def from_library(cls, library: EnergyMapLibrary, *, node_step: float = DEFAULT_NODE_STEP,
                      samples: int = DEFAULT_SERVO_SAMPLES, params: FlowParams = FlowParams(),
-                     seed: int = 0, **kwargs: Any) -> ServoMDPPolicy:
-        """The MDP (``node_step`` m, ``samples`` per row, the env's ``params``; built, or the
-        last one built for the same inputs: :meth:`ServoMDP.cached`) and the policy on it."""
+                     noise_margin: float = DEFAULT_NOISE_MARGIN, seed: int = 0,
+                     **kwargs: Any) -> ServoMDPPolicy:
+        """The MDP (``node_step`` m, ``samples`` per row, the env's dynamics ``params`` with
+        ``noise_margin`` × their noise: :func:`planning_params`; built, or the last one built
+        for the same inputs: :meth:`ServoMDP.cached`) and the policy on it."""
         return cls(ServoMDP.cached(library, node_step=node_step, samples=samples,
-                                   params=params, seed=seed), seed=seed, **kwargs)
+                                   params=planning_params(params, noise_margin), seed=seed),
+                   seed=seed, **kwargs)
 
     def action(self, position: ArrayLike, goal: ArrayLike, actuation: ArrayLike, *,
                first: bool = False) -> int | None:
@@ -366,9 +491,7 @@ class ServoMDPPolicy(ClosedLoopPolicy):
                 np.repeat(p[None], n, axis=0), actions, self._rng.standard_normal((n, k, 2)),
                 np.ascontiguousarray(np.repeat(a[None], n, axis=0)))
         out, held = out.reshape(-1, 2), held.ravel()
-        landed, _ = mdp.grid.nearest(out)
-        nxt = mdp.state_index[np.maximum(landed, 0), np.repeat(actions, k)]
-        later = np.where((landed >= 0) & (nxt >= 0), sol.value[np.maximum(nxt, 0)], 0.0)
+        later = mdp.landing_value(sol.value, out, np.repeat(actions, k))
         reached = np.hypot(out[:, 0] - g[0], out[:, 1] - g[1]) <= self.goal_tolerance
         score = np.where(held, np.where(reached, 1.0, self.discount * later), 0.0)
         return int(actions[int(np.argmax(score.reshape(n, k).mean(axis=1)))])

@@ -28,9 +28,16 @@ from agents.episode import Status
 from agents.evaluation import evaluate, wilson_interval
 from agents.graph import DEFAULT_NODE_STEP
 from agents.mdp import DEFAULT_LOOKAHEAD
-from agents.servo_mdp import DEFAULT_SERVO_SAMPLES, ServoMDP, ServoMDPPolicy
+from agents.servo_mdp import (
+    DEFAULT_NOISE_MARGIN,
+    DEFAULT_SERVO_SAMPLES,
+    ServoMDP,
+    ServoMDPPolicy,
+    planning_params,
+)
 from experiments.report import setup_radius, world_reachable_tasks
 from experiments.worlds import WORLDS, world_case
+from t42_env.dynamics import FlowParams
 from t42_env.maps import EnergyMapLibrary
 
 CLEARANCE_EDGES_MM = (10.0, 20.0, 30.0)
@@ -77,16 +84,20 @@ def breakdown(success: ArrayLike, feature: ArrayLike, edges: Sequence[float]
 def run(radius_mm: float = 18.0, episodes: int = 100, *, node_step: float = DEFAULT_NODE_STEP,
         samples: int = DEFAULT_SERVO_SAMPLES, lookahead: int = DEFAULT_LOOKAHEAD,
         seed: int = 0, confirm: bool = True, policy_seed: int | None = None,
-        world: str = "sim") -> dict[str, Any]:
+        world: str = "sim", noise_margin: float = DEFAULT_NOISE_MARGIN) -> dict[str, Any]:
     """The mdp-servo agent (MDP with ``node_step`` m and ``samples`` per row, ``lookahead``
     commands re-simulated per decision) on ``episodes`` world-reachable tasks, broken down by
     goal class; ``tasks`` lists each goal's features and the episode's status. ``confirm``:
     the task set's goals are confirmed by the flow search (:func:`world_reachable_tasks`);
     ``policy_seed`` seeds the agent's rollouts (default ``seed``, which also draws the tasks);
-    ``world`` one of :data:`experiments.worlds.WORLDS` (the agent is built for the default)."""
+    ``world`` one of :data:`experiments.worlds.WORLDS` (the agent is built for the default,
+    planning for ``noise_margin`` × its noise)."""
     setup = setup_radius(radius_mm, 2, task_seed=seed)
     tasks = world_reachable_tasks(setup, episodes, seed=seed, confirm=confirm)
-    mdp = ServoMDP.cached(setup.library, node_step=node_step, samples=samples)
+    # The MDP's samples drawn from ``seed``, as the registry's agent draws them; only the
+    # rollouts' seed varies with ``policy_seed``.
+    mdp = ServoMDP.cached(setup.library, node_step=node_step, samples=samples,
+                          params=planning_params(FlowParams(), noise_margin), seed=seed)
     policy_seed = seed if policy_seed is None else policy_seed
     agent = ServoMDPPolicy(mdp, lookahead=lookahead, seed=policy_seed)
     lib, tasks, env_kwargs = world_case(world, setup.library, tasks)
@@ -99,7 +110,7 @@ def run(radius_mm: float = 18.0, episodes: int = 100, *, node_step: float = DEFA
         "radius_mm": radius_mm, "world": world, "confirmed": confirm,
         "policy_seed": policy_seed,
         "node_step_mm": node_step * 1e3,
-        "samples": samples,
+        "samples": samples, "noise_margin": noise_margin,
         "lookahead": lookahead, "mdp_states": mdp.n_states, "mdp_rows": mdp.n_rows,
         "build_s": mdp.build_seconds, "overall": metrics.row(),
         "by_clearance_mm": breakdown(success, feats["clearance_m"] * 1e3, CLEARANCE_EDGES_MM),
@@ -122,6 +133,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--policy-seed", type=int, default=None,
                     help="seed of the agent's rollouts (default: --seed, which draws the tasks)")
+    ap.add_argument("--noise-margin", type=float, default=DEFAULT_NOISE_MARGIN,
+                    help="the noise the agent plans for, × the world's default")
     ap.add_argument("--world", choices=list(WORLDS), default="sim",
                     help="world the agent (built for the default) acts in")
     ap.add_argument("--unconfirmed", action="store_true",
@@ -130,7 +143,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(json.dumps(run(a.radius_mm, a.episodes, node_step=a.node_step_mm * 1e-3,
                          samples=a.samples, lookahead=a.lookahead, seed=a.seed,
                          confirm=not a.unconfirmed, policy_seed=a.policy_seed,
-                         world=a.world), indent=1))
+                         world=a.world, noise_margin=a.noise_margin), indent=1))
 
 
 if __name__ == "__main__":

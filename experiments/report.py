@@ -45,7 +45,7 @@ class ReportConfig:
 
     radii_mm: tuple[float, ...] = (18.0, 22.0, 27.0)
     episodes: int = 100
-    """Tasks per task set (reachable and unrestricted), per radius."""
+    """Tasks per task set (:data:`TASK_SETS`), per radius."""
     rl_timesteps: int = 20_000
     rl_seeds: tuple[int, ...] = (0,)
     rl_radii_mm: tuple[float, ...] = (18.0,)
@@ -72,10 +72,11 @@ class ReportConfig:
     the RL agents mostly time out there (100 steps): 50 tasks add ≈ 5 min to the quick report."""
     robustness_worlds: tuple[str, ...] = ("noise-x2", "radius+2mm", "radius-2mm")
     """Simulated worlds the agents were not built from (:data:`ROBUSTNESS_WORLDS`), every agent
-    on the first radius's reachable tasks: doubled noise, an object 2 mm larger or smaller."""
+    on the first radius's world-reachable tasks: doubled noise, an object 2 mm larger or
+    smaller."""
     robustness_episodes: int = 50
-    """Tasks of the robustness tables: the first of the reachable set (those the world's object
-    can be caged at, for the radius worlds)."""
+    """Tasks of the robustness tables: the first of the world-reachable set (those the world's
+    object can be caged at, for the radius worlds)."""
 
     @property
     def worlds(self) -> dict[str, int]:
@@ -122,22 +123,54 @@ def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GR
     return RadiusSetup(radius_mm, lib, policy, reach, free)
 
 
+WORLD_TASKS_VERSION = 1
+"""Bump when how :func:`world_reachable_tasks` draws changes (cached task sets are redrawn)."""
+
+
 def world_reachable_tasks(setup: RadiusSetup, episodes: int, *, seed: int = 0,
-                          confirm: bool = True) -> TaskSet:
+                          confirm: bool = True, cache: bool = True) -> TaskSet:
     """``episodes`` seeded tasks whose goals are reachable *in the world the agents act in*:
     a goal the (node, servo pair) MDP of the env's own dynamics reaches from the state the env
     resets to with probability > 0 (the graph's node step; the same build the mdp-servo agent
     plans on), confirmed by a search of the noise-free world itself from the true start (the
     MDP's snapped chains alone promise goals no command sequence reaches:
     :class:`agents.flow_search.FlowSearch`). ``confirm=False``: the MDP's candidates alone (the
-    set the README's earlier variants were measured on)."""
+    set the README's earlier variants were measured on).
+
+    Drawing a confirmed set takes minutes (an MDP build and a search per candidate), so with
+    ``cache`` the set is stored as JSON in the energy-map cache directory (``tasks/``), keyed by
+    the maps, the env's dynamics and these arguments; an unreadable file is redrawn."""
+    import warnings
+
     from agents.flow_search import FlowSearch
     from agents.mdp import WorldGoalSampler
     from agents.servo_mdp import ServoMDP
+    from experiments.parallel import ResultStore, parameter_key
+    from t42_env.maps import default_cache_dir
 
-    mdp = ServoMDP.cached(setup.library, node_step=setup.graph_policy.planner.graph.node_step)
+    node_step = setup.graph_policy.planner.graph.node_step
+    params = {"version": WORLD_TASKS_VERSION, "maps": setup.library.key,
+              "dynamics": dataclasses.asdict(FlowParams()), "node_step": node_step,
+              "episodes": int(episodes), "seed": int(seed), "confirm": bool(confirm)}
+    key = f"world-reachable-{parameter_key(params)}"
+    store = ResultStore(default_cache_dir() / "tasks") if cache else None
+    stored = store.get(key) if store is not None else None
+    if stored is not None:
+        try:
+            return TaskSet.from_json(stored["tasks"])
+        except (KeyError, TypeError, ValueError) as exc:
+            warnings.warn(f"redrawing world-reachable tasks: cached {store.path(key)} "
+                          f"unusable ({exc})", stacklevel=2)
+    mdp = ServoMDP.cached(setup.library, node_step=node_step)
     sampler = WorldGoalSampler(mdp, search=FlowSearch(setup.library) if confirm else None)
-    return make_task_set(setup.library, episodes, seed=seed, goal_sampler=sampler)
+    tasks = make_task_set(setup.library, episodes, seed=seed, goal_sampler=sampler)
+    if store is not None:
+        try:
+            store.put(key, {"parameters": params, "rejected": sampler.rejected,
+                            "tasks": tasks.to_json()})
+        except OSError as exc:
+            warnings.warn(f"world-reachable tasks drawn but not cached ({exc})", stacklevel=2)
+    return tasks
 
 
 def baseline_agents(setup: RadiusSetup, *, seed: int = 0,
@@ -266,9 +299,15 @@ def seed_rows(rows: Sequence[dict[str, Any]], seeds: Sequence[int]) -> list[dict
             and len(r) == 1 else r for r in out]
 
 
-REPORT_TASK_VERSION = 1
+REPORT_TASK_VERSION = 2
 """Bump when what a report task computes changes (stored results are then recomputed)."""
-TASK_SETS = ("reachable", "unrestricted")
+TASK_SETS = ("reachable", "unrestricted", "world-reachable")
+"""The report's task sets: goals the paper's graph reaches, any caged goal, and (first radius
+only: drawing it takes minutes) goals the world itself reaches (:func:`world_reachable_tasks`)."""
+WORLD_TASK_SETS = {"twin": "reachable", "robustness": "world-reachable"}
+"""The task set the other worlds' tables run on: the twin keeps the paper's reachable goals;
+the robustness worlds, whose targets are about the deployable planner, the world-reachable
+ones."""
 
 
 def radius_parameters(config: ReportConfig, r: float) -> dict[str, Any]:
@@ -299,6 +338,8 @@ def evaluation_runs(config: ReportConfig, models_root: str | Path) -> dict[str, 
         rl = [(algo, seed) for seed in config.rl_seeds for algo in ALGOS
               if r in config.rl_radii_mm]
         for task_set in TASK_SETS:
+            if task_set == "world-reachable" and r != config.radii_mm[0]:
+                continue
             base = {**radius_parameters(config, r), "part": "evaluation",
                     "task_set": task_set}
             agents = [{"agent": name} for name in BASELINES] + [
@@ -309,12 +350,24 @@ def evaluation_runs(config: ReportConfig, models_root: str | Path) -> dict[str, 
             for agent in agents:
                 run = {**base, **agent}
                 runs[parameter_key(run)] = run
-            if task_set == "reachable" and r == config.radii_mm[0]:
+            if r == config.radii_mm[0]:
                 for world, episodes in config.worlds.items():
+                    kind = "twin" if world in config.twin_worlds else "robustness"
+                    if WORLD_TASK_SETS[kind] != task_set:
+                        continue
                     for agent in agents:
                         run = {**base, **agent, "world": world, "episodes_used": episodes}
                         runs[parameter_key(run)] = run
     return runs
+
+
+def task_set_of(setup: RadiusSetup, name: str, *, seed: int = 0) -> TaskSet:
+    """The task set ``name`` (:data:`TASK_SETS`) of ``setup``, as many tasks as its others."""
+    if name == "world-reachable":
+        return world_reachable_tasks(setup, len(setup.reachable), seed=seed)
+    if name not in ("reachable", "unrestricted"):
+        raise ValueError(f"unknown task set {name!r}; task sets are {', '.join(TASK_SETS)}")
+    return setup.reachable if name == "reachable" else setup.unrestricted
 
 
 def evaluation_task(run: dict[str, Any]) -> dict[str, Any]:
@@ -327,7 +380,7 @@ def evaluation_task(run: dict[str, Any]) -> dict[str, Any]:
         agent = load_model(run["algo"], run["model"])
     else:
         agent = make_agent(run["agent"], setup.graph_policy, seed=run["task_seed"])
-    tasks = setup.reachable if run["task_set"] == "reachable" else setup.unrestricted
+    tasks = task_set_of(setup, run["task_set"], seed=run["task_seed"])
     world = run.get("world", "sim")
     if world != "sim":  # another world: the first tasks of the same set
         tasks = tasks.head(run["episodes_used"])
@@ -584,6 +637,7 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
     evaluations = evaluation_runs(config, models)
     runs = {**evaluations, **sensitivity_runs(config), **_radius_runs(config),
             **figure_runs(config, out)}
+    _draw_world_tasks(config, runs, store, status)
     status(f"report tasks: {_count_parts(runs)}")
     done = _run_report_tasks(runs, store, out, results, workers=workers, address=address,
                              progress=progress_bar, desc="report tasks")
@@ -618,6 +672,18 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
     report = out / "report.md"
     report.write_text("\n".join(md) + "\n")
     return report
+
+
+def _draw_world_tasks(config: ReportConfig, runs: dict[str, dict[str, Any]],
+                      store: ResultStore, status: Status) -> None:
+    """Draw (and cache) the world-reachable task set once, here, where evaluations of it are
+    still to run: otherwise parallel workers would each spend minutes drawing the same set."""
+    todo = [run for key, run in runs.items()
+            if run.get("task_set") == "world-reachable" and store.get(key) is None]
+    if todo:
+        status(f"R = {config.radii_mm[0]:g} mm: world-reachable tasks (drawn once, then "
+               "cached)")
+        world_reachable_tasks(task_setup(todo[0]), config.episodes, seed=config.task_seed)
 
 
 def _radius_runs(config: ReportConfig) -> dict[str, dict[str, Any]]:
@@ -682,7 +748,9 @@ def _setup_section(config: ReportConfig) -> list[str]:
         f"- Dynamics (defaults): {_flow_text(FlowParams())}.",
         f"- Task sets per radius: {config.episodes} reachable (goal passes the paper's graph "
         f"validity check) and {config.episodes} unrestricted (any caged goal), seed "
-        f"{config.task_seed}; identical for every agent, including the noise of each episode.",
+        f"{config.task_seed}; identical for every agent, including the noise of each episode. "
+        f"For {config.radii_mm[0]:g} mm also {config.episodes} world-reachable (a goal the "
+        "noise-free world itself reaches from the start), the set the robustness tables use.",
         f"- RL: DQN, DQN+HER, PPO at {config.rl_timesteps} env steps, seeds "
         f"{list(config.rl_seeds)}, hyperparameters in `agents/rl.py` (ALGORITHMS).", "",
     ]
@@ -719,6 +787,11 @@ def learning_curves(models: str | Path, r: float, seeds: Sequence[int]
     return curves
 
 
+WORLD_REACHABLE_TEXT = (
+    "Goals the world itself reaches: the servo MDP of the env's dynamics proposes them, a "
+    "search of the noise-free flow from the true start confirms them "
+    "(`agents/flow_search.py`); the task set the deployable planner's targets are measured on.")
+"""What the world-reachable table is."""
 ROBUSTNESS_TEXT = {
     "noise-x2": "Doubled process noise (0.2 of the travel) and observation noise (1 mm).",
     "radius+2mm": "The object is 2 mm larger than the one the agents' maps are built for (the "
@@ -734,10 +807,10 @@ def _comparison_section(config: ReportConfig, r: float, runs: dict[str, dict[str
                         res: dict[str, Any]) -> list[str]:
     """The "R = r mm" section: the graph, the comparison tables of both task sets and (first
     radius) the twin worlds; fills ``res``."""
-    tables = {name: [evaluated[k] for k, run in runs.items()
-                     if run["radius_mm"] == r and run["task_set"] == name
-                     and "world" not in run]
-              for name in TASK_SETS}
+    tables = {name: rows for name in TASK_SETS
+              if (rows := [evaluated[k] for k, run in runs.items()
+                           if run["radius_mm"] == r and run["task_set"] == name
+                           and "world" not in run])}
     worlds = {w: [evaluated[k] for k, run in runs.items()
                   if run["radius_mm"] == r and run.get("world") == w]
               for w in config.worlds if r == config.radii_mm[0]}
@@ -756,14 +829,15 @@ def _comparison_section(config: ReportConfig, r: float, runs: dict[str, dict[str
           f"{res['graph']['largest_scc_fraction']:.3f} of V; "
           f"{res['graph']['reachable_pair_fraction']:.3f} of ordered node pairs are "
           "connected by a path.", ""]
-    for name in ("reachable", "unrestricted"):
+    for name in tables:
         md += [f"### {name.capitalize()} goals ({config.episodes} tasks)", "",
+               *([WORLD_REACHABLE_TEXT, ""] if name == "world-reachable" else []),
                format_table(tables[name], markdown=True), ""]
     if robust:
         res["robustness"] = robust
         for world, rows in robust.items():
             md += [f"### Robustness: `{world}` (the first {config.robustness_episodes} "
-                   "reachable tasks)", "",
+                   "world-reachable tasks)", "",
                    f"{ROBUSTNESS_TEXT[world]} The same agents (built for R = {r:g} mm and the "
                    "default noise), the same episode seeds.", "",
                    format_table(rows, markdown=True), ""]

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import json
 import re
+import warnings
+
+import numpy as np
+import pytest
+from env_fixtures import bowl_library, lattice_tasks
 
 from agents.registry import BASELINES
 from experiments.cli import main
@@ -18,7 +23,8 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
     res = results["radii"]["18"]
     agents = [row["agent"] for row in res["comparison"]["reachable"]]
     assert agents == [*BASELINES, "dqn", "dqn-her", "ppo"]
-    for table in ("reachable", "unrestricted"):
+    assert list(res["comparison"]) == ["reachable", "unrestricted", "world-reachable"]
+    for table in res["comparison"]:
         assert len(res["comparison"][table]) == len(agents)
         for row in res["comparison"][table]:
             assert 0.0 <= row["success_rate"] <= 1.0
@@ -59,10 +65,11 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
         assert all(row["world"] == world and row["episodes"] <= TINY.robustness_episodes
                    for row in rows)
         assert f"Robustness: `{world}`" in text
-    # Every part of the report is a stored task: evaluations (two task sets, then the other
+    assert "World-reachable goals" in text
+    # Every part of the report is a stored task: evaluations (three task sets, then the other
     # worlds), sensitivity settings, the radius's graph summary and plan following, and the
     # figures (Fig. 1, 4, 6, 7, 5, then the learning curves).
-    n_tasks = {"evaluation": (2 + len(TINY.worlds)) * len(agents),
+    n_tasks = {"evaluation": (3 + len(TINY.worlds)) * len(agents),
                "sensitivity": len(TINY.process_noise) + 5, "radius": 1, "figure": 6}
     assert results["tasks"] == {part: {"tasks": n, "computed": n} for part, n in n_tasks.items()}
     figures = {f: f.stat().st_mtime_ns for f in (tmp_path / "rep").glob("*.png")}
@@ -108,3 +115,41 @@ def test_compare_json(capsys):
     for row in out["rows"]:
         assert {"agent", "success_rate", "mean_steps", "drop_rate", "decision_ms"} <= set(row)
     # Bad input for these commands: tests/test_cli_errors.py.
+
+
+def test_world_reachable_tasks_are_cached_and_a_damaged_cache_is_redrawn(tmp_path,
+                                                                         monkeypatch):
+    """The confirmed task set is drawn once and read back exactly (JSON keeps each float);
+    a damaged file is reported and redrawn to the same tasks, never used; other arguments are
+    another file."""
+    import experiments.report as report
+    from agents.evaluation import TaskSet
+    from agents.policies import GraphPlannerPolicy
+
+    monkeypatch.setenv("T42_CACHE_DIR", str(tmp_path))
+    bowl = bowl_library()
+    tasks = lattice_tasks(bowl)
+    setup = report.RadiusSetup(12.0, bowl, GraphPlannerPolicy.from_library(bowl, node_step=0.002),
+                               tasks, tasks)
+    first = report.world_reachable_tasks(setup, 3, seed=4)
+    files = list((tmp_path / "tasks").glob("world-reachable-*.json"))
+    assert len(files) == 1
+    draws = []
+    real = report.make_task_set
+    monkeypatch.setattr(report, "make_task_set", lambda *a, **k: draws.append(1) or real(*a, **k))
+    again = report.world_reachable_tasks(setup, 3, seed=4)
+    assert draws == []
+    for name in ("starts", "goals", "seeds"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(first, name))
+    files[0].write_text('{"tasks": {"starts": [[0.0, 0.01]]}}')
+    with pytest.warns(UserWarning, match="redrawing world-reachable tasks"):
+        third = report.world_reachable_tasks(setup, 3, seed=4)
+    assert draws == [1]
+    np.testing.assert_array_equal(third.goals, first.goals)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        report.world_reachable_tasks(setup, 3, seed=4)  # the redrawn file is whole again
+    report.world_reachable_tasks(setup, 2, seed=4)
+    assert len(list((tmp_path / "tasks").glob("world-reachable-*.json"))) == 2
+    with pytest.raises(ValueError, match="differ in length"):
+        TaskSet.from_json({**first.to_json(), "seeds": [1]})

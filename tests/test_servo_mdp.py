@@ -165,3 +165,112 @@ def test_cached_reuses_the_last_build_only_for_the_same_inputs(bowl):
     b = ServoMDP.cached(bowl, node_step=0.002, samples=2, seed=8)
     assert b is not a and b.seed == 8
     assert not np.array_equal(a.landing, b.landing)
+
+
+def test_node_grid_corners_interpolate_positions(servo_mdp):
+    """The four corners' bilinear weights are ≥ 0, sum to 1 and reproduce an interior position
+    as the weighted mean of the corners; off the grid the corners are −1."""
+    grid = servo_mdp.grid
+    rng = np.random.default_rng(1)
+    inner = grid.positions[np.all(grid.neighbours >= 0, axis=1)]
+    xy = inner[rng.integers(inner.shape[0], size=50)] + rng.uniform(0, grid.step, (50, 2))
+    node, w = grid.corners(xy)
+    full = np.all(node >= 0, axis=1)
+    assert full.sum() > 25
+    assert np.all(w >= -1e-12)
+    np.testing.assert_allclose(w.sum(axis=1), 1.0)
+    mean = np.einsum("nc,ncd->nd", w[full], grid.positions[node[full]])
+    np.testing.assert_allclose(mean, xy[full], atol=1e-12)
+    far, _ = grid.corners(np.array([[1.0, 1.0]]))
+    assert np.all(far == -1)
+
+
+def test_interpolated_value_iteration_equals_the_best_of_all_policies():
+    """The interpolated kernel (each sample that goes on valued by a weighted mean of states)
+    = max over every deterministic policy of (I − γP_π)⁻¹ r_π, P_π from the weights."""
+    from agents.servo_mdp import _servo_value_iteration_interpolated
+
+    rng = np.random.default_rng(3)
+    n, actions, k = 4, 3, 2
+    for trial in range(20):
+        row_start = np.arange(n + 1, dtype=np.int64) * actions
+        corner = rng.integers(-1, n, size=(n * actions, k, 4)).astype(np.int32)
+        w = rng.random((n * actions, k, 4)) * (corner >= 0)
+        w = (w / np.maximum(w.sum(axis=2, keepdims=True), 1e-12)).astype(np.float32)
+        hit_rows = np.flatnonzero(rng.random(n * actions) < 0.3)
+        hit_mask = rng.random((hit_rows.size, k)) < 0.5
+        hit_of = np.full(n * actions, -1, dtype=np.int64)
+        hit_of[hit_rows] = np.arange(hit_rows.size)
+        gamma = 0.9 if trial % 2 else 1.0 - 1e-9
+        value, q = np.zeros(n), np.zeros(n * actions)
+        _servo_value_iteration_interpolated(row_start, corner, w, hit_of, hit_mask, gamma,
+                                            1e-13, 100_000, value, q,
+                                            rng.permutation(n).astype(np.int64))
+        hit = np.zeros((n * actions, k), dtype=bool)
+        hit[hit_rows] = hit_mask
+        best = np.zeros(n)
+        for pi in itertools.product(range(actions), repeat=n):
+            rows = row_start[:-1] + np.array(pi)
+            p = np.zeros((n, n))
+            for s, r in enumerate(rows):
+                for j in range(k):
+                    total = float(w[r, j][corner[r, j] >= 0].sum())
+                    if not hit[r, j] and total > 0:
+                        for c in range(4):
+                            if corner[r, j, c] >= 0:
+                                p[s, corner[r, j, c]] += float(w[r, j, c]) / total / k
+            best = np.maximum(best, np.linalg.solve(np.eye(n) - gamma * p,
+                                                    hit[rows].mean(axis=1)))
+        np.testing.assert_allclose(value, best, atol=1e-6)
+
+
+def test_interpolated_build_keeps_the_samples_and_values_landings_between_nodes(bowl, servo_mdp):
+    """``interpolate=True`` draws the same landings; each held landing's corners are states of
+    the row's command whose weights sum to 1 (dropped ones have none); the per-goal sweep
+    still equals a sweep of every state; a landing's value lies between its corners'."""
+    from agents.servo_mdp import _servo_value_iteration_interpolated
+
+    mdp = ServoMDP.build(bowl, node_step=0.002, samples=3, seed=SEED, interpolate=True)
+    np.testing.assert_array_equal(mdp.landing, servo_mdp.landing)
+    held = mdp.landing_state >= 0
+    w = mdp.corner_weight.sum(axis=2)
+    np.testing.assert_allclose(w[held], 1.0, atol=1e-6)
+    assert np.all(mdp.corner_state[~held] == -1)
+    st = mdp.corner_state[held]
+    pair = np.broadcast_to(mdp.row_action[:, None], held.shape)[held]
+    ok = st >= 0
+    assert np.all(mdp.state_pair[st[ok]] == np.broadcast_to(pair[:, None], st.shape)[ok])
+    goal = bowl_centres()[56]
+    sol = mdp.solve(goal, tolerance=1e-12)
+    full, q = np.zeros(mdp.n_states), np.zeros(mdp.n_rows)
+    d = mdp.landing.astype(np.float64) - goal
+    hit = (np.hypot(d[..., 0], d[..., 1]) <= 0.003) & held
+    rows = np.flatnonzero(hit.any(axis=1))
+    hit_of = np.full(mdp.n_rows, -1, dtype=np.int64)
+    hit_of[rows] = np.arange(rows.size)
+    _servo_value_iteration_interpolated(mdp.row_start, mdp.corner_state, mdp.corner_weight,
+                                        hit_of, hit[rows], 0.97, 1e-12, 10_000, full, q,
+                                        np.arange(mdp.n_states, dtype=np.int64))
+    np.testing.assert_allclose(sol.value, full, atol=1e-9)
+    whole = held.all(axis=1) & (mdp.corner_state >= 0).all(axis=(1, 2))
+    spread = np.ptp(sol.value[np.maximum(mdp.corner_state, 0)], axis=2).min(axis=1)
+    r = int(np.argmax(np.where(whole, spread, -1.0)))
+    assert spread[r] > 0.01
+    v = mdp.landing_value(sol.value, mdp.landing[r], np.full(mdp.samples, mdp.row_action[r]))
+    around = sol.value[mdp.corner_state[r]]
+    assert np.all(v > around.min(axis=1)) and np.all(v < around.max(axis=1))
+
+
+def test_noise_margin_scales_the_planners_noise_only(bowl):
+    """from_library plans for noise_margin × the env's process and observation noise; the
+    rest of the dynamics stays the env's; a margin below 1 is refused."""
+    from agents.servo_mdp import planning_params
+
+    base = FlowParams()
+    policy = ServoMDPPolicy.from_library(bowl, node_step=0.002, samples=2, noise_margin=2.5)
+    p = policy.mdp.params
+    assert p.process_noise == pytest.approx(2.5 * base.process_noise)
+    assert p.observation_noise == pytest.approx(2.5 * base.observation_noise)
+    assert p.control_period == base.control_period and p.mobility == base.mobility
+    with pytest.raises(ValueError, match="noise_margin"):
+        planning_params(base, 0.5)
