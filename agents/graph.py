@@ -483,24 +483,6 @@ class NodeGrid:
             self._tree = cKDTree(self.positions)
         return int(self._tree.query(p[0])[1])
 
-    def corners(self, xy: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-        """The four grid points around each position (N, 2) m — (i, j), (i+1, j), (i, j+1),
-        (i+1, j+1) of the cell it lies in — as candidate nodes (N, 4) (−1 where a point is
-        not a candidate or off the grid) and their bilinear weights (N, 4), which sum to 1 and
-        reproduce the position as the weighted mean of the four points."""
-        p = np.asarray(xy, dtype=float).reshape(-1, 2)
-        fx = (p[:, 0] - self.gx[0]) / self.step
-        fy = (p[:, 1] - self.gy[0]) / self.step
-        i0, j0 = np.floor(fx).astype(np.int64), np.floor(fy).astype(np.int64)
-        tx, ty = fx - i0, fy - j0
-        ci = i0[:, None] + np.array([0, 1, 0, 1])
-        cj = j0[:, None] + np.array([0, 0, 1, 1])
-        w = np.stack([(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty], axis=1)
-        inside = (ci >= 0) & (ci < self.gx.size) & (cj >= 0) & (cj < self.gy.size)
-        node = np.where(inside, self.lookup[np.clip(ci, 0, self.gx.size - 1),
-                                            np.clip(cj, 0, self.gy.size - 1)], -1)
-        return node, w
-
     def nearest(self, xy: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """Candidate node at the grid point nearest to each position (−1 if that grid point is
         not a candidate or lies off the grid), and the distance to it, m."""

@@ -80,11 +80,7 @@ class ServoMDP(SampledRows):
 
     ``state_node``/``state_pair`` (S,); ``state_index`` (n, M), −1 where pair p does not cage
     at node n; ``row_start`` (S + 1,); ``row_action`` (P,); ``landing`` (P, K, 2) float32 m;
-    ``landing_state`` (P, K) int32, −1 where dropped or off the state set (the nearest node's
-    state). With ``interpolate``: ``corner_state`` (P, K, 4) int32 and ``corner_weight``
-    (P, K, 4) float32, the states at the four nodes around each landing (same pair) and their
-    bilinear weights — a landing's value is the weighted mean of theirs, not its nearest
-    node's; ``None`` otherwise.
+    ``landing_state`` (P, K) int32, −1 where dropped or off the state set.
     """
 
     reach: float
@@ -95,8 +91,6 @@ class ServoMDP(SampledRows):
     landing: NDArray[np.float32]
     landing_state: NDArray[np.int32]
     max_travel: float
-    corner_state: NDArray[np.int32] | None
-    corner_weight: NDArray[np.float32] | None
 
     @classmethod
     def build(
@@ -107,12 +101,10 @@ class ServoMDP(SampledRows):
         samples: int = DEFAULT_SERVO_SAMPLES,
         params: FlowParams = FlowParams(),
         seed: int = 0,
-        interpolate: bool = False,
         progress: bool = False,
     ) -> ServoMDP:
         """Sample ``samples`` noisy control periods of every row (the env's dynamics
-        ``params``, noise from one generator seeded ``seed``); ``interpolate``: value a
-        landing by the bilinear interpolation of the four states around it (see the class)."""
+        ``params``, noise from one generator seeded ``seed``)."""
         from tqdm.auto import tqdm
 
         if not (isinstance(samples, int | np.integer) and samples >= 1):
@@ -136,8 +128,6 @@ class ServoMDP(SampledRows):
         rng = np.random.default_rng(seed)
         landing = np.empty((n_rows, samples, 2), dtype=np.float32)
         landing_state = np.empty((n_rows, samples), dtype=np.int32)
-        corner_state = np.empty((n_rows, samples, 4), dtype=np.int32) if interpolate else None
-        corner_weight = np.empty((n_rows, samples, 4), dtype=np.float32) if interpolate else None
         acts = row_action.astype(np.int64)
         step = max(1, CHUNK // samples)
         travel = 0.0  # the farthest any landing lies from its row's node, m
@@ -156,11 +146,6 @@ class ServoMDP(SampledRows):
             d = out - grid.positions[state_node[s]][:, None, :]
             travel = max(travel, float(np.sqrt((d ** 2).sum(axis=-1)).max(initial=0.0)))
             landing_state[lo:hi] = np.where(ok, nxt, -1).reshape(hi - lo, samples)
-            if corner_state is not None and corner_weight is not None:
-                st, w = corner_values(grid, state_index, out.reshape(-1, 2),
-                                      np.repeat(acts[lo:hi], samples), held.ravel())
-                corner_state[lo:hi] = st.reshape(hi - lo, samples, 4)
-                corner_weight[lo:hi] = w.reshape(hi - lo, samples, 4)
         row_start = np.searchsorted(row_state, np.arange(n_states + 1)).astype(np.int64)
         mdp = cls(
             library=library, grid=grid, params=params, samples=int(samples), seed=int(seed),
@@ -169,7 +154,6 @@ class ServoMDP(SampledRows):
             row_start=row_start, row_state=row_state.astype(np.int32),
             row_action=row_action.astype(np.int64), landing=landing,
             landing_state=landing_state, max_travel=travel, build_seconds=0.0,
-            corner_state=corner_state, corner_weight=corner_weight,
         )
         _ = mdp._backward  # part of the build: every solve walks it
         object.__setattr__(mdp, "build_seconds", time.perf_counter() - t0)
@@ -178,16 +162,16 @@ class ServoMDP(SampledRows):
     @classmethod
     def cached(cls, library: EnergyMapLibrary, *, node_step: float = DEFAULT_NODE_STEP,
                samples: int = DEFAULT_SERVO_SAMPLES, params: FlowParams = FlowParams(),
-               seed: int = 0, interpolate: bool = False, progress: bool = False) -> ServoMDP:
+               seed: int = 0, progress: bool = False) -> ServoMDP:
         """:meth:`build`, or the same MDP built last in this process for the same maps
         (``library.key``) and arguments: a report evaluates one agent on several task sets and
         worlds, and the build is the slow part (≈ 0.3 GB, so only the last one is kept)."""
-        key = (library.key, float(node_step), int(samples), params, int(seed), bool(interpolate))
+        key = (library.key, float(node_step), int(samples), params, int(seed))
         if _LAST_BUILT and _LAST_BUILT[0] == key:
             return _LAST_BUILT[1]
         _LAST_BUILT.clear()
         mdp = cls.build(library, node_step=node_step, samples=samples, params=params, seed=seed,
-                        interpolate=interpolate, progress=progress)
+                        progress=progress)
         _LAST_BUILT.extend((key, mdp))
         return mdp
 
@@ -231,14 +215,9 @@ class ServoMDP(SampledRows):
         # ``hit_of[row]``: index into hit_mask, −1 for the (almost all) rows that cannot hit.
         hit_of = np.full(self.n_rows, -1, dtype=np.int64)
         hit_of[hit_rows] = np.arange(hit_rows.size)
-        if self.corner_state is not None and self.corner_weight is not None:
-            iterations = _servo_value_iteration_interpolated(
-                self.row_start, self.corner_state, self.corner_weight, hit_of, hit_mask,
-                float(discount), float(tolerance), int(max_iterations), value, q, order)
-        else:
-            iterations = _servo_value_iteration(
-                self.row_start, self.landing_state, hit_of, hit_mask, float(discount),
-                float(tolerance), int(max_iterations), value, q, order)
+        iterations = _servo_value_iteration(
+            self.row_start, self.landing_state, hit_of, hit_mask, float(discount),
+            float(tolerance), int(max_iterations), value, q, order)
         return GoalValues(goal=g, value=value, q=q, iterations=int(iterations),
                                solve_seconds=time.perf_counter() - t0)
 
@@ -275,54 +254,10 @@ class ServoMDP(SampledRows):
         return sparse.csr_matrix((np.ones(int(ok.sum()), dtype=np.int8), (src[ok], dst[ok])),
                                  shape=(self.n_states, self.n_states))
 
-    def landing_value(self, value: NDArray[np.float64], xy: ArrayLike, pair: ArrayLike
-                      ) -> NDArray[np.float64]:
-        """The value (``value`` per state) of objects landed at ``xy`` (N, 2) m held by
-        ``pair`` (N,): the bilinear interpolation of the states around them with
-        ``interpolate``, else their nearest node's state's; 0 off the state set."""
-        p = np.asarray(xy, dtype=float).reshape(-1, 2)
-        pairs = np.asarray(pair, dtype=np.int64).reshape(-1)
-        node, _ = self.grid.nearest(p)
-        near = np.where(node >= 0, self.state_index[np.maximum(node, 0), pairs], -1)
-        if self.corner_state is None:
-            return np.where(near >= 0, value[np.maximum(near, 0)], 0.0)
-        st, w32 = corner_values(self.grid, self.state_index, p, pairs,
-                                np.ones(pairs.size, dtype=bool))
-        w = w32.astype(np.float64)
-        total = w.sum(axis=1)
-        mean = (np.where(st >= 0, value[np.maximum(st, 0)], 0.0) * w).sum(axis=1)
-        return np.divide(mean, total, out=np.zeros_like(mean), where=total > 0)
-
     @cached_property
     def _backward(self) -> Any:
-        """(S, S) CSR of what each state's value depends on, reversed: t → s when a sample
-        from s lands in t (with ``interpolate``: when t is one of the states around it)."""
-        if self.corner_state is None:
-            return self._transitions.T.tocsr()
-        from scipy import sparse
-
-        src = np.repeat(self.row_state, self.samples * 4)
-        dst = self.corner_state.ravel()
-        ok = (dst >= 0) & (self.corner_weight.ravel() > 0)
-        return sparse.csr_matrix((np.ones(int(ok.sum()), dtype=np.int8), (dst[ok], src[ok])),
-                                 shape=(self.n_states, self.n_states))
-
-
-def corner_values(grid: NodeGrid, state_index: NDArray[np.int64], xy: NDArray[np.float64],
-                  pairs: NDArray[np.int64], held: NDArray[np.bool_]
-                  ) -> tuple[NDArray[np.int32], NDArray[np.float32]]:
-    """States (N, 4) at the four nodes around each landing ``xy`` (N, 2) m under its ``pairs``
-    (N,) and their bilinear weights (N, 4), renormalised over the corners that are states (a
-    corner where the pair does not cage carries no value of its own); −1 and weight 0 where
-    none is, or where the object was not ``held`` (N,)."""
-    node, w = grid.corners(xy)
-    st = np.where(node >= 0, state_index[np.maximum(node, 0), pairs[:, None]], -1)
-    st[~held] = -1
-    w = np.where(st >= 0, w, 0.0)
-    total = w.sum(axis=1, keepdims=True)
-    w = np.divide(w, total, out=np.zeros_like(w), where=total > 1e-9)
-    st[total[:, 0] <= 1e-9] = -1
-    return st.astype(np.int32), w.astype(np.float32)
+        """(S, S) CSR of the reversed transitions: t → s when a sample from s lands in t."""
+        return self._transitions.T.tocsr()
 
 
 @njit(cache=True)
@@ -347,49 +282,6 @@ def _servo_value_iteration(row_start, landing_state, hit_of, hit_mask, discount,
                         won += 1.0
                     elif t >= 0:
                         acc += value[t]
-                qr = (won + discount * acc) / k_samples
-                q[r] = qr
-                if qr > best:
-                    best = qr
-            change = abs(best - value[s])
-            if change > delta:
-                delta = change
-            value[s] = best
-        if delta < tolerance:
-            return it + 1
-    return max_iterations
-
-
-@njit(cache=True)
-def _servo_value_iteration_interpolated(row_start, corner_state, corner_weight, hit_of, hit_mask,
-                                        discount, tolerance, max_iterations, value, q, order):
-    """:func:`_servo_value_iteration` with each sample that goes on valued by the weighted
-    mean of the states around its landing (``corner_state``/``corner_weight`` (P, K, 4); the
-    weights of a sample normalised to sum 1)."""
-    k_samples = corner_state.shape[1]
-    for it in range(max_iterations):
-        delta = 0.0
-        for s in order:
-            best = 0.0
-            for r in range(row_start[s], row_start[s + 1]):
-                h = hit_of[r]
-                acc = 0.0
-                won = 0.0
-                for k in range(k_samples):
-                    if h >= 0 and hit_mask[h, k]:
-                        won += 1.0
-                        continue
-                    # Divided by the weights' sum: float32 weights add up to 1 only within
-                    # rounding, and at γ = 1 a sum above 1 would let values grow past 1.
-                    total = 0.0
-                    mean = 0.0
-                    for c in range(4):
-                        t = corner_state[r, k, c]
-                        if t >= 0:
-                            total += corner_weight[r, k, c]
-                            mean += corner_weight[r, k, c] * value[t]
-                    if total > 0.0:
-                        acc += mean / total
                 qr = (won + discount * acc) / k_samples
                 q[r] = qr
                 if qr > best:
@@ -491,7 +383,9 @@ class ServoMDPPolicy(ClosedLoopPolicy):
                 np.repeat(p[None], n, axis=0), actions, self._rng.standard_normal((n, k, 2)),
                 np.ascontiguousarray(np.repeat(a[None], n, axis=0)))
         out, held = out.reshape(-1, 2), held.ravel()
-        later = mdp.landing_value(sol.value, out, np.repeat(actions, k))
+        landed, _ = mdp.grid.nearest(out)
+        nxt = mdp.state_index[np.maximum(landed, 0), np.repeat(actions, k)]
+        later = np.where((landed >= 0) & (nxt >= 0), sol.value[np.maximum(nxt, 0)], 0.0)
         reached = np.hypot(out[:, 0] - g[0], out[:, 1] - g[1]) <= self.goal_tolerance
         score = np.where(held, np.where(reached, 1.0, self.discount * later), 0.0)
         return int(actions[int(np.argmax(score.reshape(n, k).mean(axis=1)))])
