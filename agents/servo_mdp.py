@@ -45,12 +45,13 @@ DEFAULT_SERVO_SAMPLES = 4
 """Noisy runs per (state, command). The process noise is 10 % of the travel, a small cloud;
 4 samples (not the node MDP's 8) keep the ≈ 4·10⁶ rows at 18 mm within memory and a few
 seconds per goal solve."""
-DEFAULT_NOISE_MARGIN = 3.0
+DEFAULT_NOISE_MARGIN = 2.0
 """The noise the planner plans for, as a multiple of the world's: its MDP samples and its
 rollouts draw process and observation noise ``DEFAULT_NOISE_MARGIN`` × the env's. The env's
 noise levels are estimates (``t42_env.dynamics``), and a planner that expects more scatter than
 it meets keeps clear of the states where a little more would drop the object (README, "a
-margin on the noise"; measured over 1–3×)."""
+margin on the noise": 1×, 2× and 3× measured, 2× the best balance of the default world and
+doubled noise)."""
 CHUNK = 65_536
 """Flow simulations per batch while building (progress and memory)."""
 
