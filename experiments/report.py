@@ -683,7 +683,7 @@ def _draw_world_tasks(config: ReportConfig, runs: dict[str, dict[str, Any]],
     if todo:
         status(f"R = {config.radii_mm[0]:g} mm: world-reachable tasks (drawn once, then "
                "cached)")
-        world_reachable_tasks(task_setup(todo[0]), config.episodes, seed=config.task_seed)
+        task_set_of(task_setup(todo[0]), "world-reachable", seed=todo[0]["task_seed"])
 
 
 def _radius_runs(config: ReportConfig) -> dict[str, dict[str, Any]]:
