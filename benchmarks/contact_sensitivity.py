@@ -1,19 +1,28 @@
-"""How much the finger–finger contact results depend on the coupled search's resolution (JSON).
+"""How much the finger–finger contact results depend on the coupled solver's settings (JSON).
 
     python benchmarks/contact_sensitivity.py
 
-Builds the 18 mm library on a 2 mm grid twice per hand (identified T42, parallel-finger preset):
-with the default search of ``t42_env.contact`` and with a finer one (the 24 two-joint moves added
-to the 8 single-joint ones, last step 0.0625° instead of 0.25°), and prints the gradient graph's
-largest SCCs and how much the energies of the caged contact cells moved (J). It swaps module
-constants and recompiles the kernels: a measurement, not an API.
+Builds the 18 mm library on a 2 mm grid per hand (identified T42, parallel-finger preset) with
+the default solver of ``t42_env.contact`` and with two changed ones, and prints the gradient
+graph's largest SCCs and how much the energies of the caged contact cells moved (J):
+
+* ``tight``: the local solver far more precise — every start solved to 10⁻¹⁵ J instead of
+  10⁻⁹ J (the best one to 10⁻¹⁵ instead of 10⁻¹³), its trust region 2° instead of 8° and its
+  path checked every 0.5° instead of 2°. This measures whether the local solve has converged.
+* ``fine_grid``: the per-cell global start's grid of each finger's configurations 31 × 19
+  (5° steps) instead of 16 × 10 (10°). This measures how much the choice among local minima
+  depends on where the global start looks.
+
+It swaps module constants (and recompiles the kernels for the compile-time ones): a
+measurement, not an API.
 """
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -21,14 +30,30 @@ import t42_env.contact as contact
 from agents.graph import EnergyGradientGraph
 from t42_env import EnergyMapLibrary, HandParams
 
-_KERNELS = ("_refine", "_free_pair", "_free_pairs", "_refine_cells")
+_KERNELS = ("_path_clear", "_descend", "_refine", "_free_pair", "_free_pairs", "_refine_cells")
 
 
-def _set_search(directions: np.ndarray, final_step: float) -> None:
-    contact._DIRECTIONS = directions
-    contact._refine.py_func.__globals__["FINAL_STEP"] = final_step
-    for name in _KERNELS:
-        getattr(contact, name).recompile()
+@contextmanager
+def _settings(compiled: dict[str, float], called: dict[str, object]) -> Iterator[None]:
+    """Module constants swapped for the duration: ``compiled`` ones are baked into the kernels
+    (recompiled), ``called`` ones are read by ``couple_grid`` at each call."""
+    globs = contact._descend.py_func.__globals__
+    old_c = {k: globs[k] for k in compiled}
+    old_v = {k: getattr(contact, k) for k in called}
+
+    def apply(c: dict, v: dict) -> None:
+        globs.update(c)
+        for k, x in v.items():
+            setattr(contact, k, x)
+        if c:
+            for name in _KERNELS:
+                getattr(contact, name).recompile()
+
+    apply(compiled, called)
+    try:
+        yield
+    finally:
+        apply(old_c, old_v)
 
 
 def _sccs(lib: EnergyMapLibrary) -> dict:
@@ -37,27 +62,37 @@ def _sccs(lib: EnergyMapLibrary) -> dict:
     return {"nodes": g.n_nodes, "top_sccs": sizes[:4]}
 
 
+def _change(lib: EnergyMapLibrary, other: EnergyMapLibrary) -> dict:
+    both = lib.finger_contact & lib.caged & other.caged
+    change = np.abs(other.energy - lib.energy)[both]
+    return {
+        "cells": int(both.sum()),
+        "caged_cells_changed": int((lib.caged != other.caged).sum()),
+        "contact_cell_energy_change_J": dict(zip(
+            ("p50", "p90", "p99", "max"),
+            np.percentile(change, [50, 90, 99, 100]).tolist(), strict=True)),
+        "share_changed_over_1e-6_J": round(float(np.mean(change > 1e-6)), 5),
+    }
+
+
+VARIANTS = {
+    "tight": ({"MAX_STEP": math.radians(2.0), "PATH_STEP": math.radians(0.5)},
+              {"TOLERANCE": 1e-15, "COARSE_TOLERANCE": 1e-15}),
+    "fine_grid": ({}, {"CELL_GRID": (31, 19)}),
+}
+
+
 def main() -> None:
-    default_dirs, default_final = contact._DIRECTIONS.copy(), contact.FINAL_STEP
-    two = [d for d in itertools.product((-1.0, 0.0, 1.0), repeat=4) if sum(map(abs, d)) == 2]
-    fine_dirs = np.vstack([default_dirs, np.array(two)])
     out = {}
     for name, base in (("t42", HandParams.t42()), ("parallel", HandParams.t42_parallel_estimate())):
         hand = base.replace(finger_contact=True)
         lib = EnergyMapLibrary.build(hand, 0.018, grid_spacing=0.002)
-        _set_search(fine_dirs, math.radians(0.0625))
-        fine = EnergyMapLibrary.build(hand, 0.018, grid_spacing=0.002)
-        _set_search(default_dirs, default_final)
-        both = lib.finger_contact & lib.caged & fine.caged
-        change = np.abs(fine.energy - lib.energy)[both]
-        out[name] = {
-            "default_search": _sccs(lib),
-            "finer_search": _sccs(fine),
-            "contact_cell_energy_change_J": dict(zip(
-                ("p50", "p90", "p99", "max"),
-                np.percentile(change, [50, 90, 99, 100]).round(4).tolist(), strict=True)),
-        }
-    print(json.dumps({"benchmark": "finger_contact_search_sensitivity", "radius_mm": 18,
+        out[name] = {"default": _sccs(lib)}
+        for variant, (compiled, called) in VARIANTS.items():
+            with _settings(compiled, called):
+                other = EnergyMapLibrary.build(hand, 0.018, grid_spacing=0.002)
+            out[name][variant] = {**_sccs(other), **_change(lib, other)}
+    print(json.dumps({"benchmark": "finger_contact_solver_sensitivity", "radius_mm": 18,
                       "grid_mm": 2, "hands": out}, indent=1))
 
 

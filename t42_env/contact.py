@@ -268,13 +268,6 @@ def _admissible(p: Array, q: Array, ox: float, oy: float) -> bool:
     return _gap_of_points(p, lbx, ljx, ljy, ltx, lty, rbx, rjx, rjy, rtx, rty) >= -GAP_TOLERANCE
 
 
-_DIRECTIONS = np.vstack([np.eye(4), -np.eye(4)])
-"""The compass moves: ±1 on one joint (pulled back onto the contacts, they span every sliding
-direction). Adding the 24 moves of two joints at once lowers the energy further in a few cells
-(on 60 random contact cells: median 2.6 mJ, 99th percentile 0.07 J) at three to five times the
-cost — beyond the build-time budget."""
-
-
 @njit(cache=True)
 def _first_contact(
     p: Array, ox: float, oy: float, cand_l: Array, cand_r: Array, theta_l: float,
@@ -337,99 +330,483 @@ def _first_contact(
             + _finger_energy(p, q_out[2], q_out[3], theta_r))
 
 
+# ---------------------------------------------------------------------------- the local solver
+# The constraints of the coupled problem, as point–segment distances over the points
+# 0 B_L, 1 J_L, 2 T_L, 3 B_R, 4 J_R, 5 T_R (base, joint, tip of each finger) and 6 the object's
+# centre: (point, segment start, segment end, index of its threshold in the parameter vector).
+# Two segments that do not cross are as far apart as the nearest endpoint of one is from the
+# other, so the link–link gaps are these endpoint distances: each is smooth (C¹) where the
+# segment distance itself has kinks (the nearest features switch). Endpoint distances of the
+# proximal pair that a distal pair repeats with the larger threshold 2h are left out.
+_CONSTRAINTS = np.array([
+    [6, 0, 1, _RIN], [6, 1, 2, _RIN], [6, 3, 4, _RIN], [6, 4, 5, _RIN],  # clear of the object
+    [0, 3, 4, _GAP_PP], [3, 0, 1, _GAP_PP],  # the two proximal links
+    [0, 4, 5, _GAP], [1, 4, 5, _GAP], [2, 4, 5, _GAP],  # left points, right distal link
+    [3, 1, 2, _GAP], [4, 1, 2, _GAP], [5, 1, 2, _GAP],  # right points, left distal link
+    [4, 0, 1, _GAP], [5, 0, 1, _GAP],  # right joint and tip, left proximal link
+    [1, 3, 4, _GAP], [2, 3, 4, _GAP],  # left joint and tip, right proximal link
+], dtype=np.int64)
+_N_DIST = 16
+_N_CON = _N_DIST + 8  # and the eight joint limits
+
+TOLERANCE = 1e-13
+"""J: the local solver stops when its next step would lower the energy by less than this (it
+converges quadratically, so the energy is then that close to the constrained minimum)."""
+COARSE_TOLERANCE = 1e-9
+"""J: the tolerance every start of a cell is solved to; the best is then solved on to
+:data:`TOLERANCE` (choosing among starts on a 10⁻⁹ J tie changes nothing that matters)."""
+MAX_STEP = math.radians(8.0)
+"""Largest move per joint of one step, rad (the trust region; the slide from a first contact
+to the minimum can be a radian long)."""
+PATH_STEP = math.radians(2.0)
+"""A step is checked at points this far apart, rad per joint: none may be deeper inside an
+obstacle than :data:`PATH_DEPTH`. Far shorter than the object and the links are wide, so no
+step jumps through an obstacle (a linear step cuts a little into a curved contact it slides
+along, and is put back onto it)."""
+PATH_DEPTH = 0.005
+"""m: how deep a point of a step may cut into a contact (a quarter of the links' thickness,
+a tenth of the object's inflated radius: far from passing through either)."""
+ITERATIONS = 60
+"""Steps of the local solver at most (it typically needs 3–10)."""
+FD_STEP = 1e-7
+"""rad: the finite difference that gives the constraints' curvature (their gradients are
+analytic)."""
+REACH = 1.0
+"""m/rad: how far a joint move can change a link distance at most (the links are ≤ 0.2 m long
+and a tip moves with two joints), so the constraints with less margin than this × the trust
+region are the ones a step can reach."""
+RESTORE_ROUNDS = 3
+"""Gauss–Newton rounds that put a step that cut into a curved contact back onto it."""
+
 @njit(cache=True)
-def _margins(p: Array, q: Array, ox: float, oy: float, out: Array) -> None:
-    """The three contact margins of a pair (m, negative: overlap): the fingers' gap over its
-    threshold, and each finger's clearance from the disk at (ox, oy)."""
-    lbx, ljx, ljy, ltx, lty = _points(p, -1.0, q[0], q[1])
-    rbx, rjx, rjy, rtx, rty = _points(p, 1.0, q[2], q[3])
-    out[0] = _gap_of_points(p, lbx, ljx, ljy, ltx, lty, rbx, rjx, rjy, rtx, rty)
-    out[1] = min(_point_segment(ox, oy, lbx, 0.0, ljx, ljy),
-                 _point_segment(ox, oy, ljx, ljy, ltx, lty)) - p[_RIN]
-    out[2] = min(_point_segment(ox, oy, rbx, 0.0, rjx, rjy),
-                 _point_segment(ox, oy, rjx, rjy, rtx, rty)) - p[_RIN]
+def _kinematics(p: Array, q: Array, ox: float, oy: float, pts: Array, jac: Array) -> None:
+    """Points 0–6 (see :data:`_CONSTRAINTS`) into ``pts`` (7, 2), m, and their derivatives in q
+    into ``jac`` (7, 2, 4), m/rad (only the entries that are not always zero are written)."""
+    for f in range(2):
+        side = -1.0 if f == 0 else 1.0
+        q1, q2 = q[2 * f], q[2 * f + 1]
+        bx, jx, jy, tx, ty = _points(p, side, q1, q2)
+        o = 3 * f
+        pts[o, 0], pts[o, 1] = bx, 0.0
+        pts[o + 1, 0], pts[o + 1, 1] = jx, jy
+        pts[o + 2, 0], pts[o + 2, 1] = tx, ty
+        c1, s1 = math.cos(q1), math.sin(q1)
+        c12, s12 = math.cos(q1 + q2), math.sin(q1 + q2)
+        jac[o + 1, 0, 2 * f] = -side * p[_L1] * c1
+        jac[o + 1, 1, 2 * f] = -p[_L1] * s1
+        dx, dy = -side * p[_L2] * c12, -p[_L2] * s12
+        jac[o + 2, 0, 2 * f] = jac[o + 1, 0, 2 * f] + dx
+        jac[o + 2, 1, 2 * f] = jac[o + 1, 1, 2 * f] + dy
+        jac[o + 2, 0, 2 * f + 1] = dx
+        jac[o + 2, 1, 2 * f + 1] = dy
+    pts[6, 0], pts[6, 1] = ox, oy
 
 
 @njit(cache=True)
-def _restore(p: Array, q: Array, ox: float, oy: float, max_move: float, q0: Array, c: Array,
-             c1: Array, jac: Array) -> bool:
-    """Move the pair ``q`` (in place) back onto its contacts: Newton steps along the gradients
-    of the violated margins (forward differences), at most ``max_move`` rad per joint in all.
-    Returns whether the result is admissible. This lets the compass slide along a contact in
-    directions none of its moves points along. ``q0`` (4,), ``c``, ``c1`` (3,) and ``jac``
-    (3, 4) are scratch space (no allocation on this hot path)."""
-    q0[:] = q
-    delta = 1e-7
-    for _ in range(RESTORE_ROUNDS):
-        _margins(p, q, ox, oy, c)
-        if c[0] >= -GAP_TOLERANCE and c[1] >= -GAP_TOLERANCE and c[2] >= -GAP_TOLERANCE:
-            break
+def _constraints(p: Array, q: Array, ox: float, oy: float, pts: Array, jac: Array, c: Array,
+                 g: Array) -> None:
+    """The margins (m, joint limits rad) of all :data:`_N_CON` constraints into ``c``, shifted
+    by the admissibility tolerance (so every admissible pair has c > 0 … up to the limits, which
+    are not shifted), and their gradients in q into ``g`` (N, 4)."""
+    _kinematics(p, q, ox, oy, pts, jac)
+    for m in range(_N_DIST):
+        a, b, e, thr = (_CONSTRAINTS[m, 0], _CONSTRAINTS[m, 1], _CONSTRAINTS[m, 2],
+                        _CONSTRAINTS[m, 3])
+        px, py = pts[a, 0], pts[a, 1]
+        ax, ay, bx, by = pts[b, 0], pts[b, 1], pts[e, 0], pts[e, 1]
+        dx, dy = bx - ax, by - ay
+        d2 = dx * dx + dy * dy
+        t = 0.0
+        if d2 > 1e-300:
+            t = min(max(((px - ax) * dx + (py - ay) * dy) / d2, 0.0), 1.0)
+        ex, ey = px - ax - t * dx, py - ay - t * dy
+        dist = math.sqrt(ex * ex + ey * ey)
+        c[m] = dist - p[thr]
+        nx, ny = (ex / dist, ey / dist) if dist > 1e-300 else (0.0, 0.0)
+        # d|P − C|: the nearest point C = A + t(B − A) moves with A and B (t is stationary).
         for k in range(4):
-            q[k] += delta
-            _margins(p, q, ox, oy, c1)
-            q[k] -= delta
-            for m in range(3):
-                jac[m, k] = (c1[m] - c[m]) / delta
-        for m in range(3):
-            if c[m] < -GAP_TOLERANCE:
-                norm2 = 0.0
-                for k in range(4):
-                    norm2 += jac[m, k] * jac[m, k]
-                if norm2 < 1e-18:
-                    return False
-                lam = (-c[m] + 0.5 * GAP_TOLERANCE) / norm2
-                for k in range(4):
-                    q[k] += lam * jac[m, k]
+            g[m, k] = (nx * (jac[a, 0, k] - (1.0 - t) * jac[b, 0, k] - t * jac[e, 0, k])
+                       + ny * (jac[a, 1, k] - (1.0 - t) * jac[b, 1, k] - t * jac[e, 1, k]))
     for k in range(4):
-        if abs(q[k] - q0[k]) > max_move:
-            return False
-    return _admissible(p, q, ox, oy)
+        lo, hi = (p[_Q1LO], p[_Q1HI]) if k % 2 == 0 else (p[_Q2LO], p[_Q2HI])
+        c[_N_DIST + 2 * k] = q[k] - lo
+        c[_N_DIST + 2 * k + 1] = hi - q[k]
+        for m in range(4):
+            g[_N_DIST + 2 * k, m] = 0.0
+            g[_N_DIST + 2 * k + 1, m] = 0.0
+        g[_N_DIST + 2 * k, k] = 1.0
+        g[_N_DIST + 2 * k + 1, k] = -1.0
 
 
 @njit(cache=True)
-def _refine(p: Array, ox: float, oy: float, theta_l: float, theta_r: float,
-            directions: Array, q: Array) -> float:
-    """Compass search from the admissible pair ``q`` (4,) (updated in place); returns the
-    energy, J. Polls only the moves that go downhill to first order (the energy is convex)."""
-    e = _finger_energy(p, q[0], q[1], theta_l) + _finger_energy(p, q[2], q[3], theta_r)
-    if np.isnan(e):
-        return e
-    cand = np.empty(4)
-    grad = np.empty(4)
-    q0, c, c1, jac = np.empty(4), np.empty(3), np.empty(3), np.empty((3, 4))
-    step = START_STEP
-    while step >= FINAL_STEP * 0.999:
-        improved = True
-        while improved:
-            improved = False
-            _energy_gradient(p, q, theta_l, theta_r, grad)
-            for d in range(directions.shape[0]):
-                slope = 0.0
+def _energy_hessian(p: Array, q: Array, theta_l: float, theta_r: float, h: Array) -> None:
+    """∂²E/∂q² of both fingers' energy, J/rad², into ``h`` (4, 4) (block diagonal; the actuator
+    adds K·r rᵀ where its back-drive is on the quadratic part)."""
+    h[:, :] = 0.0
+    for f in range(2):
+        q1, q2 = q[2 * f], q[2 * f + 1]
+        back = (theta_l if f == 0 else theta_r) - (p[_R1] * (q1 - p[_Q1T])
+                                                   + p[_R2] * (q2 - p[_Q2T]))
+        k = p[_KS] if 0.0 < back < p[_TAU] / p[_KS] else 0.0
+        h[2 * f, 2 * f] = p[_K1] + k * p[_R1] * p[_R1]
+        h[2 * f + 1, 2 * f + 1] = p[_K2] + k * p[_R2] * p[_R2]
+        h[2 * f, 2 * f + 1] = h[2 * f + 1, 2 * f] = k * p[_R1] * p[_R2]
+
+
+@njit(cache=True)
+def _cholesky(a: Array, n: int, low: Array) -> bool:
+    """The Cholesky factor of the symmetric a[:n, :n] into ``low``; False if ``a`` is not
+    positive definite."""
+    for i in range(n):
+        for j in range(i + 1):
+            s = a[i, j]
+            for k in range(j):
+                s -= low[i, k] * low[j, k]
+            if i == j:
+                if not s > 1e-300:
+                    return False
+                low[i, i] = math.sqrt(s)
+            else:
+                low[i, j] = s / low[j, j]
+    return True
+
+
+@njit(cache=True)
+def _cholesky_apply(low: Array, n: int, b: Array, x: Array) -> None:
+    """x[:n] = (low lowᵀ)⁻¹ b[:n]."""
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= low[i, k] * x[k]
+        x[i] = s / low[i, i]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for k in range(i + 1, n):
+            s -= low[k, i] * x[k]
+        x[i] = s / low[i, i]
+
+
+@njit(cache=True)
+def _cholesky_solve(a: Array, n: int, b: Array, x: Array, low: Array) -> bool:
+    """x[:n] = a[:n, :n]⁻¹ b[:n] for a symmetric ``a`` by Cholesky (``low`` scratch); False if it
+    is not positive definite."""
+    if not _cholesky(a, n, low):
+        return False
+    _cholesky_apply(low, n, b, x)
+    return True
+
+
+@njit(cache=True)
+def _qp(h: Array, g: Array, rows: Array, rhs: Array, n_rows: int, d: Array,
+        work: NDArray[np.int64], lam: Array) -> int:
+    """min ½dᵀh d + gᵀd subject to rhs_i + rows_i·d ≥ 0 (i < ``n_rows``; rhs ≥ 0, so d = 0 is
+    feasible), h positive definite (4 × 4): the primal active-set method (Nocedal & Wright
+    §16.3) from d = 0. Writes d, the active rows ``work[:w]`` and their multipliers ``lam[:w]``;
+    returns w."""
+    w = 0
+    hinv_r, p, y_col = np.empty(4), np.empty(4), np.empty(4)
+    y = np.empty((4, 4))
+    s, low, sl, t = np.empty((4, 4)), np.empty((4, 4)), np.empty(4), np.empty(4)
+    d[:] = 0.0
+    first = -1.0
+    h_low = np.empty((4, 4))
+    if not _cholesky(h, 4, h_low):
+        return 0
+    for _ in range(40):
+        for k in range(4):  # r = h d + g
+            r = g[k]
+            for m in range(4):
+                r += h[k, m] * d[m]
+            t[k] = r
+        _cholesky_apply(h_low, 4, t, hinv_r)
+        for a in range(w):  # y = h⁻¹ A_Wᵀ, s = A_W y
+            _cholesky_apply(h_low, 4, rows[work[a]], y_col)
+            y[:, a] = y_col
+        for a in range(w):
+            for b in range(w):
+                v = 0.0
                 for k in range(4):
-                    slope += grad[k] * directions[d, k]
-                if slope >= 0.0:
-                    continue
-                while True:  # ride a successful move until it stops paying
-                    for k in range(4):
-                        cand[k] = q[k] + step * directions[d, k]
-                    if not _in_range(p, cand):
-                        break
-                    e_c = (_finger_energy(p, cand[0], cand[1], theta_l)
-                           + _finger_energy(p, cand[2], cand[3], theta_r))
-                    if not e_c < e - 1e-13:
-                        break
-                    if not _admissible(p, cand, ox, oy):
-                        if not _restore(p, cand, ox, oy, step, q0, c, c1, jac):
-                            break
-                        e_c = (_finger_energy(p, cand[0], cand[1], theta_l)
-                               + _finger_energy(p, cand[2], cand[3], theta_r))
-                        if not e_c < e - 1e-13:
-                            break
-                    q[:] = cand
-                    e = e_c
-                    improved = True
-        step *= 0.5
+                    v += rows[work[a], k] * y[k, b]
+                s[a, b] = v
+            v = 0.0
+            for k in range(4):
+                v += rows[work[a], k] * hinv_r[k]
+            sl[a] = v
+        if w and not _cholesky_solve(s, w, sl, lam, low):
+            return w  # dependent rows: cannot happen for rows added as blocking
+        longest = 0.0
+        for k in range(4):
+            v = -hinv_r[k]
+            for a in range(w):
+                v += y[k, a] * lam[a]
+            p[k] = v
+            longest = max(longest, abs(v))
+        if first < 0.0:
+            first = longest  # the unconstrained step: the scale of this QP's steps
+        if longest <= 1e-10 * first:  # zero, up to rounding
+            worst, at = 0.0, -1
+            for a in range(w):
+                if lam[a] < worst:
+                    worst, at = lam[a], a
+            if at < 0:
+                return w
+            for a in range(at, w - 1):  # the most negative multiplier leaves
+                work[a] = work[a + 1]
+            w -= 1
+            continue
+        beta, block = 1.0, -1
+        for i in range(n_rows):
+            inside = False
+            for a in range(w):
+                inside = inside or work[a] == i
+            if inside:
+                continue
+            slope, size = 0.0, 0.0
+            room = rhs[i]
+            for k in range(4):
+                slope += rows[i, k] * p[k]
+                size += rows[i, k] * rows[i, k]
+                room += rows[i, k] * d[k]
+            # A row parallel to one in the working set (two endpoint distances of one contact)
+            # has a slope of rounding size only: it does not block.
+            if slope < -1e-9 * math.sqrt(size) * longest and max(room, 0.0) < -beta * slope:
+                beta, block = max(room, 0.0) / -slope, i
+        for k in range(4):
+            d[k] += beta * p[k]
+        if block >= 0 and w < 4:
+            work[w] = block
+            w += 1
+    return w
+
+
+@njit(cache=True)
+def _feasible(p: Array, q: Array, ox: float, oy: float, pts: Array, jac: Array, c: Array,
+              g: Array) -> bool:
+    """Within the joint limits and every margin above −GAP_TOLERANCE (c, g: q's constraints);
+    the fingers' true segment gap too (the endpoint distances alone miss two links crossing like
+    an X, which no bounded step reaches from an admissible pair — this is the guard)."""
+    _constraints(p, q, ox, oy, pts, jac, c, g)
+    for m in range(_N_DIST):
+        if not c[m] >= -GAP_TOLERANCE:
+            return False
+    for m in range(_N_DIST, _N_CON):
+        if not c[m] >= 0.0:
+            return False
+    return _finger_gap(p, q) >= -GAP_TOLERANCE
+
+
+@njit(cache=True)
+def _path_clear(p: Array, q: Array, d: Array, longest: float, ox: float, oy: float,
+                pts: Array, jac: Array, c: Array, g: Array) -> bool:
+    """The straight step from ``q`` by ``d`` (its largest joint move ``longest``, rad) cuts no
+    deeper than :data:`PATH_DEPTH` into any obstacle at points :data:`PATH_STEP` apart (c, g:
+    scratch)."""
+    n = int(longest / PATH_STEP)
+    qs = np.empty(4)
+    for s in range(1, n + 1):
+        for k in range(4):
+            qs[k] = q[k] + d[k] * s / (n + 1)
+        _constraints(p, qs, ox, oy, pts, jac, c, g)
+        for m in range(_N_DIST):
+            if c[m] < -PATH_DEPTH:
+                return False
+        if _finger_gap(p, qs) < -PATH_DEPTH:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _restore(p: Array, q: Array, ox: float, oy: float, on: NDArray[np.bool_], pts: Array,
+             jac: Array, c: Array, g: Array, low: Array) -> None:
+    """Put ``q`` back onto the contacts the step slid along (``on``: the distance constraints
+    the step's model held at zero) and onto any distance constraint it cuts into: least-norm
+    Gauss–Newton moves onto cᵢ = 0, :data:`RESTORE_ROUNDS` rounds (c, g: scratch). Following
+    the contacts' curve, not their tangent, is what makes the steps converge quadratically."""
+    idx = np.empty(_N_DIST, np.int64)
+    s, rhs, mult = np.empty((_N_DIST, _N_DIST)), np.empty(_N_DIST), np.empty(_N_DIST)
+    slow = np.empty((_N_DIST, _N_DIST))
+    for _ in range(RESTORE_ROUNDS):
+        _constraints(p, q, ox, oy, pts, jac, c, g)
+        n = 0
+        worst = 0.0
+        for m in range(_N_DIST):
+            if on[m] or c[m] < 0.0:
+                idx[n] = m
+                n += 1
+                worst = max(worst, abs(c[m]))
+        if n == 0 or worst < 1e-13:
+            return
+        scale = 0.0
+        for a in range(n):
+            rhs[a] = -c[idx[a]]
+            for b in range(n):
+                v = 0.0
+                for k in range(4):
+                    v += g[idx[a], k] * g[idx[b], k]
+                s[a, b] = v
+            scale = max(scale, s[a, a])
+        for a in range(n):  # a small ridge: two endpoint distances of one contact are parallel
+            s[a, a] += 1e-10 * scale + 1e-300
+        if not _cholesky_solve(s, n, rhs, mult, slow):
+            return
+        for k in range(4):
+            for a in range(n):
+                q[k] += g[idx[a], k] * mult[a]
+        for k in range(4):  # the limits are exact: stay within them
+            lo, hi = (p[_Q1LO], p[_Q1HI]) if k % 2 == 0 else (p[_Q2LO], p[_Q2HI])
+            q[k] = min(max(q[k], lo), hi)
+
+
+@njit(cache=True)
+def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol: float,
+             q: Array) -> float:
+    """The constrained minimum the admissible pair ``q`` (4,) leads to (``q`` updated in place),
+    by sequential quadratic programming: each step minimises the energy's second-order model —
+    its Hessian plus the contacts' curvature under their forces — over the linearised
+    constraints within a trust region of :data:`MAX_STEP` (:func:`_qp`), is put back onto the
+    contacts it cuts into (:func:`_restore`) and is taken only if the pair stays admissible and
+    its energy falls; otherwise the region shrinks. Stops when a step would gain less than
+    ``tol`` J. Returns the energy, J (NaN if ``q`` is not admissible)."""
+    pts = np.zeros((7, 2))
+    jac = np.zeros((7, 2, 4))
+    c, g = np.empty(_N_CON), np.empty((_N_CON, 4))
+    c1, g1 = np.empty(_N_CON), np.empty((_N_CON, 4))
+    rows, rhs = np.empty((_N_CON + 8, 4)), np.empty(_N_CON + 8)
+    hess, hess0, low = np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    grad, d, trial, qk = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    work, lam = np.empty(4, np.int64), np.empty(4)
+    row_of = np.full(_N_CON + 8, -1, np.int64)  # the constraint of each QP row (−1: the region)
+    on = np.zeros(_N_DIST, np.bool_)
+    held = np.zeros(_N_CON, np.bool_)  # the constraints the last step held at zero
+    force = np.zeros(_N_DIST)  # the distance constraints' multipliers, J/m
+    if not _feasible(p, q, ox, oy, pts, jac, c, g):
+        return np.nan
+    e = _finger_energy(p, q[0], q[1], theta_l) + _finger_energy(p, q[2], q[3], theta_r)
+    radius = MAX_STEP
+    for _ in range(ITERATIONS):
+        _energy_gradient(p, q, theta_l, theta_r, grad)
+        _energy_hessian(p, q, theta_l, theta_r, hess)
+        # The contacts' curvature under their forces, −Σ λᵢ ∇²cᵢ, by differences of their
+        # analytic gradients (the joint limits are linear).
+        busy = False
+        for m in range(_N_DIST):
+            busy = busy or force[m] > 0.0
+        if busy:
+            for k in range(4):
+                qk[:] = q
+                qk[k] += FD_STEP
+                _constraints(p, qk, ox, oy, pts, jac, c1, g1)
+                for j in range(4):
+                    s = 0.0
+                    for m in range(_N_DIST):
+                        s += force[m] * (g1[m, j] - g[m, j])
+                    hess[j, k] -= s / FD_STEP
+            for k in range(4):
+                for j in range(k):
+                    hess[k, j] = hess[j, k] = 0.5 * (hess[k, j] + hess[j, k])
+        # The model must be convex where the step can go: along the contacts. Their curvature
+        # can make it indefinite across them, where the linearised contacts hold the step
+        # anyway, so first add ρ Σ ∇cᵢ∇cᵢᵀ over the constraints the last step held (it
+        # changes nothing along them),
+        # and only if that is not enough (no springs, or a contact curving away along the
+        # contact) the least multiple of the identity that makes it positive definite.
+        curv, across = 0.0, 0.0
+        for k in range(4):
+            curv = max(curv, abs(hess[k, k]))
+        for m in range(_N_CON):
+            if held[m]:
+                s = 0.0
+                for k in range(4):
+                    s += g[m, k] * g[m, k]
+                across = max(across, s)
+        rho = curv / across if across > 0.0 else 0.0
+        hess0[:, :] = hess
+        attempt = 0
+        while not _cholesky_solve(hess, 4, grad, d, low):
+            if across > 0.0 and attempt < 4:
+                hess[:, :] = hess0
+                rho *= 10.0 if attempt else 1.0
+                for m in range(_N_CON):
+                    if held[m]:
+                        for k in range(4):
+                            for j in range(4):
+                                hess[k, j] += rho * g[m, k] * g[m, j]
+            else:
+                # Not convex along the contacts either: drop their curvature (the energy's
+                # own Hessian, convex), then, if even that is singular, add the identity.
+                _energy_hessian(p, q, theta_l, theta_r, hess)
+                shift = 0.0 if attempt < 5 else max(curv, 1e-6) * 10.0 ** (attempt - 14)
+                for k in range(4):
+                    hess[k, k] += shift
+            attempt += 1
+        while True:
+            n_rows = 0
+            for m in range(_N_CON):  # the constraints a step within the region can reach
+                if c[m] < (REACH if m < _N_DIST else 1.0) * radius:
+                    rows[n_rows] = g[m]
+                    rhs[n_rows] = max(c[m], 0.0)  # aim at the contact, not its tolerance
+                    row_of[n_rows] = m
+                    n_rows += 1
+            for k in range(4):  # the trust region
+                row_of[n_rows] = row_of[n_rows + 1] = -1
+                rows[n_rows, :] = 0.0
+                rows[n_rows, k] = 1.0
+                rhs[n_rows] = radius
+                rows[n_rows + 1, :] = 0.0
+                rows[n_rows + 1, k] = -1.0
+                rhs[n_rows + 1] = radius
+                n_rows += 2
+            w = _qp(hess, grad, rows, rhs, n_rows, d, work, lam)
+            pred = 0.0  # the model's change of energy, J (negative)
+            longest = 0.0
+            for k in range(4):
+                v = grad[k]
+                for j in range(4):
+                    v += 0.5 * hess[k, j] * d[j]
+                pred += v * d[k]
+                longest = max(longest, abs(d[k]))
+            if -pred < tol:
+                return e
+            for k in range(4):
+                lo, hi = (p[_Q1LO], p[_Q1HI]) if k % 2 == 0 else (p[_Q2LO], p[_Q2HI])
+                trial[k] = min(max(q[k] + d[k], lo), hi)
+            on[:] = False
+            for a in range(w):
+                if 0 <= row_of[work[a]] < _N_DIST:
+                    on[row_of[work[a]]] = True
+            _restore(p, trial, ox, oy, on, pts, jac, c1, g1, low)
+            if (_path_clear(p, q, d, longest, ox, oy, pts, jac, c1, g1)
+                    and _feasible(p, trial, ox, oy, pts, jac, c1, g1)):
+                e_t = (_finger_energy(p, trial[0], trial[1], theta_l)
+                       + _finger_energy(p, trial[2], trial[3], theta_r))
+                if e_t < e + 1e-4 * pred:
+                    break
+            radius = 0.25 * longest
+            if radius < 1e-12:
+                return e
+        # The forces of the distance constraints the step ended on (the next curvature term).
+        force[:] = 0.0
+        held[:] = False
+        for a in range(w):
+            m = row_of[work[a]]
+            if m >= 0:
+                held[m] = True
+            if 0 <= m < _N_DIST:
+                force[m] = max(lam[a], 0.0)
+        if longest >= 0.99 * radius:
+            radius = min(2.0 * radius, MAX_STEP)
+        q[:] = trial
+        e = e_t
+        c[:] = c1
+        g[:, :] = g1
     return e
+
+@njit(cache=True)
+def _refine(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol: float,
+            q: Array) -> float:
+    """The constrained minimum the admissible pair ``q`` (4,) leads to, to ``tol`` J (``q``
+    updated in place): its energy, J (NaN if ``q`` is not admissible)."""
+    return _descend(p, ox, oy, theta_l, theta_r, tol, q)
 
 
 @njit(cache=True, parallel=True)
@@ -478,12 +855,13 @@ def _closing_paths(q_l: Array, q_r: Array, open_q: Array, i: int, j: int, n: int
 
 
 @njit(cache=True)
-def _free_pair(p: Array, theta_l: float, theta_r: float, grid: Array, directions: Array,
+def _free_pair(p: Array, theta_l: float, theta_r: float, grid: Array, tol: float,
                q_out: Array) -> float:
     """The two fingers' coupled minimum with no object (so it is the same at every position):
     the least-energy non-interpenetrating pair of configurations on ``grid`` (G, 2) rad for
     each finger — pairs in ascending energy, pruned once they cannot win — refined by the
-    compass search. Returns its energy, J, and writes its angles into ``q_out``."""
+    local solver (:func:`_refine`, to barrier weight ``tol``). Returns its energy, J, and
+    writes its angles into ``q_out``."""
     far = 1e3  # an object a kilometre away touches nothing
     g = grid.shape[0]
     e_l = np.empty(g)
@@ -508,17 +886,17 @@ def _free_pair(p: Array, theta_l: float, theta_r: float, grid: Array, directions
     if best == np.inf:
         q_out[:] = np.nan
         return np.nan
-    return _refine(p, far, far, theta_l, theta_r, directions, q_out)
+    return _refine(p, far, far, theta_l, theta_r, tol, q_out)
 
 
 @njit(cache=True, parallel=True)
-def _free_pairs(p: Array, theta_l: Array, theta_r: Array, grid: Array, directions: Array,
+def _free_pairs(p: Array, theta_l: Array, theta_r: Array, grid: Array, tol: float,
                 q_out: Array, e_out: Array) -> None:
     """:func:`_free_pair` for every pair of commands (i, j) into q_out[i, j], e_out[i, j]."""
     n_r = theta_r.shape[0]
     for k in prange(theta_l.shape[0] * n_r):
         i, j = k // n_r, k % n_r
-        e_out[i, j] = _free_pair(p, theta_l[i], theta_r[j], grid, directions, q_out[i, j])
+        e_out[i, j] = _free_pair(p, theta_l[i], theta_r[j], grid, tol, q_out[i, j])
 
 
 @njit(cache=True)
@@ -544,38 +922,70 @@ def _object_clear(p: Array, side: float, q1: float, q2: float, ox: float, oy: fl
 
 
 @njit(cache=True)
-def _grid_start(p: Array, ox: float, oy: float, grid: Array, from_l: Array, from_r: Array,
-                open_q: Array, theta_l: float, theta_r: float, q_out: Array) -> bool:
-    """A global start: the least-energy pair of coarse ``grid`` (G, 2) configurations, each clear
-    of the disk at (ox, oy) and reachable (a straight, object-clear joint-space path) from that
-    finger's own equilibrium ``from_l`` / ``from_r`` or from open, that does not
-    interpenetrate. Writes it into ``q_out``; False if there is none."""
-    g = grid.shape[0]
-    e_l = np.full(g, np.inf)
-    e_r = np.full(g, np.inf)
-    for k in range(g):
-        q1, q2 = grid[k, 0], grid[k, 1]
-        if _object_clear(p, -1.0, q1, q2, ox, oy) and (
-                _reachable_from(p, -1.0, from_l, q1, q2, ox, oy)
-                or _reachable_from(p, -1.0, open_q, q1, q2, ox, oy)):
-            e_l[k] = _finger_energy(p, q1, q2, theta_l)
-        if _object_clear(p, 1.0, q1, q2, ox, oy) and (
-                _reachable_from(p, 1.0, from_r, q1, q2, ox, oy)
-                or _reachable_from(p, 1.0, open_q, q1, q2, ox, oy)):
-            e_r[k] = _finger_energy(p, q1, q2, theta_r)
-    order_l, order_r = np.argsort(e_l), np.argsort(e_r)
-    best = np.inf
-    q = np.empty(4)
-    for a in order_l:
-        if not e_l[a] + e_r[order_r[0]] < best:
+def _grid_energies(p: Array, grid: Array, theta: float, energy: Array) -> NDArray[np.int64]:
+    """One finger's energy (J) under command ``theta`` at each ``grid`` (G, 2) configuration
+    into ``energy``; returns their order, ascending."""
+    for k in range(grid.shape[0]):
+        energy[k] = _finger_energy(p, grid[k, 0], grid[k, 1], theta)
+    return np.argsort(energy)
+
+
+@njit(cache=True)
+def _grid_reachable(p: Array, side: float, ox: float, oy: float, grid: Array, k: int,
+                    open_q: Array, q_from: Array, from_open: NDArray[np.int8],
+                    from_eq: NDArray[np.int8]) -> bool:
+    """Whether ``grid[k]`` of finger ``side`` is clear of the disk at (ox, oy) and reached by a
+    straight, object-clear joint-space path from open or from the finger's own equilibrium
+    ``q_from``. Evaluated lazily (few configurations are ever asked about) and remembered:
+    ``from_open`` (per node) and ``from_eq`` (per node and command) hold 0 not yet known,
+    1 yes, 2 no (3: not clear at all)."""
+    if from_open[k] == 0:
+        if not _object_clear(p, side, grid[k, 0], grid[k, 1], ox, oy):
+            from_open[k] = 3
+        else:
+            from_open[k] = 1 if _reachable_from(p, side, open_q, grid[k, 0], grid[k, 1], ox,
+                                                oy) else 2
+    if from_open[k] != 2:
+        return from_open[k] == 1
+    if from_eq[k] == 0:
+        from_eq[k] = 1 if _reachable_from(p, side, q_from, grid[k, 0], grid[k, 1], ox,
+                                          oy) else 2
+    return from_eq[k] == 1
+
+
+@njit(cache=True)
+def _grid_start(p: Array, ox: float, oy: float, grid: Array, open_q: Array, q_from_l: Array,
+                q_from_r: Array, e_l: Array, order_l: NDArray[np.int64], e_r: Array,
+                order_r: NDArray[np.int64], open_l: NDArray[np.int8], eq_l: NDArray[np.int8],
+                open_r: NDArray[np.int8], eq_r: NDArray[np.int8], apart: NDArray[np.bool_],
+                q_out: Array) -> bool:
+    """A global start: the least-energy non-interpenetrating pair of coarse ``grid`` (G, 2)
+    configurations, each clear of the disk at (ox, oy) and reachable from open or from that
+    finger's own equilibrium (:func:`_grid_reachable`, with its memories), the fingers'
+    energies ``e_l`` / ``e_r`` (J) and their orders given. Pairs are visited in ascending
+    energy and pruned once they cannot win; ``apart[a, b]``: left ``grid[a]`` and right
+    ``grid[b]`` do not interpenetrate (:func:`_grid_apart`). Writes it into ``q_out``; False if
+    none."""
+    e_r_min = np.inf  # the least right-finger energy there is: the pruning bound
+    for b in order_r:
+        if _grid_reachable(p, 1.0, ox, oy, grid, b, open_q, q_from_r, open_r, eq_r):
+            e_r_min = e_r[b]
             break
+    best = np.inf
+    for a in order_l:
+        if not e_l[a] + e_r_min < best:
+            break
+        if not _grid_reachable(p, -1.0, ox, oy, grid, a, open_q, q_from_l, open_l, eq_l):
+            continue
         for b in order_r:
             if not e_l[a] + e_r[b] < best:
                 break
-            q[0], q[1], q[2], q[3] = grid[a, 0], grid[a, 1], grid[b, 0], grid[b, 1]
-            if _finger_gap(p, q) >= -GAP_TOLERANCE:
+            if not _grid_reachable(p, 1.0, ox, oy, grid, b, open_q, q_from_r, open_r, eq_r):
+                continue
+            if apart[a, b]:
                 best = e_l[a] + e_r[b]
-                q_out[:] = q
+                q_out[0], q_out[1] = grid[a, 0], grid[a, 1]
+                q_out[2], q_out[3] = grid[b, 0], grid[b, 1]
                 break
     return best < np.inf
 
@@ -583,54 +993,95 @@ def _grid_start(p: Array, ox: float, oy: float, grid: Array, from_l: Array, from
 @njit(cache=True, parallel=True)
 def _refine_cells(
     p: Array, xy: Array, q_l: Array, q_r: Array, theta_l: Array, theta_r: Array,
-    open_q: Array, cells: NDArray[np.int64], directions: Array, q_free: Array, grid: Array,
+    open_q: Array, cells: NDArray[np.int64], groups: NDArray[np.int64], q_first: Array,
+    q_free: Array, grid: Array, apart: NDArray[np.bool_], coarse_tol: float, tol: float,
     q_out: Array, e_out: Array,
 ) -> None:
-    """The coupled minimum of cells (i, j, n) = ``cells[k]``: a compass search from each of
-    three first contacts — both fingers closing together, the left finger closed to its own
+    """The coupled minimum of cells (i, j, n) = ``cells[k]`` (sorted by node; the cells of one
+    node are ``groups[g]:groups[g + 1]``): the local solver from each of three first contacts —
+    both fingers closing together (``q_first[k]``), the left finger closed to its own
     equilibrium and the right one stopping against it, and the reverse (which finger ends up
-    over the other is a choice the local search cannot make) — and from the object-free coupled
+    over the other is a choice the local solver cannot make) — from the object-free coupled
     minimum q_free[i, j] where that is clear of the object and each finger reaches it from its
-    own equilibrium; the least energy wins (q_out[k] (4,), e_out[k])."""
-    for k in prange(cells.shape[0]):
-        i, j, n = cells[k, 0], cells[k, 1], cells[k, 2]
+    own equilibrium, and from the coarse grid's best pair (:func:`_grid_start`). Each start is
+    solved to barrier weight ``mu_coarse``, the least energy of them to ``mu_final`` (J)
+    (q_out[k] (4,), e_out[k])."""
+    n_l, n_r, n_grid = q_l.shape[0], q_r.shape[0], grid.shape[0]
+    for grp in prange(groups.shape[0] - 1):
+        n = cells[groups[grp], 2]
         ox, oy = xy[n, 0], xy[n, 1]
-        cand_l = np.empty((i + 2, 2))
-        cand_r = np.empty((j + 2, 2))
-        _closing_paths(q_l, q_r, open_q, i, j, n, cand_l, cand_r)
+        # Each finger's share of the grid start depends on its own command only: once per
+        # node and command, and only as far as the pair search asks (_grid_reachable).
+        open_l, open_r = np.zeros(n_grid, np.int8), np.zeros(n_grid, np.int8)
+        eq_l, eq_r = np.zeros((n_l, n_grid), np.int8), np.zeros((n_r, n_grid), np.int8)
+        e_gl, e_gr = np.empty((n_l, n_grid)), np.empty((n_r, n_grid))
+        ord_gl = np.empty((n_l, n_grid), np.int64)
+        ord_gr = np.empty((n_r, n_grid), np.int64)
+        done_l, done_r = np.zeros(n_l, np.bool_), np.zeros(n_r, np.bool_)
+        cand_l = np.empty((n_l + 1, 2))
+        cand_r = np.empty((n_r + 1, 2))
+        q, best_q = np.empty(4), np.empty(4)
+        seen = np.empty((5, 4))  # the starts so far: a repeated one is solved once
+        for k in range(groups[grp], groups[grp + 1]):
+            i, j = cells[k, 0], cells[k, 1]
+            _closing_paths(q_l, q_r, open_q, i, j, n, cand_l, cand_r)
+            best = np.inf
+            seen[:, :] = np.nan
+            for start in range(5):
+                if start == 0:
+                    q[:] = q_first[k]
+                elif start < 3:
+                    cl = cand_l[i + 1 : i + 2] if start == 1 else cand_l[: i + 2]
+                    cr = cand_r[j + 1 : j + 2] if start == 2 else cand_r[: j + 2]
+                    if np.isnan(_first_contact(p, ox, oy, cl, cr, theta_l[i], theta_r[j], q)):
+                        continue
+                elif start == 3:
+                    q[:] = q_free[i, j]
+                    if not (q[0] == q[0] and _admissible(p, q, ox, oy)
+                            and _reachable_from(p, -1.0, cand_l[i + 1], q[0], q[1], ox, oy)
+                            and _reachable_from(p, 1.0, cand_r[j + 1], q[2], q[3], ox, oy)):
+                        continue
+                else:
+                    if not done_l[i]:
+                        ord_gl[i] = _grid_energies(p, grid, theta_l[i], e_gl[i])
+                        done_l[i] = True
+                    if not done_r[j]:
+                        ord_gr[j] = _grid_energies(p, grid, theta_r[j], e_gr[j])
+                        done_r[j] = True
+                    if not _grid_start(p, ox, oy, grid, open_q, cand_l[i + 1], cand_r[j + 1],
+                                       e_gl[i], ord_gl[i], e_gr[j], ord_gr[j], open_l,
+                                       eq_l[i], open_r, eq_r[j], apart, q):
+                        continue
+                repeated = False
+                for m in range(start):
+                    if (abs(seen[m, 0] - q[0]) < 1e-12 and abs(seen[m, 1] - q[1]) < 1e-12
+                            and abs(seen[m, 2] - q[2]) < 1e-12
+                            and abs(seen[m, 3] - q[3]) < 1e-12):
+                        repeated = True
+                seen[start] = q
+                if repeated:
+                    continue
+                e = _refine(p, ox, oy, theta_l[i], theta_r[j], coarse_tol, q)
+                if e < best:
+                    best = e
+                    best_q[:] = q
+            if best < np.inf:
+                e_out[k] = _refine(p, ox, oy, theta_l[i], theta_r[j], tol, best_q)
+                q_out[k, :] = best_q
+            else:
+                e_out[k] = np.nan
+
+
+@njit(cache=True, parallel=True)
+def _grid_apart(p: Array, grid: Array, out: NDArray[np.bool_]) -> None:
+    """out[a, b]: the left finger at ``grid[a]`` and the right one at ``grid[b]`` do not
+    interpenetrate (kinematics only: the same at every position and command)."""
+    for a in prange(grid.shape[0]):
         q = np.empty(4)
-        seen = np.full((5, 4), np.nan)  # the starts so far: a repeated one is refined once
-        e_out[k] = np.inf
-        for start in range(5):
-            if start < 3:
-                cl = cand_l[i + 1 :] if start == 1 else cand_l
-                cr = cand_r[j + 1 :] if start == 2 else cand_r
-                e = _first_contact(p, ox, oy, cl, cr, theta_l[i], theta_r[j], q)
-                if np.isnan(e):
-                    continue
-            elif start == 3:
-                q[:] = q_free[i, j]
-                if not (q[0] == q[0] and _admissible(p, q, ox, oy)
-                        and _reachable_from(p, -1.0, cand_l[i + 1], q[0], q[1], ox, oy)
-                        and _reachable_from(p, 1.0, cand_r[j + 1], q[2], q[3], ox, oy)):
-                    continue
-            elif not _grid_start(p, ox, oy, grid, cand_l[i + 1], cand_r[j + 1], open_q,
-                                 theta_l[i], theta_r[j], q):
-                continue
-            repeated = False
-            for m in range(start):
-                if (abs(seen[m, 0] - q[0]) < 1e-12 and abs(seen[m, 1] - q[1]) < 1e-12
-                        and abs(seen[m, 2] - q[2]) < 1e-12 and abs(seen[m, 3] - q[3]) < 1e-12):
-                    repeated = True
-            seen[start] = q
-            if repeated:
-                continue
-            e = _refine(p, ox, oy, theta_l[i], theta_r[j], directions, q)
-            if e < e_out[k]:
-                e_out[k] = e
-                q_out[k, :] = q
-        if e_out[k] == np.inf:
-            e_out[k] = np.nan
+        q[0], q[1] = grid[a, 0], grid[a, 1]
+        for b in range(grid.shape[0]):
+            q[2], q[3] = grid[b, 0], grid[b, 1]
+            out[a, b] = _finger_gap(p, q) >= -GAP_TOLERANCE
 
 
 @njit(cache=True)
@@ -708,15 +1159,24 @@ def couple_grid(
         q = q_out[i, j, k]
         keep = np.asarray(refine(xy[k], q[:, :2], q[:, 2:]), dtype=bool)
         i, j, k = i[keep], j[keep], k[keep]
+    # Grouped by node: the grid start's per-finger share is computed once per node.
+    order = np.lexsort((j, i, k))
+    i, j, k = i[order], j[order], k[order]
     cells = np.stack([i, j, k], axis=-1).astype(np.int64)
+    groups = np.flatnonzero(np.r_[True, np.diff(k) != 0, True]).astype(np.int64)
     q = np.empty((cells.shape[0], 4))
     e = np.empty(cells.shape[0])
     q_free = np.empty((n_l, n_r, 4))
-    _free_pairs(p, theta_left, theta_right, _free_grid(hand), _DIRECTIONS, q_free,
+    _free_pairs(p, theta_left, theta_right, _free_grid(hand), TOLERANCE, q_free,
                 np.empty((n_l, n_r)))
-    _refine_cells(p, xy, np.ascontiguousarray(q_left, float), np.ascontiguousarray(q_right, float),
-                  theta_left, theta_right, open_q, cells, _DIRECTIONS, q_free,
-                  _free_grid(hand, CELL_GRID), q, e)
+    if cells.shape[0]:
+        grid = _free_grid(hand, CELL_GRID)
+        apart = np.empty((grid.shape[0], grid.shape[0]), dtype=bool)
+        _grid_apart(p, grid, apart)
+        _refine_cells(p, xy, np.ascontiguousarray(q_left, float),
+                      np.ascontiguousarray(q_right, float), theta_left, theta_right, open_q,
+                      cells, groups, np.ascontiguousarray(q_out[i, j, k]), q_free, grid, apart,
+                      COARSE_TOLERANCE, TOLERANCE, q, e)
     q_out[i, j, k] = q
     e_out[i, j, k] = e
     ql = np.where(contact[..., None], q_out[..., :2], q_left[:, None])
@@ -737,7 +1197,7 @@ def free_fingers(hand: HandParams, actuation: Array) -> tuple[Array, Array]:
     p = kernel_parameters(hand, Disk(1e-3))
     theta = hand.actuator_angle(a)
     out = np.empty(4)
-    _free_pair(p, float(theta[0]), float(theta[1]), _free_grid(hand), _DIRECTIONS, out)
+    _free_pair(p, float(theta[0]), float(theta[1]), _free_grid(hand), TOLERANCE, out)
     return out[:2], out[2:]
 
 
