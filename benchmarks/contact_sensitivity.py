@@ -6,9 +6,11 @@ Builds the 18 mm library on a 2 mm grid per hand (identified T42, parallel-finge
 the default solver of ``t42_env.contact`` and with two changed ones, and prints the gradient
 graph's largest SCCs and how much the energies of the caged contact cells moved (J):
 
-* ``tight``: the local solver far more precise — every start solved to 10⁻¹⁵ J instead of
-  10⁻⁹ J (the best one to 10⁻¹⁵ instead of 10⁻¹³), its trust region 2° instead of 8° and its
-  path checked every 0.5° instead of 2°. This measures whether the local solve has converged.
+* ``tight``: the local solver far more precise — every start and the best one solved to
+  10⁻¹⁵ J instead of 10⁻⁸ / 10⁻¹³ J. This measures whether the local solve has converged.
+* ``short_steps``: its trust region 2° instead of 8° and its path checked every 0.5° instead of
+  2°. A local solver ends in the minimum its path leads to; this measures how much that
+  depends on the path (longer steps can pass over a ridge of the energy to a lower minimum).
 * ``fine_grid``: the per-cell global start's grid of each finger's configurations 31 × 19
   (5° steps) instead of 16 × 10 (10°). This measures how much the choice among local minima
   depends on where the global start looks.
@@ -64,7 +66,8 @@ def _sccs(lib: EnergyMapLibrary) -> dict:
 
 def _change(lib: EnergyMapLibrary, other: EnergyMapLibrary) -> dict:
     both = lib.finger_contact & lib.caged & other.caged
-    change = np.abs(other.energy - lib.energy)[both]
+    signed = (other.energy - lib.energy)[both]
+    change = np.abs(signed)
     return {
         "cells": int(both.sum()),
         "caged_cells_changed": int((lib.caged != other.caged).sum()),
@@ -72,12 +75,14 @@ def _change(lib: EnergyMapLibrary, other: EnergyMapLibrary) -> dict:
             ("p50", "p90", "p99", "max"),
             np.percentile(change, [50, 90, 99, 100]).tolist(), strict=True)),
         "share_changed_over_1e-6_J": round(float(np.mean(change > 1e-6)), 5),
+        # Negative: the variant finds lower minima than the default.
+        "mean_signed_change_J": float(signed.mean()),
     }
 
 
 VARIANTS = {
-    "tight": ({"MAX_STEP": math.radians(2.0), "PATH_STEP": math.radians(0.5)},
-              {"TOLERANCE": 1e-15, "COARSE_TOLERANCE": 1e-15}),
+    "tight": ({}, {"TOLERANCE": 1e-15, "COARSE_TOLERANCE": 1e-15}),
+    "short_steps": ({"MAX_STEP": math.radians(2.0), "PATH_STEP": math.radians(0.5)}, {}),
     "fine_grid": ({}, {"CELL_GRID": (31, 19)}),
 }
 

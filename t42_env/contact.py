@@ -18,12 +18,18 @@ before meeting. A start is the best pair on those paths that does not interpenet
 admissible: each finger got there around the object from open, and the pair did not pass through
 each other); the pair then moves along the straight line toward the separate equilibria until
 something blocks it — the first contact. The energy is convex in q, so that line only descends.
-From the first contact a compass search in the 4-D joint space (single-joint moves, from
-:data:`START_STEP` halving to :data:`FINAL_STEP`) slides the pair along its contacts: a move that
-cuts into the other finger or the object is pulled back onto the contact by Newton steps on the
-violated margins (:func:`_restore`), so the search follows the contact in directions none of its
-moves points along. Which finger ends up over the other is a choice a local search cannot make,
-so three first contacts are refined — both fingers closing together, the left closed to its own
+From there a local solver (:func:`_descend`) finds the constrained minimum: sequential quadratic
+programming on the 4-D joint space. The constraints are point–segment distances with analytic
+gradients — each finger's links clear of the disk, and the two fingers' links apart, written as
+the distances of each link's endpoints from the other finger's links (two segments that do not
+cross are as far apart as that: each is smooth where the segment distance has kinks) — and the
+joint limits. Each step minimises the energy's second-order model plus the contacts' curvature
+under their forces over the linearised constraints within a trust region (:func:`_qp`, a primal
+active-set QP), is put back onto the contacts it slid along (:func:`_restore`), is checked along
+its way so that it passes through no obstacle (:func:`_path_clear`) and is taken only if the
+pair stays admissible and its energy falls. It converges quadratically, to 10⁻¹³ J
+(:data:`TOLERANCE`). Which finger ends up over the other is a choice a local solver cannot make,
+so three first contacts are solved — both fingers closing together, the left closed to its own
 equilibrium and the right stopping against it, and the reverse — and a fourth start: the
 fingers' coupled minimum with no object (a coarse global search over both fingers' joint grids,
 once per actuation pair), where it clears the object and each finger reaches it from its own
@@ -34,10 +40,14 @@ each finger gets there around the object is checked, not that the pair gets ther
 passing through each other). The least energy wins. The global starts matter where the
 fingers meet curled over the object: on the parallel-finger preset the local starts alone
 missed the brute-force minimum by up to 0.9 J. They do not make the search global: it can still
-miss a minimum the coarse grid does not see (0.14 J on one checked point of that preset).
-Steps are far shorter than the object (≥ 2(R + h)) and the links (2h) are wide, so no move jumps
-through an obstacle. The 4-D flood fill of :func:`t42_env.reference.hand_energy_bruteforce` is
-the definition it is tested against.
+miss a minimum the coarse grid does not see. The 4-D flood fill of
+:func:`t42_env.reference.hand_energy_bruteforce` is the definition it is tested against.
+
+Converged: on the 18 mm library (2 mm grid, ``benchmarks/contact_sensitivity.py``) solving every
+start to 10⁻¹⁵ J moves no caged contact cell's energy by more than MEASURED_TIGHT, and a global
+start on a grid twice as fine by MEASURED_GRID (identified T42). The result is still the minimum
+the starts lead to, not the global one: on the parallel-finger preset a finer grid or shorter
+steps find other minima in some cells (MEASURED_PARALLEL).
 
 A library refines only the cells whose object is caged at the first contact; elsewhere the map
 is undefined, and the first contact — non-penetrating, its energy an upper bound of the coupled
@@ -80,26 +90,17 @@ except ImportError:  # pragma: no cover - exercised only on machines without num
 
 Array = NDArray[np.float64]
 
-START_STEP = math.radians(2.0)
-"""First compass step, rad (the line search leaves the pair touching, a few degrees from the
-answer; a successful move is repeated, so longer slides cost no more polls)."""
 LINE_SAMPLES = 16
 """Samples of the start → separate-equilibria line that look for its first blocked point
 (spaced ≤ 1/16 of the way: far less than the object's and the links' widths for every pair)."""
 FREE_GRID = (31, 19)
 """(q1, q2) samples per finger of the object-free coupled search (5° steps on the T42's ranges);
-the compass refines its best pair."""
+the local solver refines its best pair."""
 CELL_GRID = (16, 10)
 """(q1, q2) samples per finger of the per-cell global start (:func:`_grid_start`: ≈ 10° steps on
 the T42's ranges)."""
-RESTORE_ROUNDS = 3
-"""Newton rounds that bring a compass move that cut into a contact back onto it."""
 LINE_BISECTIONS = 12
 """Bisections of the blocked interval (to 1/65536 of the line)."""
-FINAL_STEP = math.radians(0.25)
-"""Last compass step, rad. Each move is pulled back onto the contacts it cuts into, so the
-search slides along them and its error is second order in the step: against the 4-D brute
-force it is within that reference's own 2° resolution (tests/test_contact.py)."""
 GAP_TOLERANCE = 1e-7
 """m: a configuration counts as interpenetrating when a link gap is below 2h by more than this
 (and as touching the object when its clearance is below −this); far below any physical scale."""
@@ -348,13 +349,15 @@ _CONSTRAINTS = np.array([
 ], dtype=np.int64)
 _N_DIST = 16
 _N_CON = _N_DIST + 8  # and the eight joint limits
+_ALL = np.ones(_N_DIST)
+_NONE_KNOWN = np.zeros((1, 4))
 
 TOLERANCE = 1e-13
 """J: the local solver stops when its next step would lower the energy by less than this (it
 converges quadratically, so the energy is then that close to the constrained minimum)."""
-COARSE_TOLERANCE = 1e-9
+COARSE_TOLERANCE = 1e-8
 """J: the tolerance every start of a cell is solved to; the best is then solved on to
-:data:`TOLERANCE` (choosing among starts on a 10⁻⁹ J tie changes nothing that matters)."""
+:data:`TOLERANCE` (choosing among starts on a 10⁻⁸ J tie changes nothing that matters)."""
 MAX_STEP = math.radians(8.0)
 """Largest move per joint of one step, rad (the trust region; the slide from a first contact
 to the minimum can be a radian long)."""
@@ -368,6 +371,9 @@ PATH_DEPTH = 0.005
 a tenth of the object's inflated radius: far from passing through either)."""
 ITERATIONS = 60
 """Steps of the local solver at most (it typically needs 3–10)."""
+MERGE_DISTANCE = 1e-4
+"""rad: a start whose descent comes this close (every joint) to a minimum another start of the
+cell reached, at no lower energy, is on its way there and stops."""
 FD_STEP = 1e-7
 """rad: the finite difference that gives the constraints' curvature (their gradients are
 analytic)."""
@@ -403,30 +409,39 @@ def _kinematics(p: Array, q: Array, ox: float, oy: float, pts: Array, jac: Array
 
 
 @njit(cache=True)
-def _constraints(p: Array, q: Array, ox: float, oy: float, pts: Array, jac: Array, c: Array,
-                 g: Array) -> None:
-    """The margins (m, joint limits rad) of all :data:`_N_CON` constraints into ``c``, shifted
-    by the admissibility tolerance (so every admissible pair has c > 0 … up to the limits, which
-    are not shifted), and their gradients in q into ``g`` (N, 4)."""
-    _kinematics(p, q, ox, oy, pts, jac)
-    for m in range(_N_DIST):
-        a, b, e, thr = (_CONSTRAINTS[m, 0], _CONSTRAINTS[m, 1], _CONSTRAINTS[m, 2],
-                        _CONSTRAINTS[m, 3])
-        px, py = pts[a, 0], pts[a, 1]
-        ax, ay, bx, by = pts[b, 0], pts[b, 1], pts[e, 0], pts[e, 1]
-        dx, dy = bx - ax, by - ay
-        d2 = dx * dx + dy * dy
-        t = 0.0
-        if d2 > 1e-300:
-            t = min(max(((px - ax) * dx + (py - ay) * dy) / d2, 0.0), 1.0)
-        ex, ey = px - ax - t * dx, py - ay - t * dy
-        dist = math.sqrt(ex * ex + ey * ey)
-        c[m] = dist - p[thr]
+def _distance(p: Array, pts: Array, jac: Array, m: int, c: Array, g: Array,
+              grads: bool) -> None:
+    """Distance constraint m of :data:`_CONSTRAINTS` at the points ``pts`` (7, 2): its margin
+    (m) into c[m] and, if ``grads``, its gradient in q into g[m] (``jac``: the points'
+    derivatives)."""
+    a, b, e, thr = _CONSTRAINTS[m, 0], _CONSTRAINTS[m, 1], _CONSTRAINTS[m, 2], _CONSTRAINTS[m, 3]
+    px, py = pts[a, 0], pts[a, 1]
+    ax, ay, bx, by = pts[b, 0], pts[b, 1], pts[e, 0], pts[e, 1]
+    dx, dy = bx - ax, by - ay
+    d2 = dx * dx + dy * dy
+    t = 0.0
+    if d2 > 1e-300:
+        t = min(max(((px - ax) * dx + (py - ay) * dy) / d2, 0.0), 1.0)
+    ex, ey = px - ax - t * dx, py - ay - t * dy
+    dist = math.sqrt(ex * ex + ey * ey)
+    c[m] = dist - p[thr]
+    if grads:
         nx, ny = (ex / dist, ey / dist) if dist > 1e-300 else (0.0, 0.0)
         # d|P − C|: the nearest point C = A + t(B − A) moves with A and B (t is stationary).
         for k in range(4):
             g[m, k] = (nx * (jac[a, 0, k] - (1.0 - t) * jac[b, 0, k] - t * jac[e, 0, k])
                        + ny * (jac[a, 1, k] - (1.0 - t) * jac[b, 1, k] - t * jac[e, 1, k]))
+
+
+@njit(cache=True)
+def _constraints(p: Array, q: Array, ox: float, oy: float, pts: Array, jac: Array, c: Array,
+                 g: Array) -> None:
+    """The margins (m; joint limits rad) of all :data:`_N_CON` constraints into ``c`` (an
+    admissible pair has every distance margin ≥ −GAP_TOLERANCE, every limit margin ≥ 0) and
+    their gradients in q into ``g`` (N, 4)."""
+    _kinematics(p, q, ox, oy, pts, jac)
+    for m in range(_N_DIST):
+        _distance(p, pts, jac, m, c, g, True)
     for k in range(4):
         lo, hi = (p[_Q1LO], p[_Q1HI]) if k % 2 == 0 else (p[_Q2LO], p[_Q2HI])
         c[_N_DIST + 2 * k] = q[k] - lo
@@ -436,6 +451,17 @@ def _constraints(p: Array, q: Array, ox: float, oy: float, pts: Array, jac: Arra
             g[_N_DIST + 2 * k + 1, m] = 0.0
         g[_N_DIST + 2 * k, k] = 1.0
         g[_N_DIST + 2 * k + 1, k] = -1.0
+
+
+@njit(cache=True)
+def _distances(p: Array, q: Array, ox: float, oy: float, pts: Array, jac: Array, c: Array,
+               g: Array, which: Array, grads: bool) -> None:
+    """:func:`_constraints` for the distance constraints m with which[m] > 0 only (the
+    others of ``c``, ``g`` are left as they are)."""
+    _kinematics(p, q, ox, oy, pts, jac)
+    for m in range(_N_DIST):
+        if which[m] > 0.0:
+            _distance(p, pts, jac, m, c, g, grads)
 
 
 @njit(cache=True)
@@ -596,21 +622,30 @@ def _feasible(p: Array, q: Array, ox: float, oy: float, pts: Array, jac: Array, 
 
 
 @njit(cache=True)
-def _path_clear(p: Array, q: Array, d: Array, longest: float, ox: float, oy: float,
-                pts: Array, jac: Array, c: Array, g: Array) -> bool:
-    """The straight step from ``q`` by ``d`` (its largest joint move ``longest``, rad) cuts no
-    deeper than :data:`PATH_DEPTH` into any obstacle at points :data:`PATH_STEP` apart (c, g:
-    scratch)."""
+def _path_clear(p: Array, q: Array, c_q: Array, d: Array, longest: float, ox: float,
+                oy: float, pts: Array, jac: Array, c: Array, g: Array) -> bool:
+    """The straight step from ``q`` (its margins ``c_q``) by ``d`` (its largest joint move
+    ``longest``, rad) cuts no deeper than :data:`PATH_DEPTH` into any obstacle at points
+    :data:`PATH_STEP` apart (c, g: scratch). Only the distances the step can reach are looked
+    at (:data:`REACH`), and the fingers' segment gap where one of theirs is."""
     n = int(longest / PATH_STEP)
+    if n == 0:
+        return True
+    near = np.zeros(_N_DIST)
+    fingers = False
+    for m in range(_N_DIST):
+        if c_q[m] < REACH * longest:
+            near[m] = 1.0
+            fingers = fingers or m >= 4
     qs = np.empty(4)
     for s in range(1, n + 1):
         for k in range(4):
             qs[k] = q[k] + d[k] * s / (n + 1)
-        _constraints(p, qs, ox, oy, pts, jac, c, g)
+        _distances(p, qs, ox, oy, pts, jac, c, g, near, False)
         for m in range(_N_DIST):
-            if c[m] < -PATH_DEPTH:
+            if near[m] > 0.0 and c[m] < -PATH_DEPTH:
                 return False
-        if _finger_gap(p, qs) < -PATH_DEPTH:
+        if fingers and _finger_gap(p, qs) < -PATH_DEPTH:
             return False
     return True
 
@@ -659,14 +694,16 @@ def _restore(p: Array, q: Array, ox: float, oy: float, on: NDArray[np.bool_], pt
 
 @njit(cache=True)
 def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol: float,
-             q: Array) -> float:
+             q: Array, known: Array, known_e: Array, n_known: int) -> float:
     """The constrained minimum the admissible pair ``q`` (4,) leads to (``q`` updated in place),
     by sequential quadratic programming: each step minimises the energy's second-order model —
     its Hessian plus the contacts' curvature under their forces — over the linearised
     constraints within a trust region of :data:`MAX_STEP` (:func:`_qp`), is put back onto the
     contacts it cuts into (:func:`_restore`) and is taken only if the pair stays admissible and
     its energy falls; otherwise the region shrinks. Stops when a step would gain less than
-    ``tol`` J. Returns the energy, J (NaN if ``q`` is not admissible)."""
+    ``tol`` J. Returns the energy, J (NaN if ``q`` is not admissible; ∞ if the descent comes
+    within :data:`MERGE_DISTANCE` of one of the ``n_known`` minima ``known`` (K, 4) of
+    energies ``known_e`` that another start reached, not above it: it would end there)."""
     pts = np.zeros((7, 2))
     jac = np.zeros((7, 2, 4))
     c, g = np.empty(_N_CON), np.empty((_N_CON, 4))
@@ -695,11 +732,12 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
             for k in range(4):
                 qk[:] = q
                 qk[k] += FD_STEP
-                _constraints(p, qk, ox, oy, pts, jac, c1, g1)
+                _distances(p, qk, ox, oy, pts, jac, c1, g1, force, True)
                 for j in range(4):
                     s = 0.0
                     for m in range(_N_DIST):
-                        s += force[m] * (g1[m, j] - g[m, j])
+                        if force[m] > 0.0:
+                            s += force[m] * (g1[m, j] - g[m, j])
                     hess[j, k] -= s / FD_STEP
             for k in range(4):
                 for j in range(k):
@@ -775,7 +813,7 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
                 if 0 <= row_of[work[a]] < _N_DIST:
                     on[row_of[work[a]]] = True
             _restore(p, trial, ox, oy, on, pts, jac, c1, g1, low)
-            if (_path_clear(p, q, d, longest, ox, oy, pts, jac, c1, g1)
+            if (_path_clear(p, q, c, d, longest, ox, oy, pts, jac, c1, g1)
                     and _feasible(p, trial, ox, oy, pts, jac, c1, g1)):
                 e_t = (_finger_energy(p, trial[0], trial[1], theta_l)
                        + _finger_energy(p, trial[2], trial[3], theta_r))
@@ -799,6 +837,12 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
         e = e_t
         c[:] = c1
         g[:, :] = g1
+        for s in range(n_known):  # on its way to a minimum another start already found
+            near = True
+            for k in range(4):
+                near = near and abs(q[k] - known[s, k]) < MERGE_DISTANCE
+            if near and e >= known_e[s] - 1e-9:
+                return np.inf
     return e
 
 @njit(cache=True)
@@ -806,7 +850,7 @@ def _refine(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol:
             q: Array) -> float:
     """The constrained minimum the admissible pair ``q`` (4,) leads to, to ``tol`` J (``q``
     updated in place): its energy, J (NaN if ``q`` is not admissible)."""
-    return _descend(p, ox, oy, theta_l, theta_r, tol, q)
+    return _descend(p, ox, oy, theta_l, theta_r, tol, q, _NONE_KNOWN, _NONE_KNOWN[:, 0], 0)
 
 
 @njit(cache=True, parallel=True)
@@ -860,7 +904,7 @@ def _free_pair(p: Array, theta_l: float, theta_r: float, grid: Array, tol: float
     """The two fingers' coupled minimum with no object (so it is the same at every position):
     the least-energy non-interpenetrating pair of configurations on ``grid`` (G, 2) rad for
     each finger — pairs in ascending energy, pruned once they cannot win — refined by the
-    local solver (:func:`_refine`, to barrier weight ``tol``). Returns its energy, J, and
+    local solver (:func:`_refine`, to ``tol`` J). Returns its energy, J, and
     writes its angles into ``q_out``."""
     far = 1e3  # an object a kilometre away touches nothing
     g = grid.shape[0]
@@ -922,66 +966,57 @@ def _object_clear(p: Array, side: float, q1: float, q2: float, ox: float, oy: fl
 
 
 @njit(cache=True)
-def _grid_energies(p: Array, grid: Array, theta: float, energy: Array) -> NDArray[np.int64]:
-    """One finger's energy (J) under command ``theta`` at each ``grid`` (G, 2) configuration
-    into ``energy``; returns their order, ascending."""
+def _grid_from_open(p: Array, side: float, ox: float, oy: float, grid: Array, open_q: Array,
+                    state: NDArray[np.int8]) -> None:
+    """Per ``grid`` (G, 2) configuration of finger ``side``: 1 if a straight, object-clear
+    joint-space path from open reaches it, 2 if it is clear of the disk at (ox, oy) but no such
+    path does, 3 if it is not clear (into ``state``)."""
+    for k in range(grid.shape[0]):
+        if not _object_clear(p, side, grid[k, 0], grid[k, 1], ox, oy):
+            state[k] = 3
+        elif _reachable_from(p, side, open_q, grid[k, 0], grid[k, 1], ox, oy):
+            state[k] = 1
+        else:
+            state[k] = 2
+
+
+@njit(cache=True)
+def _grid_finger(p: Array, side: float, ox: float, oy: float, grid: Array, q_from: Array,
+                 theta: float, from_open: NDArray[np.int8], energy: Array,
+                 order: NDArray[np.int64]) -> int:
+    """One finger's share of the global start: its energy (J) under command ``theta`` at each
+    ``grid`` configuration into ``energy``, and into ``order`` the configurations reachable from
+    open (``from_open``, :func:`_grid_from_open`) or from the finger's own equilibrium
+    ``q_from``, ascending in energy; returns how many there are."""
     for k in range(grid.shape[0]):
         energy[k] = _finger_energy(p, grid[k, 0], grid[k, 1], theta)
-    return np.argsort(energy)
+    n = 0
+    for k in np.argsort(energy):
+        if from_open[k] == 1 or (from_open[k] == 2 and _reachable_from(
+                p, side, q_from, grid[k, 0], grid[k, 1], ox, oy)):
+            order[n] = k
+            n += 1
+    return n
 
 
 @njit(cache=True)
-def _grid_reachable(p: Array, side: float, ox: float, oy: float, grid: Array, k: int,
-                    open_q: Array, q_from: Array, from_open: NDArray[np.int8],
-                    from_eq: NDArray[np.int8]) -> bool:
-    """Whether ``grid[k]`` of finger ``side`` is clear of the disk at (ox, oy) and reached by a
-    straight, object-clear joint-space path from open or from the finger's own equilibrium
-    ``q_from``. Evaluated lazily (few configurations are ever asked about) and remembered:
-    ``from_open`` (per node) and ``from_eq`` (per node and command) hold 0 not yet known,
-    1 yes, 2 no (3: not clear at all)."""
-    if from_open[k] == 0:
-        if not _object_clear(p, side, grid[k, 0], grid[k, 1], ox, oy):
-            from_open[k] = 3
-        else:
-            from_open[k] = 1 if _reachable_from(p, side, open_q, grid[k, 0], grid[k, 1], ox,
-                                                oy) else 2
-    if from_open[k] != 2:
-        return from_open[k] == 1
-    if from_eq[k] == 0:
-        from_eq[k] = 1 if _reachable_from(p, side, q_from, grid[k, 0], grid[k, 1], ox,
-                                          oy) else 2
-    return from_eq[k] == 1
-
-
-@njit(cache=True)
-def _grid_start(p: Array, ox: float, oy: float, grid: Array, open_q: Array, q_from_l: Array,
-                q_from_r: Array, e_l: Array, order_l: NDArray[np.int64], e_r: Array,
-                order_r: NDArray[np.int64], open_l: NDArray[np.int8], eq_l: NDArray[np.int8],
-                open_r: NDArray[np.int8], eq_r: NDArray[np.int8], apart: NDArray[np.bool_],
-                q_out: Array) -> bool:
-    """A global start: the least-energy non-interpenetrating pair of coarse ``grid`` (G, 2)
-    configurations, each clear of the disk at (ox, oy) and reachable from open or from that
-    finger's own equilibrium (:func:`_grid_reachable`, with its memories), the fingers'
-    energies ``e_l`` / ``e_r`` (J) and their orders given. Pairs are visited in ascending
-    energy and pruned once they cannot win; ``apart[a, b]``: left ``grid[a]`` and right
-    ``grid[b]`` do not interpenetrate (:func:`_grid_apart`). Writes it into ``q_out``; False if
-    none."""
-    e_r_min = np.inf  # the least right-finger energy there is: the pruning bound
-    for b in order_r:
-        if _grid_reachable(p, 1.0, ox, oy, grid, b, open_q, q_from_r, open_r, eq_r):
-            e_r_min = e_r[b]
-            break
+def _grid_start(grid: Array, e_l: Array, order_l: NDArray[np.int64], e_r: Array,
+                order_r: NDArray[np.int64], apart: NDArray[np.bool_], q_out: Array) -> bool:
+    """A global start: the least-energy pair of coarse ``grid`` (G, 2) configurations, each
+    reachable by its finger (``order_l`` / ``order_r``: those, ascending in the fingers'
+    energies ``e_l`` / ``e_r``, J; :func:`_grid_finger`), that does not interpenetrate
+    (``apart[a, b]``: left ``grid[a]`` and right ``grid[b]`` do not, :func:`_grid_apart`).
+    Pairs are visited in ascending energy and pruned once they cannot win. Writes it into
+    ``q_out``; False if there is none."""
+    if order_l.size == 0 or order_r.size == 0:
+        return False
     best = np.inf
     for a in order_l:
-        if not e_l[a] + e_r_min < best:
+        if not e_l[a] + e_r[order_r[0]] < best:
             break
-        if not _grid_reachable(p, -1.0, ox, oy, grid, a, open_q, q_from_l, open_l, eq_l):
-            continue
         for b in order_r:
             if not e_l[a] + e_r[b] < best:
                 break
-            if not _grid_reachable(p, 1.0, ox, oy, grid, b, open_q, q_from_r, open_r, eq_r):
-                continue
             if apart[a, b]:
                 best = e_l[a] + e_r[b]
                 q_out[0], q_out[1] = grid[a, 0], grid[a, 1]
@@ -1003,30 +1038,34 @@ def _refine_cells(
     equilibrium and the right one stopping against it, and the reverse (which finger ends up
     over the other is a choice the local solver cannot make) — from the object-free coupled
     minimum q_free[i, j] where that is clear of the object and each finger reaches it from its
-    own equilibrium, and from the coarse grid's best pair (:func:`_grid_start`). Each start is
-    solved to barrier weight ``mu_coarse``, the least energy of them to ``mu_final`` (J)
-    (q_out[k] (4,), e_out[k])."""
+    own equilibrium, and from the coarse grid's best pair (:func:`_grid_start`; ``apart``:
+    :func:`_grid_apart` of ``grid``). Each start is solved to ``coarse_tol`` J (a start whose
+    descent reaches a minimum an earlier one found stops there), the least energy of them on to
+    ``tol`` J (q_out[k] (4,), e_out[k])."""
     n_l, n_r, n_grid = q_l.shape[0], q_r.shape[0], grid.shape[0]
     for grp in prange(groups.shape[0] - 1):
         n = cells[groups[grp], 2]
         ox, oy = xy[n, 0], xy[n, 1]
         # Each finger's share of the grid start depends on its own command only: once per
-        # node and command, and only as far as the pair search asks (_grid_reachable).
-        open_l, open_r = np.zeros(n_grid, np.int8), np.zeros(n_grid, np.int8)
-        eq_l, eq_r = np.zeros((n_l, n_grid), np.int8), np.zeros((n_r, n_grid), np.int8)
+        # node and command, when a cell first asks for it.
+        open_l, open_r = np.empty(n_grid, np.int8), np.empty(n_grid, np.int8)
+        _grid_from_open(p, -1.0, ox, oy, grid, open_q, open_l)
+        _grid_from_open(p, 1.0, ox, oy, grid, open_q, open_r)
         e_gl, e_gr = np.empty((n_l, n_grid)), np.empty((n_r, n_grid))
         ord_gl = np.empty((n_l, n_grid), np.int64)
         ord_gr = np.empty((n_r, n_grid), np.int64)
-        done_l, done_r = np.zeros(n_l, np.bool_), np.zeros(n_r, np.bool_)
+        n_gl, n_gr = np.full(n_l, -1, np.int64), np.full(n_r, -1, np.int64)
         cand_l = np.empty((n_l + 1, 2))
         cand_r = np.empty((n_r + 1, 2))
         q, best_q = np.empty(4), np.empty(4)
         seen = np.empty((5, 4))  # the starts so far: a repeated one is solved once
+        known, known_e = np.empty((5, 4)), np.empty(5)  # the minima they reached
         for k in range(groups[grp], groups[grp + 1]):
             i, j = cells[k, 0], cells[k, 1]
             _closing_paths(q_l, q_r, open_q, i, j, n, cand_l, cand_r)
             best = np.inf
             seen[:, :] = np.nan
+            n_known = 0
             for start in range(5):
                 if start == 0:
                     q[:] = q_first[k]
@@ -1042,15 +1081,14 @@ def _refine_cells(
                             and _reachable_from(p, 1.0, cand_r[j + 1], q[2], q[3], ox, oy)):
                         continue
                 else:
-                    if not done_l[i]:
-                        ord_gl[i] = _grid_energies(p, grid, theta_l[i], e_gl[i])
-                        done_l[i] = True
-                    if not done_r[j]:
-                        ord_gr[j] = _grid_energies(p, grid, theta_r[j], e_gr[j])
-                        done_r[j] = True
-                    if not _grid_start(p, ox, oy, grid, open_q, cand_l[i + 1], cand_r[j + 1],
-                                       e_gl[i], ord_gl[i], e_gr[j], ord_gr[j], open_l,
-                                       eq_l[i], open_r, eq_r[j], apart, q):
+                    if n_gl[i] < 0:
+                        n_gl[i] = _grid_finger(p, -1.0, ox, oy, grid, cand_l[i + 1], theta_l[i],
+                                               open_l, e_gl[i], ord_gl[i])
+                    if n_gr[j] < 0:
+                        n_gr[j] = _grid_finger(p, 1.0, ox, oy, grid, cand_r[j + 1], theta_r[j],
+                                               open_r, e_gr[j], ord_gr[j])
+                    if not _grid_start(grid, e_gl[i], ord_gl[i, : n_gl[i]], e_gr[j],
+                                       ord_gr[j, : n_gr[j]], apart, q):
                         continue
                 repeated = False
                 for m in range(start):
@@ -1061,7 +1099,12 @@ def _refine_cells(
                 seen[start] = q
                 if repeated:
                     continue
-                e = _refine(p, ox, oy, theta_l[i], theta_r[j], coarse_tol, q)
+                e = _descend(p, ox, oy, theta_l[i], theta_r[j], coarse_tol, q, known, known_e,
+                             n_known)
+                if e < np.inf:
+                    known[n_known] = q
+                    known_e[n_known] = e
+                    n_known += 1
                 if e < best:
                     best = e
                     best_q[:] = q
