@@ -374,6 +374,10 @@ ITERATIONS = 60
 MERGE_DISTANCE = 1e-4
 """rad: a start whose descent comes this close (every joint) to a minimum another start of the
 cell reached, at no lower energy, is on its way there and stops."""
+PRUNE = 4.0
+"""A start stops when its energy plus this many times the decrease its next (unconstrained by
+the trust region) step predicts is still above the best a previous start of the cell
+reached."""
 FD_STEP = 1e-7
 """rad: the finite difference that gives the constraints' curvature (their gradients are
 analytic)."""
@@ -694,7 +698,7 @@ def _restore(p: Array, q: Array, ox: float, oy: float, on: NDArray[np.bool_], pt
 
 @njit(cache=True)
 def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol: float,
-             q: Array, known: Array, known_e: Array, n_known: int) -> float:
+             q: Array, known: Array, known_e: Array, n_known: int, bound: float) -> float:
     """The constrained minimum the admissible pair ``q`` (4,) leads to (``q`` updated in place),
     by sequential quadratic programming: each step minimises the energy's second-order model —
     its Hessian plus the contacts' curvature under their forces — over the linearised
@@ -703,7 +707,9 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
     its energy falls; otherwise the region shrinks. Stops when a step would gain less than
     ``tol`` J. Returns the energy, J (NaN if ``q`` is not admissible; ∞ if the descent comes
     within :data:`MERGE_DISTANCE` of one of the ``n_known`` minima ``known`` (K, 4) of
-    energies ``known_e`` that another start reached, not above it: it would end there)."""
+    energies ``known_e`` that another start reached, not below it — it would end there — or if
+    a step within the trust region predicts a decrease that, :data:`PRUNE` times over, would
+    not take it below ``bound`` J: near its minimum the model is accurate, so it cannot win)."""
     pts = np.zeros((7, 2))
     jac = np.zeros((7, 2, 4))
     c, g = np.empty(_N_CON), np.empty((_N_CON, 4))
@@ -805,6 +811,13 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
                 longest = max(longest, abs(d[k]))
             if -pred < tol:
                 return e
+            if e + PRUNE * pred > bound and attempt < 5:  # the (unshifted) model says it
+                # cannot get below ``bound`` …
+                interior = True
+                for a in range(w):
+                    interior = interior and row_of[work[a]] >= 0
+                if interior:  # … and it is not held back by the trust region: give up
+                    return np.inf
             for k in range(4):
                 lo, hi = (p[_Q1LO], p[_Q1HI]) if k % 2 == 0 else (p[_Q2LO], p[_Q2HI])
                 trial[k] = min(max(q[k] + d[k], lo), hi)
@@ -850,7 +863,8 @@ def _refine(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol:
             q: Array) -> float:
     """The constrained minimum the admissible pair ``q`` (4,) leads to, to ``tol`` J (``q``
     updated in place): its energy, J (NaN if ``q`` is not admissible)."""
-    return _descend(p, ox, oy, theta_l, theta_r, tol, q, _NONE_KNOWN, _NONE_KNOWN[:, 0], 0)
+    return _descend(p, ox, oy, theta_l, theta_r, tol, q, _NONE_KNOWN, _NONE_KNOWN[:, 0], 0,
+                    np.inf)
 
 
 @njit(cache=True, parallel=True)
@@ -1100,7 +1114,7 @@ def _refine_cells(
                 if repeated:
                     continue
                 e = _descend(p, ox, oy, theta_l[i], theta_r[j], coarse_tol, q, known, known_e,
-                             n_known)
+                             n_known, best)
                 if e < np.inf:
                     known[n_known] = q
                     known_e[n_known] = e
