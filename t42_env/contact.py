@@ -37,17 +37,23 @@ equilibrium — and a fifth: the least-energy non-interpenetrating pair of a coa
 finger's configurations that clear the object and are reachable by a straight joint-space path
 from that finger's own equilibrium or from open (:func:`_grid_start`, :data:`CELL_GRID`; that
 each finger gets there around the object is checked, not that the pair gets there without
-passing through each other). The least energy wins. The global starts matter where the
-fingers meet curled over the object: on the parallel-finger preset the local starts alone
-missed the brute-force minimum by up to 0.9 J. They do not make the search global: it can still
-miss a minimum the coarse grid does not see. The 4-D flood fill of
+passing through each other). Each start is solved to 10⁻⁸ J (:data:`COARSE_TOLERANCE`; one
+whose descent reaches a minimum an earlier start found, or whose model says it cannot beat the
+best so far, stops), the least energy wins and is solved on to 10⁻¹³ J. The global starts
+matter where the fingers meet curled over the object: on the parallel-finger preset the local
+starts alone missed the brute-force minimum by up to 0.9 J (with the compass search this
+replaced). They do not make the search global: it can still miss a minimum the coarse grid
+does not see. The 4-D flood fill of
 :func:`t42_env.reference.hand_energy_bruteforce` is the definition it is tested against.
 
-Converged: on the 18 mm library (2 mm grid, ``benchmarks/contact_sensitivity.py``) solving every
-start to 10⁻¹⁵ J moves no caged contact cell's energy by more than MEASURED_TIGHT, and a global
-start on a grid twice as fine by MEASURED_GRID (identified T42). The result is still the minimum
-the starts lead to, not the global one: on the parallel-finger preset a finer grid or shorter
-steps find other minima in some cells (MEASURED_PARALLEL).
+Converged (``benchmarks/contact_sensitivity.py``, 18 mm library on a 2 mm grid, identified
+T42): solving every start to 10⁻¹⁵ J moves no caged contact cell's energy by more than
+3·10⁻¹⁰ J (median 4·10⁻¹⁵ J), steps of 2° instead of 8° by at most 4 µJ, a global start on a
+grid twice as fine by at most 1.6 µJ, and the gradient graph's largest SCC is 269 nodes under
+all four. What it finds is still the minimum its starts lead to, not the global one: on the
+parallel-finger preset, where the fingers curl over the object, a finer grid finds lower minima
+in 10 % of the cells (up to 92 mJ), 2° steps other ones in 21 % (up to 0.14 J), and the graph's
+largest SCC goes from 240 to 153 / 377 nodes.
 
 A library refines only the cells whose object is caged at the first contact; elsewhere the map
 is undefined, and the first contact — non-penetrating, its energy an upper bound of the coupled

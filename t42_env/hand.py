@@ -96,10 +96,12 @@ class HandParams:
     """Resolve finger–finger contact (:mod:`t42_env.contact`): where the two fingers' own
     equilibria would interpenetrate (28 % of the caged 18 mm cells), solve their coupled
     equilibrium with the links at least 2h apart (touching fingertips form an arch that cages).
-    *Experimental, off by default*: the coupled search is local, and a finer search still moves
-    contact-cell energies by 1.5 mJ median (up to 92 mJ), shrinks the 18 mm graph's largest SCC
-    from 376 to 269 nodes (2 mm grid) and leaves spurious upward forces on the parallel preset
-    (78 N where none exist); it also makes the cold 18 mm build ≈ 7× slower (59 s).
+    *Experimental, off by default*: the coupled solve (a local SQP from five starts) has
+    converged on the identified hand — a 10⁻¹⁵ J tolerance, shorter steps or a twice finer
+    global start move no caged 18 mm contact cell by more than 4 µJ and keep the graph's
+    largest SCC at 269 nodes (2 mm grid) — but it finds the minimum its starts lead to: on the
+    parallel preset a finer global start still moves cells by up to 92 mJ and upward forces of
+    up to 16 N remain where none exist; the cold 18 mm build takes 28 s (8 s without, load 3).
     ``benchmarks/contact_sensitivity.py`` measures this. Off: the fingers touch only the
     object and may pass through each other."""
     joint_springs: bool = True
