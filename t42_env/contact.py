@@ -394,6 +394,7 @@ region are the ones a step can reach."""
 RESTORE_ROUNDS = 3
 """Gauss–Newton rounds that put a step that cut into a curved contact back onto it."""
 
+
 @njit(cache=True)
 def _kinematics(p: Array, q: Array, ox: float, oy: float, pts: Array, jac: Array) -> None:
     """Points 0–6 (see :data:`_CONSTRAINTS`) into ``pts`` (7, 2), m, and their derivatives in q
