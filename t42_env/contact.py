@@ -152,14 +152,22 @@ def contact_gap_threshold(hand: HandParams) -> tuple[float, float]:
 
 # ---------------------------------------------------------------------------- scalar kernels
 @njit(cache=True)
-def _point_segment(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
-    """Distance from a point to a segment, m (scalar form of geometry.point_segment_distance)."""
+def _segment_offset(px: float, py: float, ax: float, ay: float, bx: float, by: float
+                    ) -> tuple[float, float, float]:
+    """The segment's point nearest to a point, as its parameter t ∈ [0, 1] along a → b, and
+    the offset (m) from that point to the point."""
     dx, dy = bx - ax, by - ay
     d2 = dx * dx + dy * dy
     t = 0.0
     if d2 > 1e-300:
         t = min(max(((px - ax) * dx + (py - ay) * dy) / d2, 0.0), 1.0)
-    ex, ey = px - ax - t * dx, py - ay - t * dy
+    return t, px - ax - t * dx, py - ay - t * dy
+
+
+@njit(cache=True)
+def _point_segment(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
+    """Distance from a point to a segment, m (scalar form of geometry.point_segment_distance)."""
+    _, ex, ey = _segment_offset(px, py, ax, ay, bx, by)
     return math.sqrt(ex * ex + ey * ey)
 
 
@@ -428,12 +436,7 @@ def _distance(p: Array, pts: Array, jac: Array, m: int, c: Array, g: Array,
     a, b, e, thr = _CONSTRAINTS[m, 0], _CONSTRAINTS[m, 1], _CONSTRAINTS[m, 2], _CONSTRAINTS[m, 3]
     px, py = pts[a, 0], pts[a, 1]
     ax, ay, bx, by = pts[b, 0], pts[b, 1], pts[e, 0], pts[e, 1]
-    dx, dy = bx - ax, by - ay
-    d2 = dx * dx + dy * dy
-    t = 0.0
-    if d2 > 1e-300:
-        t = min(max(((px - ax) * dx + (py - ay) * dy) / d2, 0.0), 1.0)
-    ex, ey = px - ax - t * dx, py - ay - t * dy
+    t, ex, ey = _segment_offset(px, py, ax, ay, bx, by)
     dist = math.sqrt(ex * ex + ey * ey)
     c[m] = dist - p[thr]
     if grads:
