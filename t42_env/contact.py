@@ -361,9 +361,8 @@ _CONSTRAINTS = np.array([
     [4, 0, 1, _GAP], [5, 0, 1, _GAP],  # right joint and tip, left proximal link
     [1, 3, 4, _GAP], [2, 3, 4, _GAP],  # left joint and tip, right proximal link
 ], dtype=np.int64)
-_N_DIST = 16
+_N_DIST = _CONSTRAINTS.shape[0]
 _N_CON = _N_DIST + 8  # and the eight joint limits
-_ALL = np.ones(_N_DIST)
 _NONE_KNOWN = np.zeros((1, 4))
 
 TOLERANCE = 1e-13
