@@ -341,13 +341,14 @@ class ServoMDPPolicy(ClosedLoopPolicy):
     def from_library(cls, library: EnergyMapLibrary, *, node_step: float = DEFAULT_NODE_STEP,
                      samples: int = DEFAULT_SERVO_SAMPLES, params: FlowParams = FlowParams(),
                      noise_margin: float = DEFAULT_NOISE_MARGIN, seed: int = 0,
-                     **kwargs: Any) -> ServoMDPPolicy:
-        """The MDP (``node_step`` m, ``samples`` per row, the env's dynamics ``params`` with
-        ``noise_margin`` × their noise: :func:`planning_params`; built, or the last one built
-        for the same inputs: :meth:`ServoMDP.cached`) and the policy on it."""
+                     rollout_seed: int | None = None, **kwargs: Any) -> ServoMDPPolicy:
+        """The MDP (``node_step`` m, ``samples`` per row drawn from ``seed``, the env's
+        dynamics ``params`` with ``noise_margin`` × their noise: :func:`planning_params`;
+        built, or the last one built for the same inputs: :meth:`ServoMDP.cached`) and the
+        policy on it, its rollouts seeded ``rollout_seed`` (default ``seed``)."""
         return cls(ServoMDP.cached(library, node_step=node_step, samples=samples,
                                    params=planning_params(params, noise_margin), seed=seed),
-                   seed=seed, **kwargs)
+                   seed=seed if rollout_seed is None else rollout_seed, **kwargs)
 
     def action(self, position: ArrayLike, goal: ArrayLike, actuation: ArrayLike, *,
                first: bool = False) -> int | None:

@@ -28,16 +28,9 @@ from agents.episode import Status
 from agents.evaluation import evaluate, wilson_interval
 from agents.graph import DEFAULT_NODE_STEP
 from agents.mdp import DEFAULT_LOOKAHEAD
-from agents.servo_mdp import (
-    DEFAULT_NOISE_MARGIN,
-    DEFAULT_SERVO_SAMPLES,
-    ServoMDP,
-    ServoMDPPolicy,
-    planning_params,
-)
+from agents.servo_mdp import DEFAULT_NOISE_MARGIN, DEFAULT_SERVO_SAMPLES, ServoMDPPolicy
 from experiments.report import setup_radius, world_reachable_tasks
 from experiments.worlds import WORLDS, world_case
-from t42_env.dynamics import FlowParams
 from t42_env.maps import EnergyMapLibrary
 
 CLEARANCE_EDGES_MM = (10.0, 20.0, 30.0)
@@ -96,10 +89,11 @@ def run(radius_mm: float = 18.0, episodes: int = 100, *, node_step: float = DEFA
     tasks = world_reachable_tasks(setup, episodes, seed=seed, confirm=confirm)
     # The MDP's samples drawn from ``seed``, as the registry's agent draws them; only the
     # rollouts' seed varies with ``policy_seed``.
-    mdp = ServoMDP.cached(setup.library, node_step=node_step, samples=samples,
-                          params=planning_params(FlowParams(), noise_margin), seed=seed)
     policy_seed = seed if policy_seed is None else policy_seed
-    agent = ServoMDPPolicy(mdp, lookahead=lookahead, seed=policy_seed)
+    agent = ServoMDPPolicy.from_library(setup.library, node_step=node_step, samples=samples,
+                                        noise_margin=noise_margin, seed=seed,
+                                        rollout_seed=policy_seed, lookahead=lookahead)
+    mdp = agent.mdp
     lib, tasks, env_kwargs = world_case(world, setup.library, tasks)
     metrics, eps = evaluate(agent, tasks, lib, name="mdp-servo", env_kwargs=env_kwargs,
                             progress=True)
