@@ -81,7 +81,8 @@ class ServoMDP(SampledRows):
 
     ``state_node``/``state_pair`` (S,); ``state_index`` (n, M), −1 where pair p does not cage
     at node n; ``row_start`` (S + 1,); ``row_action`` (P,); ``landing`` (P, K, 2) float32 m;
-    ``landing_state`` (P, K) int32, −1 where dropped or off the state set.
+    ``landing_state`` (P, K) int32, −1 where dropped or off the state set; ``row_travel``
+    (P,) float32 m, the farthest of each row's landings from its node.
     """
 
     reach: float
@@ -91,7 +92,7 @@ class ServoMDP(SampledRows):
     row_state: NDArray[np.int32]
     landing: NDArray[np.float32]
     landing_state: NDArray[np.int32]
-    max_travel: float
+    row_travel: NDArray[np.float32]
 
     @classmethod
     def build(
@@ -129,9 +130,9 @@ class ServoMDP(SampledRows):
         rng = np.random.default_rng(seed)
         landing = np.empty((n_rows, samples, 2), dtype=np.float32)
         landing_state = np.empty((n_rows, samples), dtype=np.int32)
+        row_travel = np.empty(n_rows, dtype=np.float32)
         acts = row_action.astype(np.int64)
         step = max(1, CHUNK // samples)
-        travel = 0.0  # the farthest any landing lies from its row's node, m
         for lo in tqdm(range(0, n_rows, step), desc="servo-MDP samples", unit="chunk",
                        leave=False, disable=not progress):
             hi = min(lo + step, n_rows)
@@ -145,7 +146,7 @@ class ServoMDP(SampledRows):
             ok = held.ravel() & (node >= 0)
             landing[lo:hi] = out
             d = out - grid.positions[state_node[s]][:, None, :]
-            travel = max(travel, float(np.sqrt((d ** 2).sum(axis=-1)).max(initial=0.0)))
+            row_travel[lo:hi] = np.sqrt((d ** 2).sum(axis=-1)).max(axis=1)
             landing_state[lo:hi] = np.where(ok, nxt, -1).reshape(hi - lo, samples)
         row_start = np.searchsorted(row_state, np.arange(n_states + 1)).astype(np.int64)
         mdp = cls(
@@ -154,7 +155,7 @@ class ServoMDP(SampledRows):
             state_pair=state_pair.astype(np.int64), state_index=state_index,
             row_start=row_start, row_state=row_state.astype(np.int32),
             row_action=row_action.astype(np.int64), landing=landing,
-            landing_state=landing_state, max_travel=travel, build_seconds=0.0,
+            landing_state=landing_state, row_travel=row_travel, build_seconds=0.0,
         )
         _ = mdp._backward  # part of the build: every solve walks it
         object.__setattr__(mdp, "build_seconds", time.perf_counter() - t0)
@@ -176,6 +177,11 @@ class ServoMDP(SampledRows):
         _LAST_BUILT.extend((key, mdp))
         return mdp
 
+    @cached_property
+    def max_travel(self) -> float:
+        """The farthest any landing lies from its row's node, m."""
+        return float(self.row_travel.max(initial=0.0))
+
     @property
     def n_states(self) -> int:
         """(node, caging pair) states."""
@@ -195,10 +201,14 @@ class ServoMDP(SampledRows):
             raise ValueError(f"discount must be in (0, 1], got {discount!r}")
         t0 = time.perf_counter()
         g = np.asarray(goal, dtype=float).reshape(2)
-        # Only rows that start within the farthest travel (+ η) of the goal can hit it.
+        # Only a row whose node lies within its own farthest landing (+ η) of the goal can hit
+        # it (triangle inequality; + 1 µm for the float32 travel): the rest are never looked at.
         pos = self.grid.positions
-        close = np.hypot(pos[:, 0] - g[0], pos[:, 1] - g[1]) <= self.max_travel + goal_tolerance
+        node_dist = np.hypot(pos[:, 0] - g[0], pos[:, 1] - g[1])
+        close = node_dist <= self.max_travel + goal_tolerance
         near = np.flatnonzero(close[self.state_node][self.row_state])
+        near = near[node_dist[self.state_node[self.row_state[near]]]
+                    <= self.row_travel[near] + goal_tolerance + 1e-6]
         d = self.landing[near].astype(np.float64) - g
         hits = (np.hypot(d[..., 0], d[..., 1]) <= goal_tolerance) & (self.landing_state[near] >= 0)
         keep = hits.any(axis=1)
