@@ -1,9 +1,10 @@
 """stable-baselines3 agents on ``T42Caging-v0``: DQN, DQN + HER and PPO.
 
-Hyperparameters live in one table, :data:`HYPERPARAMS` (RL Zoo style: per algorithm the
-constructor keyword arguments plus the few environment settings), so every run of an algorithm
-uses the same numbers and a reader finds them in one place. None was tuned on the evaluation
-tasks; they are SB3/RL-Zoo defaults for small discrete goal tasks, scaled to small budgets.
+Hyperparameters live in one file, ``agents/hyperparams.yml`` (RL Zoo style: per algorithm the
+constructor keyword arguments plus the few environment settings; :data:`HYPERPARAMS` is its
+table), so every run of an algorithm uses the same numbers and a reader finds them in one
+place. None was tuned on the evaluation tasks; they are SB3/RL-Zoo defaults for small discrete
+goal tasks, scaled to small budgets.
 
 Training and evaluation use the same task distribution as the comparison's reachable task set:
 start uniform over the caged workspace, goal reachable in the paper's energy-gradient graph,
@@ -101,15 +102,67 @@ class TqdmProgress(BaseCallback):
         self.bar.close()
 
 
-_POLICY_KWARGS = {"features_extractor_class": ScaledDictExtractor, "net_arch": [128, 128]}
+HYPERPARAMS_FILE = Path(__file__).with_name("hyperparams.yml")
+"""The hyperparameter file (RL-Zoo style YAML): per algorithm ``env`` and ``model``."""
+_CLASSES: dict[str, type[BaseAlgorithm]] = {"dqn": DQN, "dqn-her": DQN, "ppo": PPO}
+"""The SB3 class behind each algorithm name (the file's top-level keys)."""
+_NAMED: dict[str, type] = {"HerReplayBuffer": HerReplayBuffer,
+                           "ScaledDictExtractor": ScaledDictExtractor}
+"""The classes a hyperparameter file may name (``*_class`` keys): no code runs from a file."""
+_ENV_KEYS = {"n_envs": int, "reward_type": str, "max_episode_steps": int}
 
-_DQN = {
-    "policy": "MultiInputPolicy", "learning_rate": 5e-4, "buffer_size": 100_000,
-    "learning_starts": 256, "batch_size": 64, "gamma": 0.95, "train_freq": 4,
-    "gradient_steps": 1, "target_update_interval": 500, "exploration_fraction": 0.3,
-    "exploration_final_eps": 0.05, "policy_kwargs": _POLICY_KWARGS,
-}
-_SINGLE_ENV = {"n_envs": 1, "reward_type": "sparse", "max_episode_steps": 50}
+
+def load_hyperparameters(path: str | Path = HYPERPARAMS_FILE) -> dict[str, dict[str, Any]]:
+    """Read a hyperparameter file: ``{algo: {"env": {...}, "model": {...}}}`` for every
+    algorithm, the ``*_class`` names resolved to classes. A missing or malformed file, an
+    unknown algorithm or class, or missing env settings give a ``ValueError`` naming the file."""
+    import yaml
+
+    p = Path(path)
+    try:
+        table = yaml.safe_load(p.read_text())
+    except OSError as exc:
+        raise ValueError(f"cannot read hyperparameter file {p}: {exc}") from None
+    except yaml.YAMLError as exc:
+        raise ValueError(f"hyperparameter file {p} is not valid YAML: {exc}") from None
+    if not isinstance(table, dict) or set(table) != set(_CLASSES):
+        got = sorted(table) if isinstance(table, dict) else type(table).__name__
+        raise ValueError(f"hyperparameter file {p} must have exactly the algorithms "
+                         f"{sorted(_CLASSES)}, got {got}")
+    out: dict[str, dict[str, Any]] = {}
+    for algo, entry in table.items():
+        if not (isinstance(entry, dict) and set(entry) == {"env", "model"}
+                and all(isinstance(entry[k], dict) for k in entry)):
+            raise ValueError(f"{p}: {algo} must have the mappings 'env' and 'model'")
+        env = entry["env"]
+        for key, kind in _ENV_KEYS.items():
+            if not isinstance(env.get(key), kind) or isinstance(env.get(key), bool):
+                raise ValueError(f"{p}: {algo}.env.{key} must be a {kind.__name__}, got "
+                                 f"{env.get(key)!r}")
+        if set(env) - set(_ENV_KEYS):
+            raise ValueError(f"{p}: {algo}.env has unknown settings "
+                             f"{sorted(set(env) - set(_ENV_KEYS))}")
+        if "policy" not in entry["model"]:
+            raise ValueError(f"{p}: {algo}.model must name its 'policy'")
+        out[algo] = {"env": copy.deepcopy(env),
+                     "model": _resolve_classes(entry["model"], f"{p}: {algo}.model")}
+    return out
+
+
+def _resolve_classes(node: Any, where: str) -> Any:
+    """``node`` with every ``*_class`` value looked up in :data:`_NAMED` (recursively)."""
+    if not isinstance(node, dict):
+        return copy.deepcopy(node)
+    out: dict[str, Any] = {}
+    for key, value in node.items():
+        if key.endswith("_class"):
+            if value not in _NAMED:
+                raise ValueError(f"{where}.{key}: unknown class {value!r} (one of "
+                                 f"{sorted(_NAMED)})")
+            out[key] = _NAMED[value]
+        else:
+            out[key] = _resolve_classes(value, f"{where}.{key}")
+    return out
 
 
 @dataclass(frozen=True)
@@ -129,25 +182,12 @@ class Algorithm:
 
 
 ALGORITHMS: dict[str, Algorithm] = {
-    "dqn": Algorithm(DQN, _SINGLE_ENV, _DQN),
-    # DQN+HER: the same DQN, with goal relabelling in the replay buffer.
-    "dqn-her": Algorithm(DQN, _SINGLE_ENV, {
-        **_DQN,
-        "replay_buffer_class": HerReplayBuffer,
-        # copy_info_dict: relabelled rewards must still see info["dropped"] (drop penalty).
-        "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future",
-                                 "copy_info_dict": True},
-    }),
-    # The native numpy vector env through agents.sb3_vec_env (one process, N sub-envs).
-    "ppo": Algorithm(PPO, {"n_envs": 8, "reward_type": "sparse", "max_episode_steps": 50}, {
-        "policy": "MultiInputPolicy", "n_steps": 128, "batch_size": 256, "n_epochs": 10,
-        "learning_rate": 3e-4, "gamma": 0.95, "gae_lambda": 0.95, "ent_coef": 0.01,
-        "clip_range": 0.2, "policy_kwargs": _POLICY_KWARGS,
-    }),
-}
-"""The RL algorithms, by the names ``t42 train`` takes and result rows carry."""
+    name: Algorithm(_CLASSES[name], hp["env"], hp["model"])
+    for name, hp in load_hyperparameters().items()}
+"""The RL algorithms, by the names ``t42 train`` takes and result rows carry, with the
+settings of :data:`HYPERPARAMS_FILE`."""
 
-ALGOS = tuple(ALGORITHMS)
+ALGOS = tuple(_CLASSES)
 """Their names, in table order."""
 HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
     name: algo.hyperparameters for name, algo in ALGORITHMS.items()}
@@ -174,10 +214,13 @@ def make_train_env(
     seed: int,
     n_envs: int | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    settings: dict[str, Any] | None = None,
 ) -> VecEnv:
     """The training VecEnv of ``algo``: PPO on the native vector env (SB3 adapter), DQN on one
-    Monitor-wrapped ``T42Caging-v0``; reachable goals via ``planner``'s graph."""
-    hp = hyperparameters(algo)["env"]
+    Monitor-wrapped ``T42Caging-v0``; reachable goals via ``planner``'s graph. ``settings``:
+    the env settings (``n_envs``, ``reward_type``, ``max_episode_steps``; default the
+    algorithm's in :data:`HYPERPARAMS`)."""
+    hp = hyperparameters(algo)["env"] if settings is None else settings
     n = int(n_envs if n_envs is not None else hp["n_envs"])
     kwargs = {"library": library, "reward_type": hp["reward_type"],
               "goal_sampler": ReachableGoalSampler(planner), **(env_kwargs or {})}
@@ -235,6 +278,7 @@ def train(
     verbose: int = 0,
     env_kwargs: dict[str, Any] | None = None,
     torch_threads: int | None = 1,
+    hyperparams: dict[str, dict[str, Any]] | None = None,
 ) -> TrainResult:
     """Train ``algo`` ("dqn", "dqn-her", "ppo") for ``timesteps`` env steps with ``seed``.
 
@@ -243,6 +287,8 @@ def train(
     to ``out_dir`` (``curve.json``, ``evaluations.npz``, ``model.zip``). ``torch_threads``:
     1 by default — for 128-unit MLPs on a few shared cores thread synchronisation costs more
     than it gains (measured ≈2× faster per gradient step here); ``None`` leaves torch's choice.
+    ``hyperparams``: ``{"env", "model"}`` for ``algo`` (e.g. one entry of
+    :func:`load_hyperparameters` of another file); default the algorithm's in :data:`HYPERPARAMS`.
     """
     _check_algo(algo)
     if not (isinstance(timesteps, int | np.integer) and timesteps >= 1):
@@ -253,8 +299,9 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     if torch_threads is not None:
         th.set_num_threads(int(torch_threads))
-    hp = hyperparameters(algo)
-    venv = make_train_env(algo, library, planner, seed=seed, env_kwargs=env_kwargs)
+    hp = hyperparameters(algo) if hyperparams is None else copy.deepcopy(hyperparams)
+    venv = make_train_env(algo, library, planner, seed=seed, env_kwargs=env_kwargs,
+                          settings=hp["env"])
     # Evaluate on the training episode length: an untrained policy times out, and 50 steps
     # already cover every reachable task the graph policy solves (median ≈ 4 steps).
     eval_env = make_eval_vec_env(library, planner, seed=seed + 10_000,

@@ -59,6 +59,8 @@ BAD_INPUTS = [
     (["compare", "--radius-mm", "-3", "--no-rl"], ["argument --radius-mm"]),
     (["compare", "--models", "/proc/nope", "--grid-mm", "2"], ["--models /proc/nope"]),
     (["train", "sac", "--grid-mm", "2", "--models", "{tmp}"], ["'dqn', 'dqn-her', 'ppo'"]),
+    (["train", "dqn", "--hyperparams", "{tmp}/none.yml", "--grid-mm", "2"],
+     ["cannot read hyperparameter file", "none.yml"]),
     (["plot", "trajectory", "-o", "{tmp}/missing/t.png"], ["-o", "does not exist"]),
     (["plot", "learning-curves", "--models", "{tmp}/none"], ["run `t42 train` first"]),
     (["calibrate"], ["--port is required"]),

@@ -13,8 +13,10 @@ from agents.policies import GraphPlannerPolicy
 from agents.rl import (
     ALGOS,
     HYPERPARAMS,
+    HYPERPARAMS_FILE,
     ScaledDictExtractor,
     hyperparameters,
+    load_hyperparameters,
     load_model,
     model_dir,
     train,
@@ -86,6 +88,58 @@ def test_hyperparameters_in_one_place():
         hyperparameters("sac")
     with pytest.raises(ValueError, match="algorithm"):
         model_dir("m", "a2c", 18, 0)
+
+
+def test_hyperparameter_file_is_the_table():
+    """The YAML (RL-Zoo style) is where the numbers live: its anchors and merge give DQN+HER
+    exactly DQN's model plus the replay buffer, and class names become the classes."""
+    from stable_baselines3 import HerReplayBuffer
+
+    table = load_hyperparameters()
+    assert table == HYPERPARAMS
+    her, dqn = table["dqn-her"]["model"], table["dqn"]["model"]
+    assert {k: v for k, v in her.items() if not k.startswith("replay_buffer")} == dqn
+    assert her["replay_buffer_class"] is HerReplayBuffer
+    assert dqn["policy_kwargs"]["features_extractor_class"] is ScaledDictExtractor
+    assert table["ppo"]["env"]["n_envs"] == 8 and table["dqn"]["env"]["n_envs"] == 1
+    assert HYPERPARAMS_FILE.read_text().count("learning_rate") == 2  # DQN's is written once
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    (lambda t: t.replace("ppo:", "sac:", 1), "exactly the algorithms"),
+    (lambda t: t.replace("HerReplayBuffer", "os.system"), "unknown class 'os.system'"),
+    (lambda t: t.replace("    max_episode_steps: 50     #", "    #"),
+     "dqn.env.max_episode_steps must be a int"),
+    (lambda t: t.replace("n_envs: 8", "n_envs: eight"), "ppo.env.n_envs must be a int"),
+    (lambda t: t + "\n  [unclosed", "not valid YAML"),
+    (lambda t: "", "exactly the algorithms"),
+])
+def test_bad_hyperparameter_files_are_named(tmp_path, edit, message):
+    bad = tmp_path / "hp.yml"
+    bad.write_text(edit(HYPERPARAMS_FILE.read_text()))
+    with pytest.raises(ValueError) as err:
+        load_hyperparameters(bad)
+    assert str(bad) in str(err.value) and message in str(err.value)
+    with pytest.raises(ValueError, match="cannot read hyperparameter file"):
+        load_hyperparameters(tmp_path / "missing.yml")
+
+
+def test_training_from_another_file(lib18_coarse, planner, tmp_path):
+    """``train(hyperparams=...)`` uses the given settings: the network and the episode length
+    of another file, recorded in curve.json."""
+    other = tmp_path / "hp.yml"
+    other.write_text(HYPERPARAMS_FILE.read_text().replace("net_arch: [128, 128]",
+                                                          "net_arch: [16]")
+                     .replace("max_episode_steps: 50     #", "max_episode_steps: 7     #"))
+    hp = load_hyperparameters(other)["dqn"]
+    result = train("dqn", lib18_coarse, planner, tmp_path / "m", timesteps=100, seed=0,
+                   eval_points=1, eval_episodes=1, hyperparams=hp)
+    shapes = [tuple(p.shape) for p in result.model.q_net.parameters()]
+    # position, achieved and desired goal (6 inputs) → 16 → 100 actions
+    assert shapes == [(16, 6), (16,), (100, 16), (100,)]
+    assert result.model.get_env().envs[0].spec.max_episode_steps == 7
+    assert result.curve["hyperparameters"]["model"]["policy_kwargs"]["net_arch"] == [16]
+    assert HYPERPARAMS["dqn"]["model"]["policy_kwargs"]["net_arch"] == [128, 128]
 
 
 def test_bad_inputs(lib18_coarse, planner, tmp_path):

@@ -35,11 +35,16 @@ def _seeds(args: argparse.Namespace) -> list[int]:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from agents.rl import hyperparameters, model_dir, train
+    from agents.rl import hyperparameters, load_hyperparameters, model_dir, train
     from experiments.report import setup_radius, train_seeds
 
     hyperparameters(args.algo)  # a clear error for an unknown algorithm before any work
+    # ... and for a bad hyperparameter file.
+    hp = load_hyperparameters(args.hyperparams)[args.algo] if args.hyperparams else None
     if args.seeds > 1:
+        if args.hyperparams:
+            raise ValueError("--hyperparams trains one model; with --seeds the models use "
+                             "agents/hyperparams.yml")
         if args.output:
             raise ValueError("-o names one model directory; with --seeds the models go to "
                              "--models MODELS/r{R}mm/{algo}/seed{S}")
@@ -57,7 +62,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     setup = setup_radius(args.radius_mm, 1, grid_mm=args.grid_mm,
                          progress=not args.no_progress)
     result = train(args.algo, setup.library, setup.graph_policy.planner, out,
-                   timesteps=_budget(args), seed=args.seed, progress_bar=not args.no_progress)
+                   timesteps=_budget(args), seed=args.seed, progress_bar=not args.no_progress,
+                   hyperparams=hp)
     print(json.dumps({"algo": args.algo, "model": str(result.model_path),
                       "curve": str(result.curve_path), "timesteps": result.timesteps,
                       "train_seconds": round(result.seconds, 2),
@@ -208,6 +214,9 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
     seeds(p, "train")
     p.add_argument("-o", "--output", default=None,
                    help="model directory (default MODELS/r{R}mm/{algo}/seed{S})")
+    p.add_argument("--hyperparams", default=None, metavar="FILE",
+                   help="RL-Zoo style YAML of the layout of agents/hyperparams.yml (default "
+                        "that file)")
     p.set_defaults(func=_cmd_train)
 
     p = subparsers.add_parser("compare", help="every agent on the same seeded task set")
