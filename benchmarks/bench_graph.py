@@ -134,7 +134,8 @@ def main() -> None:
         lat.append(time.perf_counter() - t0)
     # The sampled MDPs (issue 13) side by side: build, one goal's solve, a decision.
     from agents.mdp import MDPPolicy, SampledMDP
-    from agents.servo_mdp import ServoMDP, ServoMDPPolicy
+    from agents.servo_mdp import DEFAULT_NOISE_MARGIN, ServoMDP, ServoMDPPolicy, planning_params
+    from t42_env.dynamics import FlowParams
 
     queries = pts[: max(1, args.queries // 10)]
     node_mdp = _time_mdp(lambda: SampledMDP.build(lib, node_step=args.node_mm * 1e-3), MDPPolicy,
@@ -145,8 +146,11 @@ def main() -> None:
         return None if state < 0 else (
             lambda: policy.action(start, goal, lib.actuations[mdp.state_pair[state]]))
 
-    servo_mdp = _time_mdp(lambda: ServoMDP.build(lib, node_step=args.node_mm * 1e-3),
-                          ServoMDPPolicy, queries, servo_decision)
+    # The planner's MDP as the registry builds it: for the noise margin × the env's noise.
+    servo_mdp = _time_mdp(
+        lambda: ServoMDP.build(lib, node_step=args.node_mm * 1e-3,
+                               params=planning_params(FlowParams(), DEFAULT_NOISE_MARGIN)),
+        ServoMDPPolicy, queries, servo_decision)
     # The noise-free flow search that confirms world-reachable goals, on the same queries.
     from agents.flow_search import FlowSearch
 
