@@ -427,7 +427,6 @@ class ClosedLoopPolicy(_Policy):
             first = False
             if goal_key != self._last_goal or starts[k]:  # a new task: reset the followers
                 self._stuck, self._last_goal = 0, goal_key
-                self._start_task()
                 held_by = self._reset_guess(p[k])
                 self._actuation = (None if held_by < 0
                                    else self.library.actuations[held_by].copy())
@@ -446,10 +445,6 @@ class ClosedLoopPolicy(_Policy):
                                                   [a], self.mdp.params)[0]
             out[k] = a
         return out, no_path
-
-    def _start_task(self) -> None:
-        """Called when a task starts (a new goal or ``episode_start``): forget what the last
-        one taught (nothing, here)."""
 
     def _choose(self, p: NDArray, g: NDArray, actuation: NDArray | None, first: bool
                 ) -> int | None:

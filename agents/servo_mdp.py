@@ -54,9 +54,6 @@ margin on the noise": 1×, 2× and 3× measured, 2× the best balance of the def
 doubled noise)."""
 CHUNK = 65_536
 """Flow simulations per batch while building (progress and memory)."""
-DEFAULT_LEARN = True
-"""Correct the values of visited states from the decisions' rollouts within a task (see
-:meth:`ServoMDPPolicy.action`)."""
 
 
 _LAST_BUILT: list[Any] = []
@@ -233,7 +230,7 @@ class ServoMDP(SampledRows):
             self.row_start, self.landing_state, hit_of, hit_mask, float(discount),
             float(tolerance), int(max_iterations), value, q, order)
         return GoalValues(goal=g, value=value, q=q, iterations=int(iterations),
-                          solve_seconds=time.perf_counter() - t0)
+                               solve_seconds=time.perf_counter() - t0)
 
     def start_state(self, start: ArrayLike) -> int:
         """The state the env resets to at ``start`` (m): its node and the reset rule's pair
@@ -346,12 +343,8 @@ class ServoMDPPolicy(ClosedLoopPolicy):
 
     mdp: ServoMDP
 
-    def __init__(self, mdp: ServoMDP, *, learn: bool = DEFAULT_LEARN, cache: int = 16,
-                 **kwargs: Any) -> None:
+    def __init__(self, mdp: ServoMDP, *, cache: int = 16, **kwargs: Any) -> None:
         super().__init__(mdp, cache=cache, **kwargs)
-        self.learn = bool(learn)
-        self._task_value: NDArray[np.float64] | None = None
-        self._task_goal: tuple[float, float] | None = None
         self._near = reach_mask(mdp.library.actuations, mdp.reach)
 
     @classmethod
@@ -378,7 +371,6 @@ class ServoMDPPolicy(ClosedLoopPolicy):
         g = np.asarray(goal, dtype=float).reshape(2)
         a = np.asarray(actuation, dtype=float).reshape(2)
         sol = self.values(g)
-        value = self._values_now(g, sol)
         state = self._state(p, self._pair_of(a))
         if state < 0:
             return None
@@ -405,35 +397,10 @@ class ServoMDPPolicy(ClosedLoopPolicy):
         out, held = out.reshape(-1, 2), held.ravel()
         landed, _ = mdp.grid.nearest(out)
         nxt = mdp.state_index[np.maximum(landed, 0), np.repeat(actions, k)]
-        later = np.where((landed >= 0) & (nxt >= 0), value[np.maximum(nxt, 0)], 0.0)
+        later = np.where((landed >= 0) & (nxt >= 0), sol.value[np.maximum(nxt, 0)], 0.0)
         reached = np.hypot(out[:, 0] - g[0], out[:, 1] - g[1]) <= self.goal_tolerance
         score = np.where(held, np.where(reached, 1.0, self.discount * later), 0.0)
-        worth = score.reshape(n, k).mean(axis=1)
-        best = int(np.argmax(worth))
-        if self.learn:
-            # A real-time DP backup (RTDP, Barto, Bradtke & Singh 1995) of the visited state
-            # from rollouts that start where the object really is. The MDP values a state by
-            # its node's own position; up to half a node step away the flow can miss what the
-            # node hits, and the object then circles between neighbourhoods whose values
-            # promise a hit (time-outs). Lowering a disappointing state's value (never raising
-            # it: a rollout's mean is noisy) makes each pass of such a loop worth less than
-            # the last, until another way is worth more.
-            value[state] = min(value[state], float(worth[best]))
-        return int(actions[best])
-
-    def _values_now(self, g: NDArray[np.float64], sol: GoalValues) -> NDArray[np.float64]:
-        """The state values this task's decisions use: the goal's solution, corrected by what
-        this task's decisions found (``learn``; a copy per task, so the cached solution and
-        other tasks never see the corrections)."""
-        if not self.learn:
-            return sol.value
-        key = (float(g[0]), float(g[1]))
-        if self._task_value is None or self._task_goal != key:
-            self._task_value, self._task_goal = sol.value.copy(), key
-        return self._task_value
-
-    def _start_task(self) -> None:
-        self._task_value = self._task_goal = None
+        return int(actions[int(np.argmax(score.reshape(n, k).mean(axis=1)))])
 
     def regrip(self, position: ArrayLike, goal: ArrayLike, actuation: ArrayLike) -> int | None:
         """A command that steps the servos toward the nearest pair with value at the object's

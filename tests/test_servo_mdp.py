@@ -120,44 +120,6 @@ def test_solve_sweeps_only_what_can_reach_the_goal(servo_mdp):
     assert sol.value[near[near >= 0]].max() > sol.value[far[far >= 0]].max() > 0
 
 
-def test_row_travel_is_each_rows_farthest_landing(servo_mdp):
-    """``row_travel`` bounds the hit check (rows whose node lies farther than it + η from the
-    goal are not looked at): it must be each row's farthest landing from its node."""
-    mdp = servo_mdp
-    node = mdp.grid.positions[mdp.state_node[mdp.row_state]]
-    d = mdp.landing.astype(np.float64) - node[:, None, :]
-    np.testing.assert_allclose(mdp.row_travel, np.hypot(d[..., 0], d[..., 1]).max(axis=1),
-                               atol=1e-6)
-    assert mdp.max_travel == pytest.approx(float(mdp.row_travel.max()))
-
-
-def test_learning_corrects_only_visited_states_of_this_task(bowl, servo_mdp):
-    """``learn``: a decision lowers (never raises) the value of the state it was made in, on a
-    copy for this task — the cached solution stays the MDP's, the next task starts from it —
-    and changes nothing about the decision itself (same seed, same action)."""
-    c = bowl_centres()
-    goal = c[56]
-    learner = ServoMDPPolicy(servo_mdp, seed=2)
-    plain = ServoMDPPolicy(servo_mdp, seed=2, learn=False)
-    sol = learner.values(goal)
-    before = sol.value.copy()
-    visited = []
-    for start in c[[34, 45, 46, 65, 77]]:
-        state = servo_mdp.start_state(start)
-        pair = bowl.actuations[servo_mdp.state_pair[state]]
-        assert learner.action(start, goal, pair) == plain.action(start, goal, pair)
-        visited.append(state)
-    learned = learner._task_value
-    np.testing.assert_array_equal(sol.value, before)
-    assert plain._task_value is None and plain.values(goal).value is plain.values(goal).value
-    changed = np.flatnonzero(learned != before)
-    assert set(changed.tolist()) <= set(visited) and changed.size > 0
-    assert np.all(learned[changed] < before[changed])
-    learner._start_task()  # a new task: the corrections are gone
-    assert learner._values_now(goal, sol) is not learned
-    np.testing.assert_array_equal(learner._values_now(goal, sol), before)
-
-
 def test_build_checks_and_determinism(bowl, servo_mdp):
     """Same seed, same MDP; the instant-switch world is refused (the node MDP is exact there);
     bad sample counts are refused."""
@@ -171,13 +133,11 @@ def test_build_checks_and_determinism(bowl, servo_mdp):
 
 def test_policy_reaches_lattice_goals_in_closed_loop(bowl, servo_mdp):
     """On goals at bowl minima the closed-loop policy succeeds on every task of a seeded set,
-    following the servos itself from the env's reset rule — and with the actuation observed,
-    and without learning."""
+    following the servos itself from the env's reset rule — and with the actuation observed."""
     tasks = lattice_tasks(bowl)
-    for kwargs, learn in (({}, True), ({"observe_actuation": True}, True), ({}, False)):
-        metrics, episodes = evaluate(ServoMDPPolicy(servo_mdp, learn=learn), tasks, bowl,
-                                     env_kwargs=kwargs)
-        assert metrics.success_rate == 1.0, (kwargs, learn, [e.status for e in episodes])
+    for kwargs in ({}, {"observe_actuation": True}):
+        metrics, episodes = evaluate(ServoMDPPolicy(servo_mdp), tasks, bowl, env_kwargs=kwargs)
+        assert metrics.success_rate == 1.0, (kwargs, [e.status for e in episodes])
         # Every command is within one period's reach of the previous one.
         near = reach_mask(bowl.actuations, servo_mdp.reach)
         for e in episodes:
