@@ -230,7 +230,7 @@ class ServoMDP(SampledRows):
             self.row_start, self.landing_state, hit_of, hit_mask, float(discount),
             float(tolerance), int(max_iterations), value, q, order)
         return GoalValues(goal=g, value=value, q=q, iterations=int(iterations),
-                               solve_seconds=time.perf_counter() - t0)
+                          solve_seconds=time.perf_counter() - t0)
 
     def start_state(self, start: ArrayLike) -> int:
         """The state the env resets to at ``start`` (m): its node and the reset rule's pair

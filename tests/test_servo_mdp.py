@@ -120,6 +120,18 @@ def test_solve_sweeps_only_what_can_reach_the_goal(servo_mdp):
     assert sol.value[near[near >= 0]].max() > sol.value[far[far >= 0]].max() > 0
 
 
+def test_row_travel_is_each_rows_farthest_landing(servo_mdp):
+    """``row_travel`` bounds the hit check (rows whose node lies farther than it + η from the
+    goal are not looked at; the solve above agrees with one that checks every row): it must
+    be each row's farthest landing from its node."""
+    mdp = servo_mdp
+    node = mdp.grid.positions[mdp.state_node[mdp.row_state]]
+    d = mdp.landing.astype(np.float64) - node[:, None, :]
+    np.testing.assert_allclose(mdp.row_travel, np.hypot(d[..., 0], d[..., 1]).max(axis=1),
+                               atol=1e-6)
+    assert mdp.max_travel == pytest.approx(float(mdp.row_travel.max()))
+
+
 def test_build_checks_and_determinism(bowl, servo_mdp):
     """Same seed, same MDP; the instant-switch world is refused (the node MDP is exact there);
     bad sample counts are refused."""
