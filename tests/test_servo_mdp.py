@@ -34,6 +34,18 @@ def servo_mdp(bowl):
     return ServoMDP.build(bowl, node_step=0.002, samples=3, seed=SEED)
 
 
+def _predecessors(row_start, nxt):
+    """CSR t → s where a sample of a row of state s lands in t (built independently of
+    ServoMDP._backward)."""
+    from scipy import sparse
+
+    n = row_start.size - 1
+    src = np.repeat(np.repeat(np.arange(n), np.diff(row_start)), nxt.shape[1])
+    dst = nxt.ravel()
+    ok = dst >= 0
+    return sparse.csr_matrix((np.ones(int(ok.sum())), (dst[ok], src[ok])), shape=(n, n))
+
+
 def test_value_iteration_equals_the_best_of_all_policies():
     """Gauss–Seidel on the hit-mask encoding = max over every deterministic policy π of
     (I − γP_π)⁻¹ r_π, enumerated exhaustively on small random MDPs (any sweep order)."""
@@ -48,8 +60,10 @@ def test_value_iteration_equals_the_best_of_all_policies():
         hit_of[hit_rows] = np.arange(hit_rows.size)
         gamma = 0.9 if trial % 2 else 1.0 - 1e-9
         value, q = np.zeros(n), np.zeros(n * actions)
+        back = _predecessors(row_start, nxt)
         _servo_value_iteration(row_start, nxt, hit_of, hit_mask, gamma, 1e-13, 100_000, value,
-                               q, rng.permutation(n).astype(np.int64))
+                               q, rng.permutation(n).astype(np.int64), back.indptr,
+                               back.indices)
         hit = np.zeros((n * actions, k), dtype=bool)
         hit[hit_rows] = hit_mask
         reward = hit.mean(axis=1)
@@ -112,8 +126,10 @@ def test_solve_sweeps_only_what_can_reach_the_goal(servo_mdp):
     rows = np.flatnonzero(hit.any(axis=1))
     hit_of = np.full(mdp.n_rows, -1, dtype=np.int64)
     hit_of[rows] = np.arange(rows.size)
+    back = _predecessors(mdp.row_start, mdp.landing_state)
     _servo_value_iteration(mdp.row_start, mdp.landing_state, hit_of, hit[rows], 0.97, 1e-12,
-                           10_000, full, q, np.arange(mdp.n_states, dtype=np.int64))
+                           10_000, full, q, np.arange(mdp.n_states, dtype=np.int64),
+                           back.indptr, back.indices)
     np.testing.assert_allclose(sol.value, full, atol=1e-9)
     near = mdp.state_index[mdp.node_of(c[55])]
     far = mdp.state_index[mdp.node_of(c[0])]
