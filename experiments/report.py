@@ -299,7 +299,7 @@ def seed_rows(rows: Sequence[dict[str, Any]], seeds: Sequence[int]) -> list[dict
             and len(r) == 1 else r for r in out]
 
 
-REPORT_TASK_VERSION = 2
+REPORT_TASK_VERSION = 3
 """Bump when what a report task computes changes (stored results are then recomputed)."""
 TASK_SETS = ("reachable", "unrestricted", "world-reachable")
 """The report's task sets: goals the paper's graph reaches, any caged goal, and (first radius
