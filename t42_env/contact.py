@@ -625,6 +625,12 @@ def _feasible(p: Array, q: Array, ox: float, oy: float, pts: Array, jac: Array, 
     the fingers' true segment gap too (the endpoint distances alone miss two links crossing like
     an X, which no bounded step reaches from an admissible pair — this is the guard)."""
     _constraints(p, q, ox, oy, pts, jac, c, g)
+    return _margins_clear(p, q, c)
+
+
+@njit(cache=True)
+def _margins_clear(p: Array, q: Array, c: Array) -> bool:
+    """:func:`_feasible` for margins ``c`` already evaluated at ``q``."""
     for m in range(_N_DIST):
         if not c[m] >= -GAP_TOLERANCE:
             return False
@@ -668,13 +674,16 @@ def _restore(p: Array, q: Array, ox: float, oy: float, on: NDArray[np.bool_], pt
              jac: Array, c: Array, g: Array, low: Array) -> None:
     """Put ``q`` back onto the contacts the step slid along (``on``: the distance constraints
     the step's model held at zero) and onto any distance constraint it cuts into: least-norm
-    Gauss–Newton moves onto cᵢ = 0, :data:`RESTORE_ROUNDS` rounds (c, g: scratch). Following
-    the contacts' curve, not their tangent, is what makes the steps converge quadratically."""
+    Gauss–Newton moves onto cᵢ = 0, :data:`RESTORE_ROUNDS` rounds. Leaves the constraints of
+    the final ``q`` in ``c``, ``g`` (the feasibility check reuses them). Following the contacts'
+    curve, not their tangent, is what makes the steps converge quadratically."""
     idx = np.empty(_N_DIST, np.int64)
     s, rhs, mult = np.empty((_N_DIST, _N_DIST)), np.empty(_N_DIST), np.empty(_N_DIST)
     slow = np.empty((_N_DIST, _N_DIST))
-    for _ in range(RESTORE_ROUNDS):
+    for rounds in range(RESTORE_ROUNDS + 1):
         _constraints(p, q, ox, oy, pts, jac, c, g)
+        if rounds == RESTORE_ROUNDS:
+            return
         n = 0
         worst = 0.0
         for m in range(_N_DIST):
@@ -723,6 +732,7 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
     jac = np.zeros((7, 2, 4))
     c, g = np.empty(_N_CON), np.empty((_N_CON, 4))
     c1, g1 = np.empty(_N_CON), np.empty((_N_CON, 4))
+    c2, g2 = np.empty(_N_CON), np.empty((_N_CON, 4))
     rows, rhs = np.empty((_N_CON + 8, 4)), np.empty(_N_CON + 8)
     hess, hess0, low = np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4))
     grad, d, trial, qk = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
@@ -834,9 +844,9 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
             for a in range(w):
                 if 0 <= row_of[work[a]] < _N_DIST:
                     on[row_of[work[a]]] = True
-            _restore(p, trial, ox, oy, on, pts, jac, c1, g1, low)
-            if (_path_clear(p, q, c, d, longest, ox, oy, pts, jac, c1, g1)
-                    and _feasible(p, trial, ox, oy, pts, jac, c1, g1)):
+            _restore(p, trial, ox, oy, on, pts, jac, c1, g1, low)  # c1, g1: at trial
+            if (_margins_clear(p, trial, c1)
+                    and _path_clear(p, q, c, d, longest, ox, oy, pts, jac, c2, g2)):
                 e_t = (_finger_energy(p, trial[0], trial[1], theta_l)
                        + _finger_energy(p, trial[2], trial[3], theta_r))
                 if e_t < e + 1e-4 * pred:
@@ -922,13 +932,13 @@ def _closing_paths(q_l: Array, q_r: Array, open_q: Array, i: int, j: int, n: int
 
 
 @njit(cache=True)
-def _free_pair(p: Array, theta_l: float, theta_r: float, grid: Array, tol: float,
-               q_out: Array) -> float:
+def _free_pair(p: Array, theta_l: float, theta_r: float, grid: Array,
+               apart: NDArray[np.bool_], tol: float, q_out: Array) -> float:
     """The two fingers' coupled minimum with no object (so it is the same at every position):
     the least-energy non-interpenetrating pair of configurations on ``grid`` (G, 2) rad for
-    each finger — pairs in ascending energy, pruned once they cannot win — refined by the
-    local solver (:func:`_refine`, to ``tol`` J). Returns its energy, J, and
-    writes its angles into ``q_out``."""
+    each finger (``apart``: :func:`_grid_apart` of ``grid``; the search of
+    :func:`_grid_start`) refined by the local solver (:func:`_refine`, to ``tol`` J). Returns
+    its energy, J, and writes its angles into ``q_out``."""
     far = 1e3  # an object a kilometre away touches nothing
     g = grid.shape[0]
     e_l = np.empty(g)
@@ -936,34 +946,26 @@ def _free_pair(p: Array, theta_l: float, theta_r: float, grid: Array, tol: float
     for k in range(g):
         e_l[k] = _finger_energy(p, grid[k, 0], grid[k, 1], theta_l)
         e_r[k] = _finger_energy(p, grid[k, 0], grid[k, 1], theta_r)
-    order_l, order_r = np.argsort(e_l), np.argsort(e_r)
-    best = np.inf
-    q = np.empty(4)
-    for a in order_l:
-        if e_l[a] + e_r[order_r[0]] >= best:
-            break
-        for b in order_r:
-            if e_l[a] + e_r[b] >= best:
-                break
-            q[0], q[1], q[2], q[3] = grid[a, 0], grid[a, 1], grid[b, 0], grid[b, 1]
-            if _finger_gap(p, q) >= -GAP_TOLERANCE:
-                best = e_l[a] + e_r[b]
-                q_out[:] = q
-                break
-    if best == np.inf:
+    if not _grid_start(grid, e_l, np.argsort(e_l), e_r, np.argsort(e_r), apart, q_out):
         q_out[:] = np.nan
         return np.nan
     return _refine(p, far, far, theta_l, theta_r, tol, q_out)
 
 
 @njit(cache=True, parallel=True)
-def _free_pairs(p: Array, theta_l: Array, theta_r: Array, grid: Array, tol: float,
-                q_out: Array, e_out: Array) -> None:
-    """:func:`_free_pair` for every pair of commands (i, j) into q_out[i, j], e_out[i, j]."""
+def _free_pairs(p: Array, theta_l: Array, theta_r: Array, grid: Array,
+                apart: NDArray[np.bool_], need: NDArray[np.bool_], tol: float, q_out: Array,
+                e_out: Array) -> None:
+    """:func:`_free_pair` for every pair of commands (i, j) with ``need[i, j]`` into
+    q_out[i, j], e_out[i, j] (NaN elsewhere: a library's cells use only some pairs)."""
     n_r = theta_r.shape[0]
     for k in prange(theta_l.shape[0] * n_r):
         i, j = k // n_r, k % n_r
-        e_out[i, j] = _free_pair(p, theta_l[i], theta_r[j], grid, tol, q_out[i, j])
+        if need[i, j]:
+            e_out[i, j] = _free_pair(p, theta_l[i], theta_r[j], grid, apart, tol, q_out[i, j])
+        else:
+            q_out[i, j, :] = np.nan
+            e_out[i, j] = np.nan
 
 
 @njit(cache=True)
@@ -1166,6 +1168,16 @@ def _free_grid(hand: HandParams, shape: tuple[int, int] | None = None) -> Array:
     return np.stack(np.meshgrid(q1, q2, indexing="ij"), axis=-1).reshape(-1, 2)
 
 
+def _grid_and_apart(p: Array, hand: HandParams, shape: tuple[int, int] | None = None
+                    ) -> tuple[Array, NDArray[np.bool_]]:
+    """:func:`_free_grid` and which of its left–right pairs do not interpenetrate
+    (:func:`_grid_apart`; kinematics only, so computed once for all positions and commands)."""
+    grid = _free_grid(hand, shape)
+    apart = np.empty((grid.shape[0], grid.shape[0]), dtype=bool)
+    _grid_apart(p, grid, apart)
+    return grid, apart
+
+
 # ---------------------------------------------------------------------------- public API
 def interpenetration(hand: HandParams, q_left: Array, q_right: Array) -> Array:
     """How far the fingers at ``q_left``/``q_right`` (..., 2) rad stay clear of each other, m:
@@ -1232,13 +1244,13 @@ def couple_grid(
     groups = np.flatnonzero(np.r_[True, np.diff(k) != 0, True]).astype(np.int64)
     q = np.empty((cells.shape[0], 4))
     e = np.empty(cells.shape[0])
-    q_free = np.empty((n_l, n_r, 4))
-    _free_pairs(p, theta_left, theta_right, _free_grid(hand), TOLERANCE, q_free,
-                np.empty((n_l, n_r)))
     if cells.shape[0]:
-        grid = _free_grid(hand, CELL_GRID)
-        apart = np.empty((grid.shape[0], grid.shape[0]), dtype=bool)
-        _grid_apart(p, grid, apart)
+        q_free = np.empty((n_l, n_r, 4))
+        need = np.zeros((n_l, n_r), dtype=bool)
+        need[i, j] = True  # the object-free minimum of the command pairs some cell refines
+        _free_pairs(p, theta_left, theta_right, *_grid_and_apart(p, hand), need, TOLERANCE,
+                    q_free, np.empty((n_l, n_r)))
+        grid, apart = _grid_and_apart(p, hand, CELL_GRID)
         _refine_cells(p, xy, np.ascontiguousarray(q_left, float),
                       np.ascontiguousarray(q_right, float), theta_left, theta_right, open_q,
                       cells, groups, np.ascontiguousarray(q_out[i, j, k]), q_free, grid, apart,
@@ -1263,7 +1275,7 @@ def free_fingers(hand: HandParams, actuation: Array) -> tuple[Array, Array]:
     p = kernel_parameters(hand, Disk(1e-3))
     theta = hand.actuator_angle(a)
     out = np.empty(4)
-    _free_pair(p, float(theta[0]), float(theta[1]), _free_grid(hand), TOLERANCE, out)
+    _free_pair(p, float(theta[0]), float(theta[1]), *_grid_and_apart(p, hand), TOLERANCE, out)
     return out[:2], out[2:]
 
 
