@@ -27,7 +27,9 @@ joint limits. Each step minimises the energy's second-order model plus the conta
 under their forces over the linearised constraints within a trust region (:func:`_qp`, a primal
 active-set QP), is put back onto the contacts it slid along (:func:`_restore`), is checked along
 its way so that it passes through no obstacle (:func:`_path_clear`) and is taken only if the
-pair stays admissible and its energy falls. It converges quadratically, to 10⁻¹³ J
+pair stays admissible and its energy falls. A torque-limited actuator's energy τ·max(Δθ, 0)
+has a kink where the tendon is just taut; the model takes it exactly, one linear piece at a time
+with the kink as a constraint (:func:`_kink_rows`). It converges quadratically, to 10⁻¹³ J
 (:data:`TOLERANCE`). Which finger ends up over the other is a choice a local solver cannot make,
 so three first contacts are solved — both fingers closing together, the left closed to its own
 equilibrium and the right stopping against it, and the reverse — and a fourth start: the
@@ -373,7 +375,9 @@ COARSE_TOLERANCE = 1e-8
 :data:`TOLERANCE` (choosing among starts on a 10⁻⁸ J tie changes nothing that matters)."""
 MAX_STEP = math.radians(8.0)
 """Largest move per joint of one step, rad (the trust region; the slide from a first contact
-to the minimum can be a radian long)."""
+to the minimum can be a radian long). 16° takes 12 % fewer steps on the 18 mm library and moves
+the identified hand's contact cells by ≤ 3 µJ, but on the parallel preset 11 % of them by more
+than 1 µJ either way (up to 66 mJ; its solve depends on the path): not worth 10 % of the time."""
 PATH_STEP = math.radians(2.0)
 """A step is checked at points this far apart, rad per joint: none may be deeper inside an
 obstacle than :data:`PATH_DEPTH`. Far shorter than the object and the links are wide, so no
@@ -715,6 +719,30 @@ def _restore(p: Array, q: Array, ox: float, oy: float, on: NDArray[np.bool_], pt
 
 
 @njit(cache=True)
+def _backdrive(p: Array, q: Array, theta_l: float, theta_r: float, f: int) -> float:
+    """Finger f's actuator back-drive Δθ at ``q``, rad (> 0: the tendon pulls the servo back)."""
+    return (theta_l if f == 0 else theta_r) - (p[_R1] * (q[2 * f] - p[_Q1T])
+                                               + p[_R2] * (q[2 * f + 1] - p[_Q2T]))
+
+
+@njit(cache=True)
+def _kink_rows(p: Array, q: Array, theta_l: float, theta_r: float, piece: Array, rows: Array,
+               rhs: Array, row_of: NDArray[np.int64]) -> int:
+    """The QP rows that keep a step on each finger's actuator piece (``piece[f]`` +1: Δθ ≥ 0,
+    −1: Δθ ≤ 0; Δθ is linear in q) into rows[:2], rhs[:2], row_of[:2] = −2 − f; returns 2. The
+    multiplier of a held row is the torque, N·m, the kink exerts: above τ, the other piece
+    descends."""
+    for f in range(2):
+        back = _backdrive(p, q, theta_l, theta_r, f)
+        rows[f, :] = 0.0
+        rows[f, 2 * f] = -piece[f] * p[_R1]
+        rows[f, 2 * f + 1] = -piece[f] * p[_R2]
+        rhs[f] = max(piece[f] * back, 0.0)
+        row_of[f] = -2 - f
+    return 2
+
+
+@njit(cache=True)
 def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol: float,
              q: Array, known: Array, known_e: Array, n_known: int, bound: float) -> float:
     """The constrained minimum the admissible pair ``q`` (4,) leads to (``q`` updated in place),
@@ -733,21 +761,39 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
     c, g = np.empty(_N_CON), np.empty((_N_CON, 4))
     c1, g1 = np.empty(_N_CON), np.empty((_N_CON, 4))
     c2, g2 = np.empty(_N_CON), np.empty((_N_CON, 4))
-    rows, rhs = np.empty((_N_CON + 8, 4)), np.empty(_N_CON + 8)
+    rows, rhs = np.empty((_N_CON + 10, 4)), np.empty(_N_CON + 10)
     hess, hess0, low = np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4))
     grad, d, trial, qk = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
     work, lam = np.empty(4, np.int64), np.empty(4)
-    row_of = np.full(_N_CON + 8, -1, np.int64)  # the constraint of each QP row (−1: the region)
+    # The constraint of each QP row: −1 the trust region, −2 − f finger f's actuator kink.
+    row_of = np.full(_N_CON + 10, -1, np.int64)
     on = np.zeros(_N_DIST, np.bool_)
     held = np.zeros(_N_CON, np.bool_)  # the constraints the last step held at zero
     force = np.zeros(_N_DIST)  # the distance constraints' multipliers, J/m
     if not _feasible(p, q, ox, oy, pts, jac, c, g):
         return np.nan
     e = _finger_energy(p, q[0], q[1], theta_l) + _finger_energy(p, q[2], q[3], theta_r)
+    # A rigid (torque-limited) servo stores τ·max(Δθ, 0): a kink where the tendon is just taut,
+    # which is where such a finger's minimum usually lies. A model that sees one side of it only
+    # stalls there (its steps across are rejected until the trust region collapses, wherever on
+    # the kink that happens), so each such finger's actuator is modelled on one piece — taut,
+    # τ·Δθ (``piece`` +1), or slack, 0 (−1) — exactly (it is linear in q), with the kink as a
+    # linear constraint the step stays behind; on the kink the piece changes when the kink's
+    # multiplier says the other side descends (:func:`_kink_rows`).
+    piece = np.ones(2)
+    kinked = p[_KS] == np.inf
+    if kinked:
+        for f in range(2):
+            piece[f] = 1.0 if _backdrive(p, q, theta_l, theta_r, f) >= 0.0 else -1.0
     radius = MAX_STEP
     for _ in range(ITERATIONS):
         _energy_gradient(p, q, theta_l, theta_r, grad)
         _energy_hessian(p, q, theta_l, theta_r, hess)
+        if kinked:
+            for f in range(2):  # the gradient of the piece, also on the kink itself
+                torque = p[_TAU] if piece[f] > 0.0 else 0.0
+                grad[2 * f] = p[_K1] * (q[2 * f] - p[_Q1R]) - torque * p[_R1]
+                grad[2 * f + 1] = p[_K2] * (q[2 * f + 1] - p[_Q2R]) - torque * p[_R2]
         # The contacts' curvature under their forces, −Σ λᵢ ∇²cᵢ, by differences of their
         # analytic gradients (the joint limits are linear).
         busy = False
@@ -802,8 +848,11 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
                 for k in range(4):
                     hess[k, k] += shift
             attempt += 1
+        repiece = False
         while True:
             n_rows = 0
+            if kinked:
+                n_rows = _kink_rows(p, q, theta_l, theta_r, piece, rows, rhs, row_of)
             for m in range(_N_CON):  # the constraints a step within the region can reach
                 if c[m] < (REACH if m < _N_DIST else 1.0) * radius:
                     rows[n_rows] = g[m]
@@ -829,12 +878,19 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
                 pred += v * d[k]
                 longest = max(longest, abs(d[k]))
             if -pred < tol:
-                return e
+                # Held on a kink that the other piece would descend from: change piece.
+                for a in range(w):
+                    if row_of[work[a]] <= -2 and lam[a] > p[_TAU]:
+                        piece[-2 - row_of[work[a]]] *= -1.0
+                        repiece = True
+                if not repiece:
+                    return e
+                break
             if e + PRUNE * pred > bound and attempt < 5:  # the (unshifted) model says it
                 # cannot get below ``bound`` …
                 interior = True
                 for a in range(w):
-                    interior = interior and row_of[work[a]] >= 0
+                    interior = interior and row_of[work[a]] != -1
                 if interior:  # … and it is not held back by the trust region: give up
                     return np.inf
             for k in range(4):
@@ -854,6 +910,8 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
             radius = 0.25 * longest
             if radius < 1e-12:
                 return e
+        if repiece:
+            continue
         # The forces of the distance constraints the step ended on (the next curvature term).
         force[:] = 0.0
         held[:] = False
@@ -863,6 +921,8 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
                 held[m] = True
             if 0 <= m < _N_DIST:
                 force[m] = max(lam[a], 0.0)
+            if m <= -2 and lam[a] > p[_TAU]:  # on the kink, and the other side descends
+                piece[-2 - m] *= -1.0
         if longest >= 0.99 * radius:
             radius = min(2.0 * radius, MAX_STEP)
         q[:] = trial

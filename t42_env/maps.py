@@ -32,10 +32,11 @@ from t42_env.geometry import node_index
 from t42_env.hand import HandParams
 from t42_env.objects import Disk
 
-MODEL_VERSION = "t42-energy-4"
+MODEL_VERSION = "t42-energy-5"
 """Bumped whenever the energy model changes its numbers, so old cache files are not reused
 (3: finger–finger contact, :mod:`t42_env.contact`; 4: its coupled solve converged — a
-trust-region SQP instead of the compass search — which changes the contact cells only)."""
+trust-region SQP instead of the compass search — which changes the contact cells only; 5: a
+torque-limited actuator's kink modelled in that solve, which changes its contact cells only)."""
 
 DEFAULT_GRID_SPACING = 0.001
 """Map grid spacing, m (1 mm: the issue's resolution target)."""

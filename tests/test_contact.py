@@ -227,3 +227,34 @@ def test_free_fingers_touch_but_never_overlap(hand: HandParams):
     loose = np.array([0.1, 0.1])
     np.testing.assert_allclose(np.stack(free_fingers(hand, loose)),
                                np.clip(hand.free_finger_configuration(loose), lo, hi))
+
+
+
+@pytest.mark.parametrize("actuation", [(0.2, 0.3), (0.3, 0.2)])
+def test_local_solver_reaches_the_torque_limited_kink(actuation: tuple[float, float]):
+    """A rigid (torque-limited) servo's energy τ·max(Δθ, 0) has a kink where the tendon is just
+    taut, and a free finger's minimum lies on it. With nothing to touch (object far away,
+    fingers apart) the local solver, from the open hand, reaches that closed-form minimum — not
+    a point on the kink where a model that sees one side of it stalls (29 mJ above it, 0.22 rad
+    away, before the kink was modelled)."""
+    from t42_env.contact import _refine, kernel_parameters
+    from t42_env.objects import Disk
+
+    h = HandParams.t42().replace(actuator_model="torque_limited", finger_contact=True)
+    p = kernel_parameters(h, Disk(R18))
+    a = np.array(actuation)
+    free = h.free_finger_configuration(a)
+    lo = [h.proximal_min_angle, h.distal_min_angle]
+    hi = [h.proximal_max_angle, h.distal_max_angle]
+    # The closed form is the minimum here: within the joint ranges, the fingers apart.
+    np.testing.assert_array_equal(np.clip(free, lo, hi), free)
+    assert interpenetration(h, free[0], free[1]) > 0
+    theta = h.actuator_angle(a)
+    backdrive = theta - h.tendon_angle(free[:, 0], free[:, 1])
+    assert np.isclose(backdrive, 0.0, atol=1e-12).any()  # one finger's minimum is on its kink
+    q = np.concatenate([h.open_configuration, h.open_configuration]).astype(float)
+    e = _refine(p, 1e3, 1e3, float(theta[0]), float(theta[1]), 1e-13, q)
+    e_ref = float(np.sum(h.spring_energy(free[:, 0], free[:, 1])
+                         + h.actuator_energy(backdrive)))
+    assert e == pytest.approx(e_ref, abs=1e-9)
+    np.testing.assert_allclose(q, free.ravel(), atol=1e-6)
