@@ -53,9 +53,11 @@ T42): solving every start to 10⁻¹⁵ J moves no caged contact cell's energy b
 3·10⁻¹⁰ J (median 4·10⁻¹⁵ J), steps of 2° instead of 8° by at most 4 µJ, a global start on a
 grid twice as fine by at most 1.6 µJ, and the gradient graph's largest SCC is 269 nodes under
 all four. What it finds is still the minimum its starts lead to, not the global one: on the
-parallel-finger preset, where the fingers curl over the object, a finer grid finds lower minima
-in 10 % of the cells (up to 92 mJ), 2° steps other ones in 21 % (up to 0.14 J), and the graph's
-largest SCC goes from 240 to 153 / 377 nodes.
+parallel-finger preset (torque-limited servos), where the fingers curl over the object, a finer
+grid finds lower minima in 2.3 % of the cells (by more than 1 µJ; up to 72 mJ), 2° steps other
+ones in 2.6 % (up to 16 mJ), and the graph's largest SCC is 9 nodes (12 with 2° steps). Before
+the actuator's kink was modelled the solve stalled on it there: 10 % (up to 92 mJ), 21 % (up
+to 0.14 J) and an SCC of 240 nodes that went to 153 / 377.
 
 A library refines only the cells whose object is caged at the first contact; elsewhere the map
 is undefined, and the first contact — non-penetrating, its energy an upper bound of the coupled

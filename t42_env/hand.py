@@ -100,8 +100,9 @@ class HandParams:
     converged on the identified hand — a 10⁻¹⁵ J tolerance, shorter steps or a twice finer
     global start move no caged 18 mm contact cell by more than 4 µJ and keep the graph's
     largest SCC at 269 nodes (2 mm grid) — but it finds the minimum its starts lead to: on the
-    parallel preset a finer global start still moves cells by up to 92 mJ and upward forces of
-    up to 16 N remain where none exist; the cold 18 mm build takes 28 s (8 s without, load 3).
+    parallel preset a finer global start still moves 2.3 % of the contact cells, by up to 72 mJ,
+    and upward forces of up to 3.7 N remain where none exist; the cold 18 mm build takes 27 s
+    (8 s without, load 2).
     ``benchmarks/contact_sensitivity.py`` measures this. Off: the fingers touch only the
     object and may pass through each other."""
     joint_springs: bool = True
