@@ -377,9 +377,9 @@ COARSE_TOLERANCE = 1e-8
 :data:`TOLERANCE` (choosing among starts on a 10⁻⁸ J tie changes nothing that matters)."""
 MAX_STEP = math.radians(8.0)
 """Largest move per joint of one step, rad (the trust region; the slide from a first contact
-to the minimum can be a radian long). 16° takes 12 % fewer steps on the 18 mm library and moves
-the identified hand's contact cells by ≤ 3 µJ, but on the parallel preset 11 % of them by more
-than 1 µJ either way (up to 66 mJ; its solve depends on the path): not worth 10 % of the time."""
+to the minimum can be a radian long). 16° takes 12 % fewer steps on the 18 mm library (about
+10 % of the coupled solve's time) and moves the identified hand's contact cells by ≤ 3 µJ, but
+raises 0.4 % of the parallel preset's by more than 1 mJ (up to 21 mJ): not worth it."""
 PATH_STEP = math.radians(2.0)
 """A step is checked at points this far apart, rad per joint: none may be deeper inside an
 obstacle than :data:`PATH_DEPTH`. Far shorter than the object and the links are wide, so no
