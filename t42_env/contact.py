@@ -219,12 +219,18 @@ def _finger_energy(p: Array, q1: float, q2: float, theta_a: float) -> float:
 
 
 @njit(cache=True)
+def _backdrive(p: Array, q: Array, theta_l: float, theta_r: float, f: int) -> float:
+    """Finger f's actuator back-drive Δθ at ``q``, rad (> 0: the tendon pulls the servo back)."""
+    return (theta_l if f == 0 else theta_r) - (p[_R1] * (q[2 * f] - p[_Q1T])
+                                               + p[_R2] * (q[2 * f + 1] - p[_Q2T]))
+
+
+@njit(cache=True)
 def _energy_gradient(p: Array, q: Array, theta_l: float, theta_r: float, out: Array) -> None:
     """∂E/∂q of both fingers' energy (the sum of :func:`_finger_energy`), J/rad, into ``out``."""
     for f in range(2):
         q1, q2 = q[2 * f], q[2 * f + 1]
-        back = (theta_l if f == 0 else theta_r) - (p[_R1] * (q1 - p[_Q1T])
-                                                   + p[_R2] * (q2 - p[_Q2T]))
+        back = _backdrive(p, q, theta_l, theta_r, f)
         torque = 0.0  # dU/dΔθ: the actuator's torque at this back-drive
         if back > 0.0:
             torque = min(p[_KS] * back, p[_TAU])
@@ -489,9 +495,7 @@ def _energy_hessian(p: Array, q: Array, theta_l: float, theta_r: float, h: Array
     adds K·r rᵀ where its back-drive is on the quadratic part)."""
     h[:, :] = 0.0
     for f in range(2):
-        q1, q2 = q[2 * f], q[2 * f + 1]
-        back = (theta_l if f == 0 else theta_r) - (p[_R1] * (q1 - p[_Q1T])
-                                                   + p[_R2] * (q2 - p[_Q2T]))
+        back = _backdrive(p, q, theta_l, theta_r, f)
         k = p[_KS] if 0.0 < back < p[_TAU] / p[_KS] else 0.0
         h[2 * f, 2 * f] = p[_K1] + k * p[_R1] * p[_R1]
         h[2 * f + 1, 2 * f + 1] = p[_K2] + k * p[_R2] * p[_R2]
@@ -721,13 +725,6 @@ def _restore(p: Array, q: Array, ox: float, oy: float, on: NDArray[np.bool_], pt
 
 
 @njit(cache=True)
-def _backdrive(p: Array, q: Array, theta_l: float, theta_r: float, f: int) -> float:
-    """Finger f's actuator back-drive Δθ at ``q``, rad (> 0: the tendon pulls the servo back)."""
-    return (theta_l if f == 0 else theta_r) - (p[_R1] * (q[2 * f] - p[_Q1T])
-                                               + p[_R2] * (q[2 * f + 1] - p[_Q2T]))
-
-
-@njit(cache=True)
 def _kink_rows(p: Array, q: Array, theta_l: float, theta_r: float, piece: Array, rows: Array,
                rhs: Array, row_of: NDArray[np.int64]) -> int:
     """The QP rows that keep a step on each finger's actuator piece (``piece[f]`` +1: Δθ ≥ 0,
@@ -792,10 +789,11 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
         _energy_gradient(p, q, theta_l, theta_r, grad)
         _energy_hessian(p, q, theta_l, theta_r, hess)
         if kinked:
-            for f in range(2):  # the gradient of the piece, also on the kink itself
-                torque = p[_TAU] if piece[f] > 0.0 else 0.0
-                grad[2 * f] = p[_K1] * (q[2 * f] - p[_Q1R]) - torque * p[_R1]
-                grad[2 * f + 1] = p[_K2] * (q[2 * f + 1] - p[_Q2R]) - torque * p[_R2]
+            for f in range(2):  # the piece's actuator torque (τ or 0), also on the kink itself
+                extra = ((p[_TAU] if piece[f] > 0.0 else 0.0)
+                         - (p[_TAU] if _backdrive(p, q, theta_l, theta_r, f) > 0.0 else 0.0))
+                grad[2 * f] -= extra * p[_R1]
+                grad[2 * f + 1] -= extra * p[_R2]
         # The contacts' curvature under their forces, −Σ λᵢ ∇²cᵢ, by differences of their
         # analytic gradients (the joint limits are linear).
         busy = False
