@@ -27,7 +27,9 @@ joint limits. Each step minimises the energy's second-order model plus the conta
 under their forces over the linearised constraints within a trust region (:func:`_qp`, a primal
 active-set QP), is put back onto the contacts it slid along (:func:`_restore`), is checked along
 its way so that it passes through no obstacle (:func:`_path_clear`) and is taken only if the
-pair stays admissible and its energy falls. It converges quadratically, to 10⁻¹³ J
+pair stays admissible and its energy falls. A torque-limited actuator's energy τ·max(Δθ, 0)
+has a kink where the tendon is just taut; the model takes it exactly, one linear piece at a time
+with the kink as a constraint (:func:`_kink_rows`). It converges quadratically, to 10⁻¹³ J
 (:data:`TOLERANCE`). Which finger ends up over the other is a choice a local solver cannot make,
 so three first contacts are solved — both fingers closing together, the left closed to its own
 equilibrium and the right stopping against it, and the reverse — and a fourth start: the
@@ -51,9 +53,11 @@ T42): solving every start to 10⁻¹⁵ J moves no caged contact cell's energy b
 3·10⁻¹⁰ J (median 4·10⁻¹⁵ J), steps of 2° instead of 8° by at most 4 µJ, a global start on a
 grid twice as fine by at most 1.6 µJ, and the gradient graph's largest SCC is 269 nodes under
 all four. What it finds is still the minimum its starts lead to, not the global one: on the
-parallel-finger preset, where the fingers curl over the object, a finer grid finds lower minima
-in 10 % of the cells (up to 92 mJ), 2° steps other ones in 21 % (up to 0.14 J), and the graph's
-largest SCC goes from 240 to 153 / 377 nodes.
+parallel-finger preset (torque-limited servos), where the fingers curl over the object, a finer
+grid finds lower minima in 2.3 % of the cells (by more than 1 µJ; up to 72 mJ), 2° steps other
+ones in 2.6 % (up to 16 mJ), and the graph's largest SCC is 9 nodes (12 with 2° steps). Before
+the actuator's kink was modelled the solve stalled on it there: 10 % (up to 92 mJ), 21 % (up
+to 0.14 J) and an SCC of 240 nodes that went to 153 / 377.
 
 A library refines only the cells whose object is caged at the first contact; elsewhere the map
 is undefined, and the first contact — non-penetrating, its energy an upper bound of the coupled
@@ -215,12 +219,18 @@ def _finger_energy(p: Array, q1: float, q2: float, theta_a: float) -> float:
 
 
 @njit(cache=True)
+def _backdrive(p: Array, q: Array, theta_l: float, theta_r: float, f: int) -> float:
+    """Finger f's actuator back-drive Δθ at ``q``, rad (> 0: the tendon pulls the servo back)."""
+    return (theta_l if f == 0 else theta_r) - (p[_R1] * (q[2 * f] - p[_Q1T])
+                                               + p[_R2] * (q[2 * f + 1] - p[_Q2T]))
+
+
+@njit(cache=True)
 def _energy_gradient(p: Array, q: Array, theta_l: float, theta_r: float, out: Array) -> None:
     """∂E/∂q of both fingers' energy (the sum of :func:`_finger_energy`), J/rad, into ``out``."""
     for f in range(2):
         q1, q2 = q[2 * f], q[2 * f + 1]
-        back = (theta_l if f == 0 else theta_r) - (p[_R1] * (q1 - p[_Q1T])
-                                                   + p[_R2] * (q2 - p[_Q2T]))
+        back = _backdrive(p, q, theta_l, theta_r, f)
         torque = 0.0  # dU/dΔθ: the actuator's torque at this back-drive
         if back > 0.0:
             torque = min(p[_KS] * back, p[_TAU])
@@ -373,7 +383,9 @@ COARSE_TOLERANCE = 1e-8
 :data:`TOLERANCE` (choosing among starts on a 10⁻⁸ J tie changes nothing that matters)."""
 MAX_STEP = math.radians(8.0)
 """Largest move per joint of one step, rad (the trust region; the slide from a first contact
-to the minimum can be a radian long)."""
+to the minimum can be a radian long). 16° takes 12 % fewer steps on the 18 mm library (about
+10 % of the coupled solve's time) and moves the identified hand's contact cells by ≤ 3 µJ, but
+raises 0.4 % of the parallel preset's by more than 1 mJ (up to 21 mJ): not worth it."""
 PATH_STEP = math.radians(2.0)
 """A step is checked at points this far apart, rad per joint: none may be deeper inside an
 obstacle than :data:`PATH_DEPTH`. Far shorter than the object and the links are wide, so no
@@ -483,9 +495,7 @@ def _energy_hessian(p: Array, q: Array, theta_l: float, theta_r: float, h: Array
     adds K·r rᵀ where its back-drive is on the quadratic part)."""
     h[:, :] = 0.0
     for f in range(2):
-        q1, q2 = q[2 * f], q[2 * f + 1]
-        back = (theta_l if f == 0 else theta_r) - (p[_R1] * (q1 - p[_Q1T])
-                                                   + p[_R2] * (q2 - p[_Q2T]))
+        back = _backdrive(p, q, theta_l, theta_r, f)
         k = p[_KS] if 0.0 < back < p[_TAU] / p[_KS] else 0.0
         h[2 * f, 2 * f] = p[_K1] + k * p[_R1] * p[_R1]
         h[2 * f + 1, 2 * f + 1] = p[_K2] + k * p[_R2] * p[_R2]
@@ -625,6 +635,12 @@ def _feasible(p: Array, q: Array, ox: float, oy: float, pts: Array, jac: Array, 
     the fingers' true segment gap too (the endpoint distances alone miss two links crossing like
     an X, which no bounded step reaches from an admissible pair — this is the guard)."""
     _constraints(p, q, ox, oy, pts, jac, c, g)
+    return _margins_clear(p, q, c)
+
+
+@njit(cache=True)
+def _margins_clear(p: Array, q: Array, c: Array) -> bool:
+    """:func:`_feasible` for margins ``c`` already evaluated at ``q``."""
     for m in range(_N_DIST):
         if not c[m] >= -GAP_TOLERANCE:
             return False
@@ -668,13 +684,16 @@ def _restore(p: Array, q: Array, ox: float, oy: float, on: NDArray[np.bool_], pt
              jac: Array, c: Array, g: Array, low: Array) -> None:
     """Put ``q`` back onto the contacts the step slid along (``on``: the distance constraints
     the step's model held at zero) and onto any distance constraint it cuts into: least-norm
-    Gauss–Newton moves onto cᵢ = 0, :data:`RESTORE_ROUNDS` rounds (c, g: scratch). Following
-    the contacts' curve, not their tangent, is what makes the steps converge quadratically."""
+    Gauss–Newton moves onto cᵢ = 0, :data:`RESTORE_ROUNDS` rounds. Leaves the constraints of
+    the final ``q`` in ``c``, ``g`` (the feasibility check reuses them). Following the contacts'
+    curve, not their tangent, is what makes the steps converge quadratically."""
     idx = np.empty(_N_DIST, np.int64)
     s, rhs, mult = np.empty((_N_DIST, _N_DIST)), np.empty(_N_DIST), np.empty(_N_DIST)
     slow = np.empty((_N_DIST, _N_DIST))
-    for _ in range(RESTORE_ROUNDS):
+    for rounds in range(RESTORE_ROUNDS + 1):
         _constraints(p, q, ox, oy, pts, jac, c, g)
+        if rounds == RESTORE_ROUNDS:
+            return
         n = 0
         worst = 0.0
         for m in range(_N_DIST):
@@ -706,6 +725,23 @@ def _restore(p: Array, q: Array, ox: float, oy: float, on: NDArray[np.bool_], pt
 
 
 @njit(cache=True)
+def _kink_rows(p: Array, q: Array, theta_l: float, theta_r: float, piece: Array, rows: Array,
+               rhs: Array, row_of: NDArray[np.int64]) -> int:
+    """The QP rows that keep a step on each finger's actuator piece (``piece[f]`` +1: Δθ ≥ 0,
+    −1: Δθ ≤ 0; Δθ is linear in q) into rows[:2], rhs[:2], row_of[:2] = −2 − f; returns 2. The
+    multiplier of a held row is the torque, N·m, the kink exerts: above τ, the other piece
+    descends."""
+    for f in range(2):
+        back = _backdrive(p, q, theta_l, theta_r, f)
+        rows[f, :] = 0.0
+        rows[f, 2 * f] = -piece[f] * p[_R1]
+        rows[f, 2 * f + 1] = -piece[f] * p[_R2]
+        rhs[f] = max(piece[f] * back, 0.0)
+        row_of[f] = -2 - f
+    return 2
+
+
+@njit(cache=True)
 def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol: float,
              q: Array, known: Array, known_e: Array, n_known: int, bound: float) -> float:
     """The constrained minimum the admissible pair ``q`` (4,) leads to (``q`` updated in place),
@@ -723,21 +759,41 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
     jac = np.zeros((7, 2, 4))
     c, g = np.empty(_N_CON), np.empty((_N_CON, 4))
     c1, g1 = np.empty(_N_CON), np.empty((_N_CON, 4))
-    rows, rhs = np.empty((_N_CON + 8, 4)), np.empty(_N_CON + 8)
+    c2, g2 = np.empty(_N_CON), np.empty((_N_CON, 4))
+    rows, rhs = np.empty((_N_CON + 10, 4)), np.empty(_N_CON + 10)
     hess, hess0, low = np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4))
     grad, d, trial, qk = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
     work, lam = np.empty(4, np.int64), np.empty(4)
-    row_of = np.full(_N_CON + 8, -1, np.int64)  # the constraint of each QP row (−1: the region)
+    # The constraint of each QP row: −1 the trust region, −2 − f finger f's actuator kink.
+    row_of = np.full(_N_CON + 10, -1, np.int64)
     on = np.zeros(_N_DIST, np.bool_)
     held = np.zeros(_N_CON, np.bool_)  # the constraints the last step held at zero
     force = np.zeros(_N_DIST)  # the distance constraints' multipliers, J/m
     if not _feasible(p, q, ox, oy, pts, jac, c, g):
         return np.nan
     e = _finger_energy(p, q[0], q[1], theta_l) + _finger_energy(p, q[2], q[3], theta_r)
+    # A rigid (torque-limited) servo stores τ·max(Δθ, 0): a kink where the tendon is just taut,
+    # which is where such a finger's minimum usually lies. A model that sees one side of it only
+    # stalls there (its steps across are rejected until the trust region collapses, wherever on
+    # the kink that happens), so each such finger's actuator is modelled on one piece — taut,
+    # τ·Δθ (``piece`` +1), or slack, 0 (−1) — exactly (it is linear in q), with the kink as a
+    # linear constraint the step stays behind; on the kink the piece changes when the kink's
+    # multiplier says the other side descends (:func:`_kink_rows`).
+    piece = np.ones(2)
+    kinked = p[_KS] == np.inf
+    if kinked:
+        for f in range(2):
+            piece[f] = 1.0 if _backdrive(p, q, theta_l, theta_r, f) >= 0.0 else -1.0
     radius = MAX_STEP
     for _ in range(ITERATIONS):
         _energy_gradient(p, q, theta_l, theta_r, grad)
         _energy_hessian(p, q, theta_l, theta_r, hess)
+        if kinked:
+            for f in range(2):  # the piece's actuator torque (τ or 0), also on the kink itself
+                extra = ((p[_TAU] if piece[f] > 0.0 else 0.0)
+                         - (p[_TAU] if _backdrive(p, q, theta_l, theta_r, f) > 0.0 else 0.0))
+                grad[2 * f] -= extra * p[_R1]
+                grad[2 * f + 1] -= extra * p[_R2]
         # The contacts' curvature under their forces, −Σ λᵢ ∇²cᵢ, by differences of their
         # analytic gradients (the joint limits are linear).
         busy = False
@@ -792,8 +848,11 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
                 for k in range(4):
                     hess[k, k] += shift
             attempt += 1
+        repiece = False
         while True:
             n_rows = 0
+            if kinked:
+                n_rows = _kink_rows(p, q, theta_l, theta_r, piece, rows, rhs, row_of)
             for m in range(_N_CON):  # the constraints a step within the region can reach
                 if c[m] < (REACH if m < _N_DIST else 1.0) * radius:
                     rows[n_rows] = g[m]
@@ -819,12 +878,19 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
                 pred += v * d[k]
                 longest = max(longest, abs(d[k]))
             if -pred < tol:
-                return e
+                # Held on a kink that the other piece would descend from: change piece.
+                for a in range(w):
+                    if row_of[work[a]] <= -2 and lam[a] > p[_TAU]:
+                        piece[-2 - row_of[work[a]]] *= -1.0
+                        repiece = True
+                if not repiece:
+                    return e
+                break
             if e + PRUNE * pred > bound and attempt < 5:  # the (unshifted) model says it
                 # cannot get below ``bound`` …
                 interior = True
                 for a in range(w):
-                    interior = interior and row_of[work[a]] >= 0
+                    interior = interior and row_of[work[a]] != -1
                 if interior:  # … and it is not held back by the trust region: give up
                     return np.inf
             for k in range(4):
@@ -834,9 +900,9 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
             for a in range(w):
                 if 0 <= row_of[work[a]] < _N_DIST:
                     on[row_of[work[a]]] = True
-            _restore(p, trial, ox, oy, on, pts, jac, c1, g1, low)
-            if (_path_clear(p, q, c, d, longest, ox, oy, pts, jac, c1, g1)
-                    and _feasible(p, trial, ox, oy, pts, jac, c1, g1)):
+            _restore(p, trial, ox, oy, on, pts, jac, c1, g1, low)  # c1, g1: at trial
+            if (_margins_clear(p, trial, c1)
+                    and _path_clear(p, q, c, d, longest, ox, oy, pts, jac, c2, g2)):
                 e_t = (_finger_energy(p, trial[0], trial[1], theta_l)
                        + _finger_energy(p, trial[2], trial[3], theta_r))
                 if e_t < e + 1e-4 * pred:
@@ -844,6 +910,8 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
             radius = 0.25 * longest
             if radius < 1e-12:
                 return e
+        if repiece:
+            continue
         # The forces of the distance constraints the step ended on (the next curvature term).
         force[:] = 0.0
         held[:] = False
@@ -853,6 +921,8 @@ def _descend(p: Array, ox: float, oy: float, theta_l: float, theta_r: float, tol
                 held[m] = True
             if 0 <= m < _N_DIST:
                 force[m] = max(lam[a], 0.0)
+            if m <= -2 and lam[a] > p[_TAU]:  # on the kink, and the other side descends
+                piece[-2 - m] *= -1.0
         if longest >= 0.99 * radius:
             radius = min(2.0 * radius, MAX_STEP)
         q[:] = trial
@@ -922,13 +992,13 @@ def _closing_paths(q_l: Array, q_r: Array, open_q: Array, i: int, j: int, n: int
 
 
 @njit(cache=True)
-def _free_pair(p: Array, theta_l: float, theta_r: float, grid: Array, tol: float,
-               q_out: Array) -> float:
+def _free_pair(p: Array, theta_l: float, theta_r: float, grid: Array,
+               apart: NDArray[np.bool_], tol: float, q_out: Array) -> float:
     """The two fingers' coupled minimum with no object (so it is the same at every position):
     the least-energy non-interpenetrating pair of configurations on ``grid`` (G, 2) rad for
-    each finger — pairs in ascending energy, pruned once they cannot win — refined by the
-    local solver (:func:`_refine`, to ``tol`` J). Returns its energy, J, and
-    writes its angles into ``q_out``."""
+    each finger (``apart``: :func:`_grid_apart` of ``grid``; the search of
+    :func:`_grid_start`) refined by the local solver (:func:`_refine`, to ``tol`` J). Returns
+    its energy, J, and writes its angles into ``q_out``."""
     far = 1e3  # an object a kilometre away touches nothing
     g = grid.shape[0]
     e_l = np.empty(g)
@@ -936,34 +1006,26 @@ def _free_pair(p: Array, theta_l: float, theta_r: float, grid: Array, tol: float
     for k in range(g):
         e_l[k] = _finger_energy(p, grid[k, 0], grid[k, 1], theta_l)
         e_r[k] = _finger_energy(p, grid[k, 0], grid[k, 1], theta_r)
-    order_l, order_r = np.argsort(e_l), np.argsort(e_r)
-    best = np.inf
-    q = np.empty(4)
-    for a in order_l:
-        if e_l[a] + e_r[order_r[0]] >= best:
-            break
-        for b in order_r:
-            if e_l[a] + e_r[b] >= best:
-                break
-            q[0], q[1], q[2], q[3] = grid[a, 0], grid[a, 1], grid[b, 0], grid[b, 1]
-            if _finger_gap(p, q) >= -GAP_TOLERANCE:
-                best = e_l[a] + e_r[b]
-                q_out[:] = q
-                break
-    if best == np.inf:
+    if not _grid_start(grid, e_l, np.argsort(e_l), e_r, np.argsort(e_r), apart, q_out):
         q_out[:] = np.nan
         return np.nan
     return _refine(p, far, far, theta_l, theta_r, tol, q_out)
 
 
 @njit(cache=True, parallel=True)
-def _free_pairs(p: Array, theta_l: Array, theta_r: Array, grid: Array, tol: float,
-                q_out: Array, e_out: Array) -> None:
-    """:func:`_free_pair` for every pair of commands (i, j) into q_out[i, j], e_out[i, j]."""
+def _free_pairs(p: Array, theta_l: Array, theta_r: Array, grid: Array,
+                apart: NDArray[np.bool_], need: NDArray[np.bool_], tol: float, q_out: Array,
+                e_out: Array) -> None:
+    """:func:`_free_pair` for every pair of commands (i, j) with ``need[i, j]`` into
+    q_out[i, j], e_out[i, j] (NaN elsewhere: a library's cells use only some pairs)."""
     n_r = theta_r.shape[0]
     for k in prange(theta_l.shape[0] * n_r):
         i, j = k // n_r, k % n_r
-        e_out[i, j] = _free_pair(p, theta_l[i], theta_r[j], grid, tol, q_out[i, j])
+        if need[i, j]:
+            e_out[i, j] = _free_pair(p, theta_l[i], theta_r[j], grid, apart, tol, q_out[i, j])
+        else:
+            q_out[i, j, :] = np.nan
+            e_out[i, j] = np.nan
 
 
 @njit(cache=True)
@@ -1166,6 +1228,16 @@ def _free_grid(hand: HandParams, shape: tuple[int, int] | None = None) -> Array:
     return np.stack(np.meshgrid(q1, q2, indexing="ij"), axis=-1).reshape(-1, 2)
 
 
+def _grid_and_apart(p: Array, hand: HandParams, shape: tuple[int, int] | None = None
+                    ) -> tuple[Array, NDArray[np.bool_]]:
+    """:func:`_free_grid` and which of its left–right pairs do not interpenetrate
+    (:func:`_grid_apart`; kinematics only, so computed once for all positions and commands)."""
+    grid = _free_grid(hand, shape)
+    apart = np.empty((grid.shape[0], grid.shape[0]), dtype=bool)
+    _grid_apart(p, grid, apart)
+    return grid, apart
+
+
 # ---------------------------------------------------------------------------- public API
 def interpenetration(hand: HandParams, q_left: Array, q_right: Array) -> Array:
     """How far the fingers at ``q_left``/``q_right`` (..., 2) rad stay clear of each other, m:
@@ -1232,13 +1304,13 @@ def couple_grid(
     groups = np.flatnonzero(np.r_[True, np.diff(k) != 0, True]).astype(np.int64)
     q = np.empty((cells.shape[0], 4))
     e = np.empty(cells.shape[0])
-    q_free = np.empty((n_l, n_r, 4))
-    _free_pairs(p, theta_left, theta_right, _free_grid(hand), TOLERANCE, q_free,
-                np.empty((n_l, n_r)))
     if cells.shape[0]:
-        grid = _free_grid(hand, CELL_GRID)
-        apart = np.empty((grid.shape[0], grid.shape[0]), dtype=bool)
-        _grid_apart(p, grid, apart)
+        q_free = np.empty((n_l, n_r, 4))
+        need = np.zeros((n_l, n_r), dtype=bool)
+        need[i, j] = True  # the object-free minimum of the command pairs some cell refines
+        _free_pairs(p, theta_left, theta_right, *_grid_and_apart(p, hand), need, TOLERANCE,
+                    q_free, np.empty((n_l, n_r)))
+        grid, apart = _grid_and_apart(p, hand, CELL_GRID)
         _refine_cells(p, xy, np.ascontiguousarray(q_left, float),
                       np.ascontiguousarray(q_right, float), theta_left, theta_right, open_q,
                       cells, groups, np.ascontiguousarray(q_out[i, j, k]), q_free, grid, apart,
@@ -1263,7 +1335,7 @@ def free_fingers(hand: HandParams, actuation: Array) -> tuple[Array, Array]:
     p = kernel_parameters(hand, Disk(1e-3))
     theta = hand.actuator_angle(a)
     out = np.empty(4)
-    _free_pair(p, float(theta[0]), float(theta[1]), _free_grid(hand), TOLERANCE, out)
+    _free_pair(p, float(theta[0]), float(theta[1]), *_grid_and_apart(p, hand), TOLERANCE, out)
     return out[:2], out[2:]
 
 
