@@ -279,13 +279,15 @@ def _servo_value_iteration(row_start, landing_state, hit_of, hit_mask, discount,
     sample k hits when ``hit_mask[hit_of[row], k]`` (``hit_of`` −1: none does). Returns the
     sweeps run (until no value changes by more than ``tolerance``).
 
-    A state is updated only while something it lands in has changed by more than
-    ``tolerance`` since its last update (its predecessors, the CSR ``back_indptr`` /
-    ``back_indices``, are flagged when its value moves): after a few sweeps most of the
-    ≈ 10⁵ states have settled and a sweep touches only the few hundred that have not, with
-    the same stopping rule as a full sweep (measured: 2.5–10× fewer state updates per goal)."""
+    A state is updated only after something it lands in has moved: a state's predecessors
+    (the CSR ``back_indptr`` / ``back_indices``) are flagged once its value has moved by
+    more than ``tolerance``/10 in all since it last flagged them. After a few sweeps most of
+    the ≈ 10⁵ states have settled and a sweep touches only those that have not; with the
+    same stopping rule, the values stay as close to the fixed point as full sweeps leave them
+    (18 mm planner's MDP: 1.9·10⁻⁵ against 1.9·10⁻⁵ at most, 2–5× faster per goal)."""
     k_samples = landing_state.shape[1]
     dirty = np.zeros(row_start.size - 1, dtype=np.bool_)
+    moved = np.zeros(row_start.size - 1)  # |ΔV| since the state last flagged its predecessors
     for s in order:
         dirty[s] = True
     for it in range(max_iterations):
@@ -311,7 +313,9 @@ def _servo_value_iteration(row_start, landing_state, hit_of, hit_mask, discount,
                     best = qr
             change = abs(best - value[s])
             value[s] = best
-            if change > tolerance:
+            moved[s] += change
+            if moved[s] > 0.1 * tolerance:
+                moved[s] = 0.0
                 for e in range(back_indptr[s], back_indptr[s + 1]):
                     dirty[back_indices[e]] = True
             if change > delta:
