@@ -45,8 +45,8 @@ def _mdp(policy: GraphPlannerPolicy, seed: int, strict: bool) -> Agent:
 def _mdp_servo(policy: GraphPlannerPolicy, seed: int, strict: bool) -> Agent:
     from agents.servo_mdp import ServoMDPPolicy  # ≈ 4·10⁶ rows: seconds to build
 
-    return ServoMDPPolicy.from_library(policy.library, node_step=policy.planner.graph.node_step,
-                                       seed=seed)
+    # Its own node spacing (servo_mdp.DEFAULT_SERVO_NODE_STEP), not the graph's.
+    return ServoMDPPolicy.from_library(policy.library, seed=seed)
 
 
 def _greedy(policy: GraphPlannerPolicy, seed: int, strict: bool) -> Agent:

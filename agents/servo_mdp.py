@@ -34,17 +34,28 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.graph import DEFAULT_NODE_STEP, NodeGrid
+from agents.graph import NodeGrid
 from agents.mdp import DEFAULT_DISCOUNT, ClosedLoopPolicy, GoalValues, SampledRows
 from agents.policies import aligned_actions
 from t42_env.dynamics import FlowParams, FlowPlan, njit, start_actions
 from t42_env.env import DEFAULT_GOAL_TOLERANCE
 from t42_env.maps import EnergyMapLibrary
 
+DEFAULT_SERVO_NODE_STEP = 0.002
+"""Node spacing of the servo MDP, m, on maps no coarser (:func:`servo_node_step`). The last
+step must land within η = 3 mm of the goal, and the MDP plans it from the node, up to half a
+diagonal away from the object (1.4 mm at 2 mm nodes): where the node's landing hits and the
+object's misses, the planner circles the goal until it times out. Finer nodes remove most of
+those loops, at a price (confirmed 100 18 mm tasks, policy seeds 0 / 1 / 2; README, "node
+spacing"): 2 mm 0.96 / 0.93 / 0.95 (doubled noise 0.85 / 0.90 / 0.84), 4.1 M rows, built in
+16 s, 0.16 s per goal; 1.5 mm 0.96 / 0.97 / 0.96 (0.87 / 0.84 / 0.83), 7.3 M rows; 1 mm
+0.98 / 0.98 / 0.98 (0.88 / 0.88), 16.4 M rows, built in 51 s, 1.6 s per goal, 4.6 GB. 2 mm
+stays the default for the build budget (≤ 30 s) and the report's run time; pass
+``node_step=0.001`` for the planner that meets ≥ 0.95."""
 DEFAULT_SERVO_SAMPLES = 4
 """Noisy runs per (state, command). The process noise is 10 % of the travel, a small cloud;
-4 samples (not the node MDP's 8) keep the ≈ 4·10⁶ rows at 18 mm within memory and a few
-seconds per goal solve."""
+4 samples (not the node MDP's 8) keep the ≈ 4·10⁶ rows at 18 mm within memory and a fraction
+of a second per goal solve."""
 DEFAULT_NOISE_MARGIN = 2.0
 """The noise the planner plans for, as a multiple of the world's: its MDP samples and its
 rollouts draw process and observation noise ``DEFAULT_NOISE_MARGIN`` × the env's. The env's
@@ -58,6 +69,12 @@ CHUNK = 65_536
 
 _LAST_BUILT: list[Any] = []
 """(key, ServoMDP) of the last :meth:`ServoMDP.cached` build in this process, or empty."""
+
+
+def servo_node_step(library: EnergyMapLibrary) -> float:
+    """The servo MDP's default node spacing on ``library``, m: :data:`DEFAULT_SERVO_NODE_STEP`,
+    or the map grid's spacing where that is coarser (nodes finer than the maps add nothing)."""
+    return max(DEFAULT_SERVO_NODE_STEP, float(library.grid_spacing))
 
 
 def planning_params(params: FlowParams, noise_margin: float) -> FlowParams:
@@ -99,14 +116,15 @@ class ServoMDP(SampledRows):
         cls,
         library: EnergyMapLibrary,
         *,
-        node_step: float = DEFAULT_NODE_STEP,
+        node_step: float | None = None,
         samples: int = DEFAULT_SERVO_SAMPLES,
         params: FlowParams = FlowParams(),
         seed: int = 0,
         progress: bool = False,
     ) -> ServoMDP:
         """Sample ``samples`` noisy control periods of every row (the env's dynamics
-        ``params``, noise from one generator seeded ``seed``)."""
+        ``params``, noise from one generator seeded ``seed``) on nodes ``node_step`` m apart
+        (``None``: :func:`servo_node_step`)."""
         from tqdm.auto import tqdm
 
         if not (isinstance(samples, int | np.integer) and samples >= 1):
@@ -115,7 +133,7 @@ class ServoMDP(SampledRows):
             raise ValueError("ServoMDP models the servos' ramp; with actuation_ramp=False the "
                              "node-only agents.mdp.SampledMDP is exact")
         t0 = time.perf_counter()
-        grid = NodeGrid(library, node_step)
+        grid = NodeGrid(library, servo_node_step(library) if node_step is None else node_step)
         xy = np.broadcast_to(grid.positions[:, None, :], (grid.n, library.n_maps, 2))
         caged = library.is_caged(np.broadcast_to(np.arange(library.n_maps), xy.shape[:2]), xy)
         state_node, state_pair = np.nonzero(caged)
@@ -141,13 +159,9 @@ class ServoMDP(SampledRows):
                 np.ascontiguousarray(grid.positions[state_node[s]]), acts[lo:hi],
                 rng.standard_normal((hi - lo, samples, 2)),
                 np.ascontiguousarray(library.actuations[state_pair[s]]), parallel=True)
-            node, _ = grid.nearest(out.reshape(-1, 2))
-            nxt = state_index[np.maximum(node, 0), np.repeat(acts[lo:hi], samples)]
-            ok = held.ravel() & (node >= 0)
-            landing[lo:hi] = out
-            d = out - grid.positions[state_node[s]][:, None, :]
-            row_travel[lo:hi] = np.sqrt((d ** 2).sum(axis=-1)).max(axis=1)
-            landing_state[lo:hi] = np.where(ok, nxt, -1).reshape(hi - lo, samples)
+            _settle_landings(out, held, grid.positions, state_node[s], acts[lo:hi],
+                             grid.gx[0], grid.gy[0], grid.step, grid.lookup, state_index, lo,
+                             landing, landing_state, row_travel)
         row_start = np.searchsorted(row_state, np.arange(n_states + 1)).astype(np.int64)
         mdp = cls(
             library=library, grid=grid, params=params, samples=int(samples), seed=int(seed),
@@ -162,12 +176,14 @@ class ServoMDP(SampledRows):
         return mdp
 
     @classmethod
-    def cached(cls, library: EnergyMapLibrary, *, node_step: float = DEFAULT_NODE_STEP,
+    def cached(cls, library: EnergyMapLibrary, *, node_step: float | None = None,
                samples: int = DEFAULT_SERVO_SAMPLES, params: FlowParams = FlowParams(),
                seed: int = 0, progress: bool = False) -> ServoMDP:
         """:meth:`build`, or the same MDP built last in this process for the same maps
         (``library.key``) and arguments: a report evaluates one agent on several task sets and
         worlds, and the build is the slow part (≈ 0.3 GB, so only the last one is kept)."""
+        if node_step is None:
+            node_step = servo_node_step(library)
         key = (library.key, float(node_step), int(samples), params, int(seed))
         if _LAST_BUILT and _LAST_BUILT[0] == key:
             return _LAST_BUILT[1]
@@ -256,19 +272,90 @@ class ServoMDP(SampledRows):
 
     @cached_property
     def _transitions(self) -> Any:
-        """(S, S) CSR: s → t when a sample from s lands (held) in state t."""
+        """(S, S) CSR: s → t when a sample from s lands (held) in state t (each t once, in
+        ascending order)."""
         from scipy import sparse
 
-        src = np.repeat(self.row_state, self.samples)
-        dst = self.landing_state.ravel()
-        ok = dst >= 0
-        return sparse.csr_matrix((np.ones(int(ok.sum()), dtype=np.int8), (src[ok], dst[ok])),
+        indptr, indices = _successors(self.row_start, self.landing_state, self.n_states)
+        return sparse.csr_matrix((np.ones(indices.size, dtype=np.int8), indices, indptr),
                                  shape=(self.n_states, self.n_states))
 
     @cached_property
     def _backward(self) -> Any:
         """(S, S) CSR of the reversed transitions: t → s when a sample from s lands in t."""
-        return self._transitions.T.tocsr()
+        from scipy import sparse
+
+        fwd = self._transitions
+        indptr, indices = _transpose(fwd.indptr, fwd.indices, self.n_states)
+        return sparse.csr_matrix((np.ones(indices.size, dtype=np.int8), indices, indptr),
+                                 shape=(self.n_states, self.n_states))
+
+
+@njit(cache=True)
+def _settle_landings(out, held, positions, nodes, acts, x0, y0, step, lookup, state_index, lo,
+                     landing, landing_state, row_travel):
+    """Store one chunk of the build's flow outcomes (rows ``lo`` …): ``out`` (N, K, 2) m and
+    ``held`` (N, K) of the rows starting at node ``nodes`` (N,) under command ``acts`` (N,)
+    become ``landing`` (float32), ``landing_state`` (the state of the landing's node — the
+    :meth:`agents.graph.NodeGrid.nearest` rule, half-way rounding to even — and the command;
+    −1 where dropped or off the node set) and ``row_travel`` (the farthest landing, m)."""
+    nx, ny = lookup.shape
+    for r in range(out.shape[0]):
+        far = 0.0
+        px = positions[nodes[r], 0]
+        py = positions[nodes[r], 1]
+        for k in range(out.shape[1]):
+            x = out[r, k, 0]
+            y = out[r, k, 1]
+            landing[lo + r, k, 0] = x
+            landing[lo + r, k, 1] = y
+            far = max(far, np.sqrt((x - px) ** 2 + (y - py) ** 2))
+            t = -1
+            i = int(np.rint((x - x0) / step))
+            j = int(np.rint((y - y0) / step))
+            if held[r, k] and 0 <= i < nx and 0 <= j < ny and lookup[i, j] >= 0:
+                t = state_index[lookup[i, j], acts[r]]
+            landing_state[lo + r, k] = t
+        row_travel[lo + r] = far
+
+
+@njit(cache=True)
+def _successors(row_start, landing_state, n_states):
+    """CSR (indptr, indices) of s → every state a sample of s's rows lands in, each once and
+    in ascending order."""
+    seen = np.full(n_states, -1, dtype=np.int64)  # the last state that listed t
+    indptr = np.zeros(n_states + 1, dtype=np.int64)
+    indices = np.empty(landing_state.size, dtype=np.int32)
+    m = 0
+    for s in range(n_states):
+        first = m
+        for r in range(row_start[s], row_start[s + 1]):
+            for k in range(landing_state.shape[1]):
+                t = landing_state[r, k]
+                if t >= 0 and seen[t] != s:
+                    seen[t] = s
+                    indices[m] = t
+                    m += 1
+        indices[first:m].sort()
+        indptr[s + 1] = m
+    return indptr, indices[:m].copy()
+
+
+@njit(cache=True)
+def _transpose(indptr, indices, n):
+    """The CSR (indptr, indices) of the reversed graph, each row's entries ascending."""
+    count = np.zeros(n + 1, dtype=np.int64)
+    for e in range(indices.size):
+        count[indices[e] + 1] += 1
+    out_ptr = np.cumsum(count)
+    fill = out_ptr[:-1].copy()
+    out = np.empty(indices.size, dtype=np.int32)
+    for s in range(n):  # ascending sources: every reversed row comes out sorted
+        for e in range(indptr[s], indptr[s + 1]):
+            t = indices[e]
+            out[fill[t]] = s
+            fill[t] += 1
+    return out_ptr, out
 
 
 @njit(cache=True)
@@ -362,17 +449,20 @@ class ServoMDPPolicy(ClosedLoopPolicy):
 
     mdp: ServoMDP
 
-    def __init__(self, mdp: ServoMDP, *, cache: int = 16, **kwargs: Any) -> None:
+    def __init__(self, mdp: ServoMDP, *, cache: int = 4, **kwargs: Any) -> None:
+        # A goal's solution holds Q for every row (33 MB at 18 mm, 130 MB with 1 mm nodes), and an
+        # episode has one goal: a few cached solutions are all that is ever reused.
         super().__init__(mdp, cache=cache, **kwargs)
         self._near = reach_mask(mdp.library.actuations, mdp.reach)
 
     @classmethod
-    def from_library(cls, library: EnergyMapLibrary, *, node_step: float = DEFAULT_NODE_STEP,
+    def from_library(cls, library: EnergyMapLibrary, *, node_step: float | None = None,
                      samples: int = DEFAULT_SERVO_SAMPLES, params: FlowParams = FlowParams(),
                      noise_margin: float = DEFAULT_NOISE_MARGIN, seed: int = 0,
                      rollout_seed: int | None = None, **kwargs: Any) -> ServoMDPPolicy:
-        """The MDP (``node_step`` m, ``samples`` per row drawn from ``seed``, the env's
-        dynamics ``params`` with ``noise_margin`` × their noise: :func:`planning_params`;
+        """The MDP (``node_step`` m, default :func:`servo_node_step`; ``samples`` per row drawn
+        from ``seed``; the env's dynamics ``params`` with ``noise_margin`` × their noise:
+        :func:`planning_params`;
         built, or the last one built for the same inputs: :meth:`ServoMDP.cached`) and the
         policy on it, its rollouts seeded ``rollout_seed`` (default ``seed``)."""
         return cls(ServoMDP.cached(library, node_step=node_step, samples=samples,

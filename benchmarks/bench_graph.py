@@ -8,7 +8,8 @@ Targets (issues 3, 13): build ≤ 1 s, analysis ≥ 20× faster than networkx an
 next_action ≤ 200 µs; an MDP build ≤ 30 s, a decision ≤ 1 ms.
 
     T42_CACHE_DIR=/tmp/t42 .venv/bin/python benchmarks/bench_graph.py [--radius-mm 18]
-        [--node-mm 2] [--queries 200] [--seed 0] [--library physical|synthetic]
+        [--node-mm 2] [--servo-node-mm 2] [--queries 200] [--seed 0]
+        [--library physical|synthetic]
 
 ``--library synthetic`` keeps the physical library's grid and caged workspace but replaces the
 energies by 100 quadratic bowls whose minima tile the workspace: a graph of the same size that is
@@ -89,6 +90,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--radius-mm", type=float, default=18.0)
     ap.add_argument("--node-mm", type=float, default=2.0)
+    ap.add_argument("--servo-node-mm", type=float, default=None,
+                    help="the servo MDP's node spacing (default: its own, servo_node_step)")
     ap.add_argument("--queries", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--library", choices=("physical", "synthetic"), default="physical")
@@ -134,7 +137,13 @@ def main() -> None:
         lat.append(time.perf_counter() - t0)
     # The sampled MDPs (issue 13) side by side: build, one goal's solve, a decision.
     from agents.mdp import MDPPolicy, SampledMDP
-    from agents.servo_mdp import DEFAULT_NOISE_MARGIN, ServoMDP, ServoMDPPolicy, planning_params
+    from agents.servo_mdp import (
+        DEFAULT_NOISE_MARGIN,
+        ServoMDP,
+        ServoMDPPolicy,
+        planning_params,
+        servo_node_step,
+    )
     from t42_env.dynamics import FlowParams
 
     queries = pts[: max(1, args.queries // 10)]
@@ -146,9 +155,12 @@ def main() -> None:
         return None if state < 0 else (
             lambda: policy.action(start, goal, lib.actuations[mdp.state_pair[state]]))
 
-    # The planner's MDP as the registry builds it: for the noise margin × the env's noise.
+    # The planner's MDP as the registry builds it: its own node spacing (finer than the graph's),
+    # for the noise margin × the env's noise.
+    servo_node_mm = (servo_node_step(lib) * 1e3 if args.servo_node_mm is None
+                     else args.servo_node_mm)
     servo_mdp = _time_mdp(
-        lambda: ServoMDP.build(lib, node_step=args.node_mm * 1e-3,
+        lambda: ServoMDP.build(lib, node_step=servo_node_mm * 1e-3,
                                params=planning_params(FlowParams(), DEFAULT_NOISE_MARGIN)),
         ServoMDPPolicy, queries, servo_decision)
     # The noise-free flow search that confirms world-reachable goals, on the same queries.
@@ -178,7 +190,7 @@ def main() -> None:
         "next_action_median_us": float(np.median(lat) * 1e6),
         "next_action_p90_us": float(np.percentile(lat, 90) * 1e6),
         "mdp": node_mdp,
-        "servo_mdp": servo_mdp,
+        "servo_mdp": {"node_mm": servo_node_mm, **servo_mdp},
         "flow_search": flow_search,
         "targets": {"build_seconds": 1.0, "analysis_seconds": 3.0, "analysis_speedup": 20.0,
                     "next_action_median_us": 200.0, "mdp_build_seconds": 30.0,

@@ -26,7 +26,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from agents.episode import Status
 from agents.evaluation import evaluate, wilson_interval
-from agents.graph import DEFAULT_NODE_STEP
 from agents.mdp import DEFAULT_LOOKAHEAD
 from agents.servo_mdp import DEFAULT_NOISE_MARGIN, DEFAULT_SERVO_SAMPLES, ServoMDPPolicy
 from experiments.report import setup_radius, world_reachable_tasks
@@ -74,11 +73,11 @@ def breakdown(success: ArrayLike, feature: ArrayLike, edges: Sequence[float]
     return rows
 
 
-def run(radius_mm: float = 18.0, episodes: int = 100, *, node_step: float = DEFAULT_NODE_STEP,
+def run(radius_mm: float = 18.0, episodes: int = 100, *, node_step: float | None = None,
         samples: int = DEFAULT_SERVO_SAMPLES, lookahead: int = DEFAULT_LOOKAHEAD,
         seed: int = 0, confirm: bool = True, policy_seed: int | None = None,
         world: str = "sim", noise_margin: float = DEFAULT_NOISE_MARGIN) -> dict[str, Any]:
-    """The mdp-servo agent (MDP with ``node_step`` m and ``samples`` per row, ``lookahead``
+    """The mdp-servo agent (MDP with ``node_step`` m, default its own, and ``samples`` per row;
     commands re-simulated per decision) on ``episodes`` world-reachable tasks, broken down by
     goal class; ``tasks`` lists each goal's features and the episode's status. ``confirm``:
     the task set's goals are confirmed by the flow search (:func:`world_reachable_tasks`);
@@ -103,7 +102,7 @@ def run(radius_mm: float = 18.0, episodes: int = 100, *, node_step: float = DEFA
     return {
         "radius_mm": radius_mm, "world": world, "confirmed": confirm,
         "policy_seed": policy_seed,
-        "node_step_mm": node_step * 1e3,
+        "node_step_mm": mdp.grid.step * 1e3,
         "samples": samples, "noise_margin": noise_margin,
         "lookahead": lookahead, "mdp_states": mdp.n_states, "mdp_rows": mdp.n_rows,
         "build_s": mdp.build_seconds, "overall": metrics.row(),
@@ -121,7 +120,9 @@ def main(argv: Sequence[str] | None = None) -> None:
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--radius-mm", type=float, default=18.0)
     ap.add_argument("--episodes", type=int, default=100)
-    ap.add_argument("--node-step-mm", type=float, default=DEFAULT_NODE_STEP * 1e3)
+    ap.add_argument("--node-step-mm", type=float, default=None,
+                    help="the MDP's node spacing (default: servo_mdp.servo_node_step, 2 mm; 1 mm "
+                         "is the planner that meets >= 0.95)")
     ap.add_argument("--samples", type=int, default=DEFAULT_SERVO_SAMPLES)
     ap.add_argument("--lookahead", type=int, default=DEFAULT_LOOKAHEAD)
     ap.add_argument("--seed", type=int, default=0)
@@ -134,7 +135,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--unconfirmed", action="store_true",
                     help="goals the servo MDP proposes, without the flow search's confirmation")
     a = ap.parse_args(argv)
-    print(json.dumps(run(a.radius_mm, a.episodes, node_step=a.node_step_mm * 1e-3,
+    node_step = None if a.node_step_mm is None else a.node_step_mm * 1e-3
+    print(json.dumps(run(a.radius_mm, a.episodes, node_step=node_step,
                          samples=a.samples, lookahead=a.lookahead, seed=a.seed,
                          confirm=not a.unconfirmed, policy_seed=a.policy_seed,
                          world=a.world, noise_margin=a.noise_margin), indent=1))

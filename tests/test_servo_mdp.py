@@ -14,10 +14,12 @@ from agents.evaluation import evaluate, make_task_set
 from agents.mdp import WorldGoalSampler
 from agents.servo_mdp import (
     CHUNK,
+    DEFAULT_SERVO_NODE_STEP,
     ServoMDP,
     ServoMDPPolicy,
     _servo_value_iteration,
     reach_mask,
+    servo_node_step,
 )
 from t42_env.dynamics import FlowParams, flow_step, ramp_actuations
 
@@ -146,6 +148,42 @@ def test_row_travel_is_each_rows_farthest_landing(servo_mdp):
     np.testing.assert_allclose(mdp.row_travel, np.hypot(d[..., 0], d[..., 1]).max(axis=1),
                                atol=1e-6)
     assert mdp.max_travel == pytest.approx(float(mdp.row_travel.max()))
+
+
+def test_transition_graphs_list_every_held_landing_once(servo_mdp):
+    """The forward CSR (s → each state its rows' samples land in, once, ascending) and the
+    backward one (its transpose) equal scipy's from the raw samples, duplicates merged."""
+    mdp = servo_mdp
+    ref_back = _predecessors(mdp.row_start, mdp.landing_state)  # COO → CSR merges duplicates
+    ref_back.sort_indices()
+    ref_fwd = ref_back.T.tocsr()
+    ref_fwd.sort_indices()
+    for ours, ref in ((mdp._transitions, ref_fwd), (mdp._backward, ref_back)):
+        np.testing.assert_array_equal(ours.indptr, ref.indptr)
+        np.testing.assert_array_equal(ours.indices, ref.indices)
+    assert ref_fwd.nnz < (mdp.landing_state >= 0).sum()  # there were duplicates to merge
+
+
+def test_default_node_step_is_finer_than_the_graphs_but_not_the_maps(bowl):
+    """2 mm nodes on a map grid that is finer; on a coarser grid, the grid's spacing (nodes
+    finer than the maps add nothing); the registry's mdp-servo agent builds its MDP on that
+    default, not on the graph's node spacing."""
+    from agents.policies import GraphPlannerPolicy
+    from agents.registry import make_agent
+    from t42_env import testing
+
+    def grid_of(spacing_mm: float) -> object:
+        k = np.arange(-round(30 / spacing_mm), round(30 / spacing_mm) + 1)
+        return testing.bowl_library(bowl_centres(), xs=np.round(k * spacing_mm * 1e-3, 12),
+                                    ys=np.round(0.018 + np.arange(k.size) * spacing_mm * 1e-3,
+                                                12), actuations=bowl.actuations)
+
+    assert bowl.grid_spacing == pytest.approx(0.001)
+    assert servo_node_step(bowl) == DEFAULT_SERVO_NODE_STEP == 0.002
+    assert servo_node_step(grid_of(2.5)) == pytest.approx(0.0025)
+    graph_policy = GraphPlannerPolicy.from_library(bowl, node_step=0.004)
+    agent = make_agent("mdp-servo", graph_policy, seed=SEED)
+    assert agent.mdp.grid.step == DEFAULT_SERVO_NODE_STEP  # its own, not the graph's
 
 
 def test_build_checks_and_determinism(bowl, servo_mdp):
