@@ -48,9 +48,9 @@ diagonal away from the object (1.4 mm at 2 mm nodes): where the node's landing h
 object's misses, the planner circles the goal until it times out. Finer nodes remove most of
 those loops, at a price (confirmed 100 18 mm tasks, policy seeds 0 / 1 / 2; README, "node
 spacing"): 2 mm 0.96 / 0.93 / 0.95 (doubled noise 0.85 / 0.90 / 0.84), 4.1 M rows, built in
-16 s, 0.16 s per goal; 1.5 mm 0.96 / 0.97 / 0.96 (0.87 / 0.84 / 0.83), 7.3 M rows; 1 mm
-0.98 / 0.98 / 0.98 (0.88 / 0.88), 16.4 M rows, built in 51 s, 1.6 s per goal, 4.6 GB. 2 mm
-stays the default for the build budget (≤ 30 s) and the report's run time; pass
+10.6 s, 0.16–0.25 s per goal; 1.5 mm 0.96 / 0.97 / 0.96 (0.87 / 0.84 / 0.83), 7.3 M rows;
+1 mm 0.98 / 0.98 / 0.98 (0.88 / 0.88 / 0.84), 16.4 M rows, built in 45–51 s, 1.6 s per goal,
+4.6 GB. 2 mm stays the default for the build budget (≤ 30 s) and the report's run time; pass
 ``node_step=0.001`` for the planner that meets ≥ 0.95."""
 DEFAULT_SERVO_SAMPLES = 4
 """Noisy runs per (state, command). The process noise is 10 % of the travel, a small cloud;
@@ -149,7 +149,7 @@ class ServoMDP(SampledRows):
         landing = np.empty((n_rows, samples, 2), dtype=np.float32)
         landing_state = np.empty((n_rows, samples), dtype=np.int32)
         row_travel = np.empty(n_rows, dtype=np.float32)
-        acts = row_action.astype(np.int64)
+        acts = row_action.astype(np.int64, copy=False)
         step = max(1, CHUNK // samples)
         for lo in tqdm(range(0, n_rows, step), desc="servo-MDP samples", unit="chunk",
                        leave=False, disable=not progress):
@@ -165,10 +165,10 @@ class ServoMDP(SampledRows):
         row_start = np.searchsorted(row_state, np.arange(n_states + 1)).astype(np.int64)
         mdp = cls(
             library=library, grid=grid, params=params, samples=int(samples), seed=int(seed),
-            reach=reach, state_node=state_node.astype(np.int64),
-            state_pair=state_pair.astype(np.int64), state_index=state_index,
-            row_start=row_start, row_state=row_state.astype(np.int32),
-            row_action=row_action.astype(np.int64), landing=landing,
+            reach=reach, state_node=state_node.astype(np.int64, copy=False),
+            state_pair=state_pair.astype(np.int64, copy=False), state_index=state_index,
+            row_start=row_start, row_state=row_state.astype(np.int32), row_action=acts,
+            landing=landing,
             landing_state=landing_state, row_travel=row_travel, build_seconds=0.0,
         )
         _ = mdp._backward  # part of the build: every solve walks it
@@ -287,7 +287,7 @@ class ServoMDP(SampledRows):
 
         fwd = self._transitions
         indptr, indices = _transpose(fwd.indptr, fwd.indices, self.n_states)
-        return sparse.csr_matrix((np.ones(indices.size, dtype=np.int8), indices, indptr),
+        return sparse.csr_matrix((fwd.data, indices, indptr),  # the same nnz of ones
                                  shape=(self.n_states, self.n_states))
 
 
