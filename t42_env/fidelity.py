@@ -163,7 +163,11 @@ class FidelityScores:
     finger_contact_share: float = float("nan")
     """Share of the scored positions where the fingers touch each other in the model (their
     separable equilibria interpenetrate): there the scores use the separable approximation of
-    :class:`~t42_env.finger_fields.FingerField`, not the coupled equilibrium."""
+    :class:`~t42_env.finger_fields.FingerField`, unless the hand has ``finger_contact`` (then
+    the caged share and the finger angles use the coupled equilibrium)."""
+    coupled_contact: bool = False
+    """Whether the caged share and finger angles used the coupled equilibrium where the
+    fingers touch (``HandParams.finger_contact``)."""
 
     def as_dict(self) -> dict[str, object]:
         """A JSON-ready dict."""
@@ -174,6 +178,7 @@ class FidelityScores:
             "finger_angle_median_all_deg": self.finger_angle_median_all_deg,
             "motion": self.motion,
             "finger_contact_share": self.finger_contact_share,
+            "coupled_contact": self.coupled_contact,
         }
 
 
@@ -201,6 +206,21 @@ def _direction_table(
     return table
 
 
+def couple_where_touching(hand: HandParams, radius: float, xy: Array, actuation: Array,
+                          touching: NDArray[np.bool_], q: Array, hits: NDArray[np.bool_]) -> None:
+    """In place: at the positions ``xy`` (N, 2) m where the separable fingers interpenetrate
+    (``touching``), the coupled equilibrium of :mod:`t42_env.contact` at that row's
+    ``actuation`` (:func:`~t42_env.energy.hand_equilibrium`, one position at a time: every
+    recorded row has its own pair) replaces the configuration ``q`` (N, 2, 2) rad and the caged
+    flag ``hits`` (N,)."""
+    from t42_env.energy import hand_equilibrium
+
+    for k in np.flatnonzero(touching):
+        eq = hand_equilibrium(hand, radius, xy[k][None], actuation[k])
+        q[k, 0], q[k, 1] = eq.q_left[0], eq.q_right[0]
+        hits[k] = bool(eq.caged[0])
+
+
 def score(
     hand: HandParams,
     recordings: Iterable[Recording],
@@ -212,7 +232,10 @@ def score(
     """All scores of ``hand`` on ``recordings`` (each with the object radius in its name).
 
     ``fields`` caches the :class:`FingerField` per object radius (built here if missing, on a
-    ``grid_spacing`` m grid); ``every`` subsamples the rows scored for caging and angles.
+    ``grid_spacing`` m grid); ``every`` subsamples the rows scored for caging and angles. With
+    ``hand.finger_contact`` the caged flags and finger angles where the separable fingers
+    interpenetrate come from the coupled equilibrium (:func:`couple_where_touching`); the
+    directions of motion stay separable.
     """
     fields = {} if fields is None else fields
     caged_hits: list[Array] = []
@@ -232,8 +255,12 @@ def score(
         p = rec.object_xy[rows]
         a = act[rows]
         q_model = ff.hand_configuration(p, a)
-        caged_hits.append(ff.is_caged(p, a, configuration=q_model))
-        contact.append(ff.finger_contact(p, a, configuration=q_model))
+        hits = ff.is_caged(p, a, configuration=q_model)
+        touching = ff.finger_contact(p, a, configuration=q_model)
+        if hand.finger_contact:
+            couple_where_touching(hand, radius, p, a, touching, q_model, hits)
+        caged_hits.append(hits)
+        contact.append(touching)
         q_real = rec.q[rows]
         errors.append(np.abs(q_model - q_real))
         win = motion_windows(rec, act, scale=command_scale(hand))
@@ -263,6 +290,7 @@ def score(
         else float("nan"),
         motion=motion,
         finger_contact_share=float(np.concatenate(contact).mean()) if contact else float("nan"),
+        coupled_contact=bool(hand.finger_contact),
     )
 
 

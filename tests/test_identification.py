@@ -17,6 +17,7 @@ from t42_env.fidelity import (
     MOTION_WINDOW,
     actuation_estimate,
     command_scale,
+    couple_where_touching,
     motion_windows,
     score,
     usable,
@@ -210,6 +211,37 @@ def test_identified_hand_beats_the_parallel_estimate_on_held_out_runs(real_split
     parallel = score(HandParams.t42_parallel_estimate(), held, every=10)
     assert t42.caged_share > 0.9 > 0.6 > parallel.caged_share
     assert t42.finger_angle_median_all_deg < 0.5 * parallel.finger_angle_median_all_deg
+
+
+def test_coupled_fingers_cage_where_the_separable_ones_pass_through(real_split):
+    """In the held-out run where the model's separable fingers interpenetrate (the 20 mm test
+    path), the coupled equilibrium (``HandParams.finger_contact``) keeps them apart there,
+    changes nothing elsewhere, and cages more of the real positions: an arch of touching
+    fingers closes the cage the separable ones leave open."""
+    import dataclasses
+
+    from t42_env.contact import interpenetration
+
+    _, held = real_split
+    hand = HandParams.t42()
+    rec = next(r for r in held if "cyl20" in r.name)
+    ff = FingerField.build(hand, rec.object_radius, grid_spacing=0.002)
+    rows = np.arange(0, rec.n_steps, 20)
+    p, a = rec.object_xy[rows], actuation_estimate(hand, rec)[rows]
+    q = ff.hand_configuration(p, a)
+    hits = ff.is_caged(p, a, configuration=q)
+    touching = ff.finger_contact(p, a, configuration=q)
+    assert touching.sum() >= 5
+    q2, hits2 = q.copy(), hits.copy()
+    contact_hand = dataclasses.replace(hand, finger_contact=True)
+    couple_where_touching(contact_hand, rec.object_radius, p, a, touching, q2, hits2)
+    np.testing.assert_array_equal(q2[~touching], q[~touching])
+    np.testing.assert_array_equal(hits2[~touching], hits[~touching])
+    assert np.all(interpenetration(hand, q2[touching, 0], q2[touching, 1]) > -1e-6)
+    assert hits2[touching].mean() > hits[touching].mean()
+    with_contact = score(contact_hand, [rec], fields={rec.object_radius: ff}, every=20)
+    assert with_contact.coupled_contact
+    assert with_contact.caged_share == pytest.approx(hits2.mean())
 
 
 def test_another_split_is_scored_whole(tmp_path):
