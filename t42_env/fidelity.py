@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from t42_env.energy import hand_equilibrium
 from t42_env.finger_fields import FingerField
 from t42_env.hand import HandParams
 from t42_env.recordings import (
@@ -213,8 +214,6 @@ def couple_where_touching(hand: HandParams, radius: float, xy: Array, actuation:
     ``actuation`` (:func:`~t42_env.energy.hand_equilibrium`, one position at a time: every
     recorded row has its own pair) replaces the configuration ``q`` (N, 2, 2) rad and the caged
     flag ``hits`` (N,)."""
-    from t42_env.energy import hand_equilibrium
-
     for k in np.flatnonzero(touching):
         eq = hand_equilibrium(hand, radius, xy[k][None], actuation[k])
         q[k, 0], q[k, 1] = eq.q_left[0], eq.q_right[0]
