@@ -22,6 +22,12 @@ Per goal g and tolerance η, :meth:`ServoMDP.solve` runs value iteration on
 
 the same fixed point as the node MDP's, on ≈ 30× more rows. :class:`ServoMDPPolicy` acts on it
 in closed loop from the observed position and the tracked (or observed) actuation.
+
+On a mirror-symmetric library (:attr:`t42_env.maps.EnergyMapLibrary.mirror_maps`: every hand
+library) the build simulates one row of each mirror pair — (x, y), pairs (a, b) → (−x, y),
+(b, a) — and stores the other as its mirror image: half the flow integration, an MDP that is
+exactly symmetric (without noise, the directly simulated rows agree with it on all but 21 of
+10⁶ rows at 4 mm nodes: flows along the palm that stop on a map cell's edge).
 """
 
 from __future__ import annotations
@@ -48,10 +54,10 @@ diagonal away from the object (1.4 mm at 2 mm nodes): where the node's landing h
 object's misses, the planner circles the goal until it times out. Finer nodes remove most of
 those loops, at a price (confirmed 100 18 mm tasks, policy seeds 0 / 1 / 2; README, "node
 spacing"): 2 mm 0.96 / 0.93 / 0.95 (doubled noise 0.85 / 0.90 / 0.84), 4.1 M rows, built in
-10.6 s, 0.16–0.25 s per goal; 1.5 mm 0.96 / 0.97 / 0.96 (0.87 / 0.84 / 0.83), 7.3 M rows;
-1 mm 0.98 / 0.98 / 0.98 (0.88 / 0.88 / 0.84), 16.4 M rows, built in 45–51 s, 1.6 s per goal,
-4.6 GB. 2 mm stays the default for the build budget (≤ 30 s) and the report's run time; pass
-``node_step=0.001`` for the planner that meets ≥ 0.95."""
+5.7 s, 0.16–0.25 s per goal; 1.5 mm 0.96 / 0.97 / 0.96 (0.87 / 0.84 / 0.83), 7.3 M rows;
+1 mm 0.98 / 0.98 / 0.98 (0.88 / 0.88 / 0.84), 16.4 M rows, built in 27 s, 1.6–4 s per goal
+(up to 40 s for the slowest goals), 2.2 GB to build. 2 mm stays the default for the report's
+run time (the solves); pass ``node_step=0.001`` for the planner that meets ≥ 0.95."""
 DEFAULT_SERVO_SAMPLES = 4
 """Noisy runs per (state, command). The process noise is 10 % of the travel, a small cloud;
 4 samples (not the node MDP's 8) keep the ≈ 4·10⁶ rows at 18 mm within memory and a fraction
@@ -142,32 +148,40 @@ class ServoMDP(SampledRows):
         state_index[state_node, state_pair] = np.arange(n_states)
         reach = float(library.hand.actuation_rate * params.control_period)
         near = reach_mask(library.actuations, reach)
-        row_state, row_action = np.nonzero(near[state_pair] & caged[state_node])
+        row_start, row_state, acts = _rows_of_states(state_node, state_pair, near, caged)
         n_rows = row_state.size
+        # A mirror-symmetric world (M_(a,b)(x, y) = M_(b,a)(−x, y)) flows the mirrored row to the
+        # mirrored landings: only one row of each mirror pair is simulated, the other is its
+        # mirror image (x negated, the landing's state mirrored) — half the integration.
+        row_mirror, state_mirror = _mirror_rows(library, grid, state_index, state_node,
+                                                state_pair, row_start, acts)
+        if row_mirror is None:
+            simulated = np.arange(n_rows)
+            row_mirror = state_mirror = np.empty(0, dtype=np.int64)  # _settle_landings: none
+        else:
+            simulated = _first_of_pairs(row_mirror)
         plan = FlowPlan.build(library, params, params.process_noise)
         rng = np.random.default_rng(seed)
         landing = np.empty((n_rows, samples, 2), dtype=np.float32)
         landing_state = np.empty((n_rows, samples), dtype=np.int32)
         row_travel = np.empty(n_rows, dtype=np.float32)
-        acts = row_action.astype(np.int64, copy=False)
         step = max(1, CHUNK // samples)
-        for lo in tqdm(range(0, n_rows, step), desc="servo-MDP samples", unit="chunk",
+        for lo in tqdm(range(0, simulated.size, step), desc="servo-MDP samples", unit="chunk",
                        leave=False, disable=not progress):
-            hi = min(lo + step, n_rows)
-            s = row_state[lo:hi]
+            rows = simulated[lo:lo + step]
+            s = row_state[rows]
             out, held = plan.samples(
-                np.ascontiguousarray(grid.positions[state_node[s]]), acts[lo:hi],
-                rng.standard_normal((hi - lo, samples, 2)),
+                np.ascontiguousarray(grid.positions[state_node[s]]), acts[rows],
+                rng.standard_normal((rows.size, samples, 2)),
                 np.ascontiguousarray(library.actuations[state_pair[s]]), parallel=True)
-            _settle_landings(out, held, grid.positions, state_node[s], acts[lo:hi],
-                             grid.gx[0], grid.gy[0], grid.step, grid.lookup, state_index, lo,
-                             landing, landing_state, row_travel)
-        row_start = np.searchsorted(row_state, np.arange(n_states + 1)).astype(np.int64)
+            _settle_landings(out, held, grid.positions, state_node[s], acts[rows],
+                             grid.gx[0], grid.gy[0], grid.step, grid.lookup, state_index, rows,
+                             row_mirror, state_mirror, landing, landing_state, row_travel)
         mdp = cls(
             library=library, grid=grid, params=params, samples=int(samples), seed=int(seed),
             reach=reach, state_node=state_node.astype(np.int64, copy=False),
             state_pair=state_pair.astype(np.int64, copy=False), state_index=state_index,
-            row_start=row_start, row_state=row_state.astype(np.int32), row_action=acts,
+            row_start=row_start, row_state=row_state, row_action=acts,
             landing=landing,
             landing_state=landing_state, row_travel=row_travel, build_seconds=0.0,
         )
@@ -292,31 +306,120 @@ class ServoMDP(SampledRows):
 
 
 @njit(cache=True)
-def _settle_landings(out, held, positions, nodes, acts, x0, y0, step, lookup, state_index, lo,
-                     landing, landing_state, row_travel):
-    """Store one chunk of the build's flow outcomes (rows ``lo`` …): ``out`` (N, K, 2) m and
+def _rows_of_states(state_node, state_pair, near, caged):
+    """(row_start (S + 1,), row_state (P,) int32, row_action (P,) int64): every state's rows —
+    the commands within reach of its pair (``near`` (M, M)) that cage at its node (``caged``
+    (n, M)) — in ascending order, states in order."""
+    n_states, n_maps = state_node.size, near.shape[0]
+    row_start = np.zeros(n_states + 1, dtype=np.int64)
+    for s in range(n_states):
+        c = 0
+        for a in range(n_maps):
+            if near[state_pair[s], a] and caged[state_node[s], a]:
+                c += 1
+        row_start[s + 1] = row_start[s] + c
+    row_state = np.empty(row_start[-1], dtype=np.int32)
+    row_action = np.empty(row_start[-1], dtype=np.int64)
+    for s in range(n_states):
+        r = row_start[s]
+        for a in range(n_maps):
+            if near[state_pair[s], a] and caged[state_node[s], a]:
+                row_state[r] = s
+                row_action[r] = a
+                r += 1
+    return row_start, row_state, row_action
+
+
+@njit(cache=True)
+def _first_of_pairs(row_mirror):
+    """Rows r with ``row_mirror[r] >= r``: one of each mirror pair (and the rows that are
+    their own mirror), ascending."""
+    keep = np.empty(row_mirror.size, dtype=np.int64)
+    m = 0
+    for r in range(row_mirror.size):
+        if row_mirror[r] >= r:
+            keep[m] = r
+            m += 1
+    return keep[:m].copy()
+
+
+@njit(cache=True)
+def _settle_landings(out, held, positions, nodes, acts, x0, y0, step, lookup, state_index, rows,
+                     row_mirror, state_mirror, landing, landing_state, row_travel):
+    """Store one chunk of the build's flow outcomes (of rows ``rows``): ``out`` (N, K, 2) m and
     ``held`` (N, K) of the rows starting at node ``nodes`` (N,) under command ``acts`` (N,)
     become ``landing`` (float32), ``landing_state`` (the state of the landing's node — the
     :meth:`agents.graph.NodeGrid.nearest` rule, half-way rounding to even — and the command;
-    −1 where dropped or off the node set) and ``row_travel`` (the farthest landing, m)."""
+    −1 where dropped or off the node set) and ``row_travel`` (the farthest landing, m). With
+    ``row_mirror`` (P,) (empty: none), each row's mirror image row gets the mirrored outcome:
+    x negated, the landing's state mapped by ``state_mirror``."""
     nx, ny = lookup.shape
+    mirrored = row_mirror.size > 0
     for r in range(out.shape[0]):
+        row = rows[r]
+        twin = row_mirror[row] if mirrored else row
         far = 0.0
         px = positions[nodes[r], 0]
         py = positions[nodes[r], 1]
         for k in range(out.shape[1]):
             x = out[r, k, 0]
             y = out[r, k, 1]
-            landing[lo + r, k, 0] = x
-            landing[lo + r, k, 1] = y
+            landing[row, k, 0] = x
+            landing[row, k, 1] = y
             far = max(far, np.sqrt((x - px) ** 2 + (y - py) ** 2))
             t = -1
             i = int(np.rint((x - x0) / step))
             j = int(np.rint((y - y0) / step))
             if held[r, k] and 0 <= i < nx and 0 <= j < ny and lookup[i, j] >= 0:
                 t = state_index[lookup[i, j], acts[r]]
-            landing_state[lo + r, k] = t
-        row_travel[lo + r] = far
+            landing_state[row, k] = t
+            if twin != row:
+                landing[twin, k, 0] = -landing[row, k, 0]
+                landing[twin, k, 1] = landing[row, k, 1]
+                landing_state[twin, k] = state_mirror[t] if t >= 0 else -1
+        row_travel[row] = far
+        row_travel[twin] = far
+
+
+def _mirror_rows(library: EnergyMapLibrary, grid: NodeGrid, state_index: NDArray[np.int64],
+                 state_node: NDArray[np.int64], state_pair: NDArray[np.int64],
+                 row_start: NDArray[np.int64], row_action: NDArray[np.int64]
+                 ) -> tuple[NDArray[np.int64] | None, NDArray[np.int64] | None]:
+    """(row_mirror (P,), state_mirror (S,)): the row and state of each one's mirror image —
+    node x → −x, pairs (a, b) → (b, a) — or (None, None) where the library is not mirror
+    symmetric (:attr:`EnergyMapLibrary.mirror_maps`) or its states and rows are not."""
+    mirror_pair = library.mirror_maps
+    if mirror_pair is None:
+        return None, None
+    i, j = grid.ij[:, 0], grid.ij[:, 1]
+    mirror_node = grid.lookup[grid.gx.size - 1 - i, j]  # the node axes are symmetric about 0
+    if np.any(mirror_node < 0):
+        return None, None
+    state_mirror = state_index[mirror_node[state_node], mirror_pair[state_pair]]
+    if np.any(state_mirror < 0):  # a node snapped to the maps' grid asymmetrically
+        return None, None
+    row_mirror = _mirror_row_index(row_start, row_action, state_mirror, mirror_pair)
+    return (None, None) if row_mirror is None else (row_mirror, state_mirror)
+
+
+@njit(cache=True)
+def _mirror_row_index(row_start, row_action, state_mirror, mirror_pair):
+    """The row of each row's mirror image (mirror state, mirror command), or None where one
+    is missing."""
+    where = np.full(mirror_pair.size, -1, dtype=np.int64)  # command → row of the mirror state
+    out = np.empty(row_action.size, dtype=np.int64)
+    for s in range(row_start.size - 1):
+        m = state_mirror[s]
+        for r in range(row_start[m], row_start[m + 1]):
+            where[row_action[r]] = r
+        for r in range(row_start[s], row_start[s + 1]):
+            t = where[mirror_pair[row_action[r]]]
+            if t < 0:
+                return None
+            out[r] = t
+        for r in range(row_start[m], row_start[m + 1]):
+            where[row_action[r]] = -1
+    return out
 
 
 @njit(cache=True)

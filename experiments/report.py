@@ -123,8 +123,10 @@ def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GR
     return RadiusSetup(radius_mm, lib, policy, reach, free)
 
 
-WORLD_TASKS_VERSION = 1
-"""Bump when how :func:`world_reachable_tasks` draws changes (cached task sets are redrawn)."""
+WORLD_TASKS_VERSION = 2
+"""Bump when how :func:`world_reachable_tasks` draws changes (cached task sets are redrawn).
+2: the servo MDP simulates one row of each mirror pair and mirrors the other, so its noise
+draws — and with them the candidates and the whole seeded set — differ from version 1's."""
 
 
 def world_reachable_tasks(setup: RadiusSetup, episodes: int, *, seed: int = 0,

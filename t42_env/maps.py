@@ -464,6 +464,31 @@ class EnergyMapLibrary:
         corners = self.gradient[:, :, i0 : i0 + 2, j0 : j0 + 2]  # (L, 2, 2, 2)
         return self._blend(corners, w)
 
+    @cached_property
+    def mirror_maps(self) -> NDArray[np.int64] | None:
+        """Map index of each map's mirror image, (a, b) → (b, a), where the library is mirror
+        symmetric — M_(a,b)(x, y) = M_(b,a)(−x, y) on the stored grid: x axis symmetric about 0,
+        caged sets and walls equal under the mirror, gradients mirrored (γ_x negated) to 10⁻⁹
+        relative — else ``None``. Every library built from a :class:`HandParams` is (the right
+        finger is the left one mirrored); a synthetic one may not be. Consumers may then compute
+        half of a symmetric problem and mirror the rest."""
+        if not np.allclose(self.xs, -self.xs[::-1], rtol=0.0, atol=1e-12):
+            return None
+        where = {tuple(a): i for i, a in enumerate(np.round(self.actuations, 12).tolist())}
+        swapped = [where.get((b, a), -1) for a, b in np.round(self.actuations, 12).tolist()]
+        mirror = np.asarray(swapped, dtype=np.int64)
+        if np.any(mirror < 0):
+            return None
+        feasible = self.feasible
+        if not (np.array_equal(self.caged, self.caged[mirror, ::-1])
+                and np.array_equal(feasible, feasible[::-1])):
+            return None
+        flipped = self.gradient[mirror, :, ::-1] * np.array([-1.0, 1.0])[None, :, None, None]
+        scale = float(np.nanmax(np.abs(self.gradient), initial=0.0))
+        if not np.allclose(self.gradient, flipped, rtol=1e-9, atol=1e-9 * scale, equal_nan=True):
+            return None
+        return mirror
+
     def map_index(self, actuation: ArrayLike) -> int:
         """Index of the map whose actuation pair equals ``actuation`` (2,)."""
         a = np.asarray(actuation, dtype=float)

@@ -37,6 +37,27 @@ def test_library_mirror_symmetry(lib18_coarse: EnergyMapLibrary):
         np.testing.assert_allclose(lib.energy[l], lib.energy[swapped][::-1], equal_nan=True)
 
 
+def test_mirror_maps_pair_each_map_with_its_mirror_only_where_the_library_is_symmetric(
+    lib18_coarse: EnergyMapLibrary,
+):
+    """A library built from a hand is mirror symmetric: ``mirror_maps`` is (a, b) → (b, a), an
+    involution; one gradient value changed, or a synthetic asymmetric library, and it is None."""
+    import dataclasses
+
+    from env_fixtures import bowl_library
+
+    lib = lib18_coarse
+    mirror = lib.mirror_maps
+    assert mirror is not None
+    np.testing.assert_array_equal(lib.actuations[mirror], lib.actuations[:, ::-1])
+    np.testing.assert_array_equal(mirror[mirror], np.arange(lib.n_maps))
+    l, i, j = np.argwhere(lib.caged & (np.abs(lib.gradient[:, 0]) > 1e-3))[0]
+    gradient = lib.gradient.copy()
+    gradient[l, 0, i, j] *= 1.0 + 1e-6
+    assert dataclasses.replace(lib, gradient=gradient).mirror_maps is None
+    assert bowl_library().mirror_maps is None
+
+
 def test_right_finger_against_independent_kinematics(hand: HandParams, rng):
     """The solver's mirror trick for the right finger agrees with a brute force that uses the
     right finger's own kinematics (base at +b, closing toward −x)."""

@@ -8,7 +8,7 @@ import itertools
 
 import numpy as np
 import pytest
-from env_fixtures import bowl_centres, bowl_library, lattice_tasks
+from env_fixtures import bowl_centres, bowl_library, lattice_tasks, real_library
 
 from agents.evaluation import evaluate, make_task_set
 from agents.mdp import WorldGoalSampler
@@ -21,7 +21,8 @@ from agents.servo_mdp import (
     reach_mask,
     servo_node_step,
 )
-from t42_env.dynamics import FlowParams, flow_step, ramp_actuations
+from t42_env.actions import mirror_action
+from t42_env.dynamics import FlowParams, FlowPlan, flow_step, ramp_actuations
 
 SEED = 5
 
@@ -79,6 +80,9 @@ def test_value_iteration_equals_the_best_of_all_policies():
                         p[s, t] += 1.0 / k
             best = np.maximum(best, np.linalg.solve(np.eye(n) - gamma * p, reward[rows]))
         np.testing.assert_allclose(value, best, atol=1e-7)
+        # Q of every row is its one-step backup of V (the loops back into its own state too).
+        later = np.where(nxt >= 0, gamma * value[np.maximum(nxt, 0)], 0.0)
+        np.testing.assert_allclose(q, np.where(hit, 1.0, later).mean(axis=1), atol=1e-7)
 
 
 def test_rows_are_the_ramping_flow_within_one_period(bowl, servo_mdp):
@@ -184,6 +188,50 @@ def test_default_node_step_is_finer_than_the_graphs_but_not_the_maps(bowl):
     graph_policy = GraphPlannerPolicy.from_library(bowl, node_step=0.004)
     agent = make_agent("mdp-servo", graph_policy, seed=SEED)
     assert agent.mdp.grid.step == DEFAULT_SERVO_NODE_STEP  # its own, not the graph's
+
+
+def test_mirror_symmetric_world_simulates_half_the_rows_and_mirrors_the_rest():
+    """On the (mirror-symmetric) T42 maps each row is the exact mirror image of the row of the
+    mirrored node, pairs and command (landings' x negated, landing states mirrored); and without
+    noise every row agrees with the env's own flow of that row simulated directly (the world
+    is symmetric up to rounding: ≤ 10⁻⁴ of the rows may differ, where a flow along the palm
+    stops on a map cell's edge)."""
+    lib = real_library()
+    quiet = FlowParams(process_noise=0.0)
+    for params in (FlowParams(), quiet):
+        mdp = ServoMDP.build(lib, node_step=0.005, samples=2, params=params, seed=SEED)
+        state = mdp.row_state.astype(np.int64)
+        node_xy = mdp.grid.positions[mdp.state_node[state]]
+        mirror_node, _ = mdp.grid.nearest(node_xy * [-1.0, 1.0])
+        mirror_state = mdp.state_index[mirror_node, mirror_action(mdp.state_pair[state])]
+        key = state * lib.n_maps + mdp.row_action
+        mirror_key = mirror_state * lib.n_maps + mirror_action(mdp.row_action)
+        mirror_row = np.searchsorted(key, mirror_key)
+        np.testing.assert_array_equal(key[mirror_row], mirror_key)  # every mirror is a row
+        assert np.all(mirror_row[mirror_row] == np.arange(mdp.n_rows))
+        pair = mirror_row != np.arange(mdp.n_rows)  # not the centre line's own mirrors
+        assert 0.9 < pair.mean() < 1.0
+        np.testing.assert_array_equal(mdp.landing[mirror_row][pair], mdp.landing[pair] * [-1, 1])
+        nxt = mdp.landing_state[pair]
+        mirrored_nxt = np.where(nxt >= 0, _mirror_states(mdp)[np.maximum(nxt, 0)], -1)
+        np.testing.assert_array_equal(mdp.landing_state[mirror_row][pair], mirrored_nxt)
+    # ``mdp`` is the noise-free one: against every row flowed directly.
+    plan = FlowPlan.build(lib, quiet, 0.0)
+    out, held = plan.samples(np.ascontiguousarray(node_xy), mdp.row_action,
+                             np.zeros((mdp.n_rows, 1, 2)),
+                             np.ascontiguousarray(lib.actuations[mdp.state_pair[state]]))
+    node, _ = mdp.grid.nearest(out[:, 0])
+    expect = np.where(held[:, 0] & (node >= 0),
+                      mdp.state_index[np.maximum(node, 0), mdp.row_action], -1)
+    same = (expect == mdp.landing_state[:, 0]) & np.all(
+        np.abs(out[:, 0] - mdp.landing[:, 0]) <= 1e-6, axis=1)
+    assert 0 < (expect < 0).sum() < mdp.n_rows  # drops and holds: both branches checked
+    assert same.mean() >= 1 - 1e-4
+
+
+def _mirror_states(mdp: ServoMDP) -> np.ndarray:
+    node, _ = mdp.grid.nearest(mdp.grid.positions[mdp.state_node] * [-1.0, 1.0])
+    return mdp.state_index[node, mirror_action(mdp.state_pair)]
 
 
 def test_build_checks_and_determinism(bowl, servo_mdp):
