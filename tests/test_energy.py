@@ -51,9 +51,9 @@ def test_mirror_maps_pair_each_map_with_its_mirror_only_where_the_library_is_sym
     assert mirror is not None
     np.testing.assert_array_equal(lib.actuations[mirror], lib.actuations[:, ::-1])
     np.testing.assert_array_equal(mirror[mirror], np.arange(lib.n_maps))
-    l, i, j = np.argwhere(lib.caged & (np.abs(lib.gradient[:, 0]) > 1e-3))[0]
+    l, i, j = np.unravel_index(np.nanargmax(np.abs(lib.gradient[:, 0])), lib.caged.shape)
     gradient = lib.gradient.copy()
-    gradient[l, 0, i, j] *= 1.0 + 1e-6
+    gradient[l, 0, i, j] *= 1.0 + 1e-6  # the largest force, 10⁻⁶ off: 1000× the tolerance
     assert dataclasses.replace(lib, gradient=gradient).mirror_maps is None
     assert bowl_library().mirror_maps is None
 
