@@ -26,7 +26,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from t42_env.actions import DEFAULT_ACTUATION_VALUES, actuation_pairs, validate_actuation_values
+from t42_env.actions import (
+    DEFAULT_ACTUATION_VALUES,
+    actuation_pairs,
+    mirror_action,
+    validate_actuation_values,
+)
 from t42_env.files import atomic_write, exclusive_lock, file_id, sweep_stale_temporaries
 from t42_env.geometry import node_index
 from t42_env.hand import HandParams
@@ -474,10 +479,11 @@ class EnergyMapLibrary:
         half of a symmetric problem and mirror the rest."""
         if not np.allclose(self.xs, -self.xs[::-1], rtol=0.0, atol=1e-12):
             return None
-        where = {tuple(a): i for i, a in enumerate(np.round(self.actuations, 12).tolist())}
-        swapped = [where.get((b, a), -1) for a, b in np.round(self.actuations, 12).tolist()]
-        mirror = np.asarray(swapped, dtype=np.int64)
-        if np.any(mirror < 0):
+        values = self.actuation_values
+        if self.n_maps != values.size**2:  # not the pairs of one value set
+            return None
+        mirror = mirror_action(np.arange(self.n_maps), values)
+        if not np.allclose(self.actuations[mirror], self.actuations[:, ::-1], rtol=0, atol=1e-12):
             return None
         feasible = self.feasible
         if not (np.array_equal(self.caged, self.caged[mirror, ::-1])
