@@ -202,10 +202,9 @@ def test_mirror_symmetric_world_simulates_half_the_rows_and_mirrors_the_rest():
         mdp = ServoMDP.build(lib, node_step=0.005, samples=2, params=params, seed=SEED)
         state = mdp.row_state.astype(np.int64)
         node_xy = mdp.grid.positions[mdp.state_node[state]]
-        mirror_node, _ = mdp.grid.nearest(node_xy * [-1.0, 1.0])
-        mirror_state = mdp.state_index[mirror_node, mirror_action(mdp.state_pair[state])]
+        mirror_state = _mirror_states(mdp)
         key = state * lib.n_maps + mdp.row_action
-        mirror_key = mirror_state * lib.n_maps + mirror_action(mdp.row_action)
+        mirror_key = mirror_state[state] * lib.n_maps + mirror_action(mdp.row_action)
         mirror_row = np.searchsorted(key, mirror_key)
         np.testing.assert_array_equal(key[mirror_row], mirror_key)  # every mirror is a row
         assert np.all(mirror_row[mirror_row] == np.arange(mdp.n_rows))
@@ -213,7 +212,7 @@ def test_mirror_symmetric_world_simulates_half_the_rows_and_mirrors_the_rest():
         assert 0.9 < pair.mean() < 1.0
         np.testing.assert_array_equal(mdp.landing[mirror_row][pair], mdp.landing[pair] * [-1, 1])
         nxt = mdp.landing_state[pair]
-        mirrored_nxt = np.where(nxt >= 0, _mirror_states(mdp)[np.maximum(nxt, 0)], -1)
+        mirrored_nxt = np.where(nxt >= 0, mirror_state[np.maximum(nxt, 0)], -1)
         np.testing.assert_array_equal(mdp.landing_state[mirror_row][pair], mirrored_nxt)
     # ``mdp`` is the noise-free one: against every row flowed directly.
     plan = FlowPlan.build(lib, quiet, 0.0)
@@ -230,6 +229,7 @@ def test_mirror_symmetric_world_simulates_half_the_rows_and_mirrors_the_rest():
 
 
 def _mirror_states(mdp: ServoMDP) -> np.ndarray:
+    """Each state's mirror image (node at −x by the grid's own snap, pair swapped)."""
     node, _ = mdp.grid.nearest(mdp.grid.positions[mdp.state_node] * [-1.0, 1.0])
     return mdp.state_index[node, mirror_action(mdp.state_pair)]
 
