@@ -74,14 +74,17 @@ CHUNK = 65_536
 
 @dataclass(frozen=True)
 class GoalValues:
-    """The solution for one goal: ``value`` per state (a node, or a (node, pair) of the servo
-    MDP), ``q`` (P,) per row."""
+    """The solution for one goal (m) with ``goal_tolerance`` (m) and ``discount``: ``value``
+    per state (a node, or a (node, pair) of the servo MDP), ``q`` (P,) per row where the solver
+    keeps it (``None``: the servo MDP gives a state's rows on demand, ServoMDP.q_values)."""
 
     goal: NDArray[np.float64]
     value: NDArray[np.float64]
-    q: NDArray[np.float64]
+    q: NDArray[np.float64] | None
     iterations: int
     solve_seconds: float
+    goal_tolerance: float
+    discount: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -235,7 +238,8 @@ class SampledMDP(SampledRows):
         iterations = _value_iteration(self.row_start, go_on, reward, float(discount),
                                       float(tolerance), int(max_iterations), value, q, order)
         return GoalValues(goal=g, value=value, q=q, iterations=int(iterations),
-                          solve_seconds=time.perf_counter() - t0)
+                          solve_seconds=time.perf_counter() - t0,
+                          goal_tolerance=float(goal_tolerance), discount=float(discount))
 
     def goal_reachable(self, start: ArrayLike, goal: ArrayLike, *,
                        goal_tolerance: float = DEFAULT_GOAL_TOLERANCE) -> bool:

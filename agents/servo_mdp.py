@@ -15,13 +15,15 @@ command l within one period's reach of p that cages at n; ``samples`` noisy cont
 :class:`t42_env.dynamics.FlowPlan` from n's position with the servos ramping from p to l give
 the landings, and the next state is (node(landing), l) where the object stayed caged.
 
-Per goal g and tolerance η, :meth:`ServoMDP.solve` runs value iteration on
+Per goal g and tolerance η, :meth:`ServoMDP.solve` finds the fixed point of
 
     Q(s, l) = 1/K Σ_k [ held_k, landing_k within η of g ]
               + γ/K Σ_k [ held_k, not within η ] · V(node(landing_k), l),   V(s) = max_l Q(s, l),
 
-the same fixed point as the node MDP's, on ≈ 30× more rows. :class:`ServoMDPPolicy` acts on it
-in closed loop from the observed position and the tracked (or observed) actuation.
+the same fixed point as the node MDP's, on ≈ 30× more rows, by policy iteration (greedy
+Gauss–Seidel sweeps, each picked policy evaluated exactly over its strongly connected
+components, sinks first). :class:`ServoMDPPolicy` acts on it in closed loop from the observed
+position and the tracked (or observed) actuation.
 
 On a mirror-symmetric library (:attr:`t42_env.maps.EnergyMapLibrary.mirror_maps`: every hand
 library) the build simulates one row of each mirror pair — (x, y), pairs (a, b) → (−x, y),
@@ -51,13 +53,11 @@ DEFAULT_SERVO_NODE_STEP = 0.002
 """Node spacing of the servo MDP, m, on maps no coarser (:func:`servo_node_step`). The last
 step must land within η = 3 mm of the goal, and the MDP plans it from the node, up to half a
 diagonal away from the object (1.4 mm at 2 mm nodes): where the node's landing hits and the
-object's misses, the planner circles the goal until it times out. Finer nodes remove most of
-those loops, at a price (confirmed 100 18 mm tasks, policy seeds 0 / 1 / 2; README, "node
-spacing"): 2 mm 0.96 / 0.93 / 0.95 (doubled noise 0.85 / 0.90 / 0.84), 4.1 M rows, built in
-5.7 s, 0.16–0.25 s per goal; 1.5 mm 0.96 / 0.97 / 0.96 (0.87 / 0.84 / 0.83), 7.3 M rows;
-1 mm 0.98 / 0.98 / 0.98 (0.88 / 0.88 / 0.84), 16.4 M rows, built in 27 s, 1.6–4 s per goal
-(up to 40 s for the slowest goals), 2.2 GB to build. 2 mm stays the default for the report's
-run time (the solves); pass ``node_step=0.001`` for the planner that meets ≥ 0.95."""
+object's misses, the planner circles the goal until it times out. Finer nodes cost more and,
+measured with the exact solve, do not help enough to see (confirmed 100 18 mm tasks, version 2,
+README, "The solve"): 2 mm 0.938 over ten policy seeds, 4.1 M rows, built in 5.7 s, ≈ 0.5 s
+per goal; 1.5 mm 0.913 over three, 7.3 M rows; 1 mm 0.943 over three, 16.4 M rows, built in
+27 s, 2.3–3.5 s per goal, 2.2 GB to build."""
 DEFAULT_SERVO_SAMPLES = 4
 """Noisy runs per (state, command). The process noise is 10 % of the travel, a small cloud;
 4 samples (not the node MDP's 8) keep the ≈ 4·10⁶ rows at 18 mm within memory and a fraction
@@ -226,41 +226,50 @@ class ServoMDP(SampledRows):
         tolerance: float = 1e-5,
         max_iterations: int = 1000,
     ) -> GoalValues:
-        """Value iteration for ``goal`` (m): V per state and Q per row (see the module)."""
+        """V per state for ``goal`` (m) (see the module), by policy iteration: Gauss–Seidel
+        Bellman sweeps (``iterations`` of them, until none moves a value by more than
+        ``tolerance``), each policy they pick evaluated exactly between them. Q per row is not
+        kept (16 M rows at 1 mm nodes): :meth:`q_values` gives a state's rows on demand.
+
+        Why not value iteration alone: under noise the object jitters among neighbouring
+        nodes, and around a map's minimum such jitter forms nearly closed clusters of states
+        whose values converge at ≈ 0.92 per sweep — 20–80 sweeps of every row. The greedy
+        policy's own graph is nearly acyclic (at 1 mm nodes 99 % of the states are alone in
+        their strongly connected component, the largest cluster ≈ 4·10³ states), so its exact
+        evaluation costs about one sweep of one row per state (:func:`_evaluate_policy`)."""
         if not 0.0 < discount <= 1.0:
             raise ValueError(f"discount must be in (0, 1], got {discount!r}")
         t0 = time.perf_counter()
         g = np.asarray(goal, dtype=float).reshape(2)
-        # Only a row whose node lies within its own farthest landing (+ η) of the goal can hit
-        # it (triangle inequality; + 1 µm for the float32 travel): the rest are never looked at.
         pos = self.grid.positions
         node_dist = np.hypot(pos[:, 0] - g[0], pos[:, 1] - g[1])
-        close = node_dist <= self.max_travel + goal_tolerance
-        near = np.flatnonzero(close[self.state_node][self.row_state])
-        near = near[node_dist[self.state_node[self.row_state[near]]]
-                    <= self.row_travel[near] + goal_tolerance + 1e-6]
-        d = self.landing[near].astype(np.float64) - g
-        hits = (np.hypot(d[..., 0], d[..., 1]) <= goal_tolerance) & (self.landing_state[near] >= 0)
-        keep = hits.any(axis=1)
-        hit_rows = near[keep]
-        hit_mask = hits[keep]
+        hit_start, hit_row, hit_mask = _goal_hits(
+            self.row_start, self.state_node, node_dist, self.row_travel, self.landing,
+            self.landing_state, float(g[0]), float(g[1]), self.max_travel, float(goal_tolerance))
         # Sweep only the states that can reach the goal at all, in breadth-first order
         # backward from the states whose rows can hit it: value flows from the goal along
-        # these paths, so each Gauss–Seidel sweep carries it all the way (the rest stay 0).
+        # these paths, so the first sweep already carries it all the way (the rest stay 0).
         back = self._backward
-        order = _backward_bfs(back.indptr, back.indices,
-                              np.unique(self.row_state[hit_rows]).astype(np.int64),
+        order = _backward_bfs(back.indptr, back.indices, np.flatnonzero(np.diff(hit_start)),
                               self.n_states)
         value = np.zeros(self.n_states)
-        q = np.zeros(self.n_rows)
-        # ``hit_of[row]``: index into hit_mask, −1 for the (almost all) rows that cannot hit.
-        hit_of = np.full(self.n_rows, -1, dtype=np.int64)
-        hit_of[hit_rows] = np.arange(hit_rows.size)
-        iterations = _servo_value_iteration(
-            self.row_start, self.landing_state, hit_of, hit_mask, float(discount),
-            float(tolerance), int(max_iterations), value, q, order, back.indptr, back.indices)
-        return GoalValues(goal=g, value=value, q=q, iterations=int(iterations),
-                          solve_seconds=time.perf_counter() - t0)
+        iterations = _servo_policy_iteration(
+            self.row_start, self.landing_state, hit_start, hit_row, hit_mask, float(discount),
+            float(tolerance), int(max_iterations), value, order)
+        return GoalValues(goal=g, value=value, q=None, iterations=int(iterations),
+                          solve_seconds=time.perf_counter() - t0,
+                          goal_tolerance=float(goal_tolerance), discount=float(discount))
+
+    def q_values(self, solution: GoalValues, rows: slice) -> NDArray[np.float64]:
+        """Q of ``rows`` (a state's: :meth:`rows`) under ``solution``: the one-step backup of
+        its V, with the goal tolerance and discount it was solved for."""
+        g = solution.goal
+        landing = self.landing[rows].astype(np.float64)
+        nxt = self.landing_state[rows]
+        hit = (np.hypot(landing[..., 0] - g[0], landing[..., 1] - g[1])
+               <= solution.goal_tolerance) & (nxt >= 0)
+        later = np.where(nxt >= 0, solution.discount * solution.value[np.maximum(nxt, 0)], 0.0)
+        return np.where(hit, 1.0, later).mean(axis=1)
 
     def start_state(self, start: ArrayLike) -> int:
         """The state the env resets to at ``start`` (m): its node and the reset rule's pair
@@ -462,57 +471,216 @@ def _transpose(indptr, indices, n):
 
 
 @njit(cache=True)
-def _servo_value_iteration(row_start, landing_state, hit_of, hit_mask, discount, tolerance,
-                           max_iterations, value, q, order, back_indptr, back_indices):
-    """Gauss–Seidel value iteration in place, sweeping states in ``order``: Q(row) = (hits +
-    γ·Σ_k V[next_k] over the samples that go on)/K, V(s) = max(0, max over its rows). A row's
-    sample k hits when ``hit_mask[hit_of[row], k]`` (``hit_of`` −1: none does). Returns the
-    sweeps run (until no value changes by more than ``tolerance``).
-
-    A state is updated only after something it lands in has moved: a state's predecessors
-    (the CSR ``back_indptr`` / ``back_indices``) are flagged once its value has moved by
-    more than ``tolerance``/10 in all since it last flagged them. After a few sweeps most of
-    the ≈ 10⁵ states have settled and a sweep touches only those that have not; with the
-    same stopping rule, the values stay as close to the fixed point as full sweeps leave them
-    (18 mm planner's MDP: 1.9·10⁻⁵ against 1.9·10⁻⁵ at most, 2–5× faster per goal)."""
-    k_samples = landing_state.shape[1]
-    dirty = np.zeros(row_start.size - 1, dtype=np.bool_)
-    moved = np.zeros(row_start.size - 1)  # |ΔV| since the state last flagged its predecessors
-    for s in order:
-        dirty[s] = True
+def _servo_policy_iteration(row_start, landing_state, hit_start, hit_row, hit_mask, discount,
+                            tolerance, max_iterations, value, order):
+    """V in place (from 0) over the states in ``order``: a greedy Gauss–Seidel sweep
+    (:func:`_improve`), then the exact value of the policy it picked (:func:`_evaluate_policy`),
+    until a sweep moves no value by more than ``tolerance``. Values only rise, toward V*, and
+    the stopping rule is value iteration's, so the result is at least as close to the fixed
+    point. Returns the sweeps run."""
+    n = value.size
+    choice = np.full(n, -1, dtype=np.int64)
+    choice_hit = np.full(n, -1, dtype=np.int64)
     for it in range(max_iterations):
-        delta = 0.0
-        for s in order:
-            if not dirty[s]:
-                continue
-            dirty[s] = False
-            best = 0.0
-            for r in range(row_start[s], row_start[s + 1]):
-                h = hit_of[r]
-                acc = 0.0
-                won = 0.0
-                for k in range(k_samples):
-                    t = landing_state[r, k]
-                    if h >= 0 and hit_mask[h, k]:
-                        won += 1.0
-                    elif t >= 0:
-                        acc += value[t]
-                qr = (won + discount * acc) / k_samples
-                q[r] = qr
-                if qr > best:
-                    best = qr
-            change = abs(best - value[s])
-            value[s] = best
-            moved[s] += change
-            if moved[s] > 0.1 * tolerance:
-                moved[s] = 0.0
-                for e in range(back_indptr[s], back_indptr[s + 1]):
-                    dirty[back_indices[e]] = True
-            if change > delta:
-                delta = change
-        if delta <= tolerance:
+        if _improve(row_start, landing_state, hit_start, hit_row, hit_mask, discount, value,
+                    order, choice, choice_hit) <= tolerance:
             return it + 1
+        _evaluate_policy(landing_state, hit_mask, discount, 0.01 * tolerance, max_iterations,
+                         value, order, choice, choice_hit)
     return max_iterations
+
+
+@njit(cache=True)
+def _goal_hits(row_start, state_node, node_dist, row_travel, landing, landing_state, gx, gy,
+               max_travel, eta):
+    """The rows whose samples can end an episode at goal (``gx``, ``gy``) m within ``eta``:
+    (hit_start (S + 1,), hit_row (H,), hit_mask (H, K)) — state s's such rows are
+    ``hit_row[hit_start[s]:hit_start[s+1]]`` (ascending), ``hit_mask`` the samples that land
+    within ``eta`` and held. ``node_dist`` (n,): each node's distance to the goal, m. Only a
+    row whose node lies within its farthest landing (``row_travel``) + η of the goal can hit
+    (triangle inequality; + 1 µm for the float32 travel), so only those are measured."""
+    n_states = row_start.size - 1
+    k_samples = landing_state.shape[1]
+    hit_start = np.zeros(n_states + 1, dtype=np.int64)
+    rows = np.empty(64, dtype=np.int64)
+    masks = np.zeros((64, k_samples), dtype=np.bool_)
+    m = 0
+    for s in range(n_states):
+        d_node = node_dist[state_node[s]]
+        if d_node <= max_travel + eta:
+            for r in range(row_start[s], row_start[s + 1]):
+                if d_node > row_travel[r] + eta + 1e-6:
+                    continue
+                if m == rows.size:  # grow the buffers
+                    rows = np.concatenate((rows, np.empty(m, dtype=np.int64)))
+                    masks = np.concatenate((masks, np.zeros((m, k_samples), np.bool_)))
+                any_hit = False
+                for k in range(k_samples):
+                    dx = np.float64(landing[r, k, 0]) - gx
+                    dy = np.float64(landing[r, k, 1]) - gy
+                    hit = landing_state[r, k] >= 0 and np.hypot(dx, dy) <= eta
+                    masks[m, k] = hit
+                    any_hit = any_hit or hit
+                if any_hit:
+                    rows[m] = r
+                    m += 1
+        hit_start[s + 1] = m
+    return hit_start, rows[:m].copy(), masks[:m].copy()
+
+
+@njit(cache=True, inline="always")
+def _row_backup(landing_state, hit_mask, r, h, discount, value):
+    """Q of row ``r``: (hits + γ·Σ_k V[next_k] over the samples that go on)/K; ``h`` its index
+    into ``hit_mask`` (−1: no sample hits)."""
+    k_samples = landing_state.shape[1]
+    won = 0.0
+    acc = 0.0
+    for k in range(k_samples):
+        t = landing_state[r, k]
+        if h >= 0 and hit_mask[h, k]:
+            won += 1.0
+        elif t >= 0:
+            acc += value[t]
+    return (won + discount * acc) / k_samples
+
+
+@njit(cache=True)
+def _improve(row_start, landing_state, hit_start, hit_row, hit_mask, discount, value, order,
+             choice, choice_hit):
+    """One Gauss–Seidel sweep of the Bellman backup over the states in ``order``, in place:
+    V(s) = max(0, max over its rows of Q), Q(row) = (hits + γ·Σ_k V[next_k] over the samples
+    that go on)/K. Records each state's best row (``choice``, −1 where none has value) and its
+    index into ``hit_row`` (``choice_hit``, −1: it cannot hit). Returns max |ΔV|."""
+    delta = 0.0
+    for s in order:
+        best = 0.0
+        arg = -1
+        arg_hit = -1
+        j = hit_start[s]
+        j_end = hit_start[s + 1]
+        for r in range(row_start[s], row_start[s + 1]):
+            h = -1
+            if j < j_end and hit_row[j] == r:
+                h = j
+                j += 1
+            qr = _row_backup(landing_state, hit_mask, r, h, discount, value)
+            if qr > best:
+                best = qr
+                arg = r
+                arg_hit = h
+        change = abs(best - value[s])
+        if change > delta:
+            delta = change
+        value[s] = best
+        choice[s] = arg
+        choice_hit[s] = arg_hit
+    return delta
+
+
+@njit(cache=True)
+def _evaluate_policy(landing_state, hit_mask, discount, tolerance, max_sweeps, value, order,
+                     choice, choice_hit):
+    """V of the policy ``choice`` (a row per state, −1: V = 0), in place, exact up to
+    ``tolerance``: its graph (s → the states its row's samples go on to) is nearly acyclic, so
+    its strongly connected components are solved one at a time in topological order, sinks
+    first (Tarjan's algorithm emits them so) — a state alone in closed form (its own loops
+    included), a cycle of states by Gauss–Seidel sweeps over it alone (until no value moves by
+    more than ``tolerance``, at most ``max_sweeps``), its successors already final. Starting
+    from values no higher than the policy's own (those of a greedy sweep), each sweep only
+    raises them, so the result lies between the start and V*."""
+    n = value.size
+    k_samples = landing_state.shape[1]
+    index = np.full(n, -1, dtype=np.int64)
+    low = np.zeros(n, dtype=np.int64)
+    on_stack = np.zeros(n, dtype=np.bool_)
+    stack = np.empty(n, dtype=np.int64)  # Tarjan's stack of visited, unassigned states
+    call = np.empty(n, dtype=np.int64)  # the depth-first path
+    edge = np.empty(n, dtype=np.int64)  # the next sample to follow at each depth
+    top = 0
+    counter = 0
+    for root in order:
+        if index[root] >= 0:
+            continue
+        depth = 0
+        call[0] = root
+        edge[0] = 0
+        index[root] = low[root] = counter
+        counter += 1
+        stack[top] = root
+        top += 1
+        on_stack[root] = True
+        while depth >= 0:
+            v = call[depth]
+            r = choice[v]
+            k = edge[depth]
+            if r >= 0 and k < k_samples:
+                edge[depth] = k + 1
+                t = landing_state[r, k]
+                h = choice_hit[v]
+                if t < 0 or (h >= 0 and hit_mask[h, k]):
+                    continue
+                if index[t] < 0:
+                    depth += 1
+                    call[depth] = t
+                    edge[depth] = 0
+                    index[t] = low[t] = counter
+                    counter += 1
+                    stack[top] = t
+                    top += 1
+                    on_stack[t] = True
+                elif on_stack[t] and index[t] < low[v]:
+                    low[v] = index[t]
+                continue
+            if low[v] == index[v]:  # v roots a component: stack[first:top]
+                first = top - 1
+                while stack[first] != v:
+                    first -= 1
+                for i in range(first, top):
+                    on_stack[stack[i]] = False
+                _solve_component(stack[first:top], landing_state, hit_mask, discount,
+                                 tolerance, max_sweeps, value, choice, choice_hit)
+                top = first
+            depth -= 1
+            if depth >= 0 and low[v] < low[call[depth]]:
+                low[call[depth]] = low[v]
+
+
+@njit(cache=True)
+def _solve_component(members, landing_state, hit_mask, discount, tolerance, max_sweeps, value,
+                     choice, choice_hit):
+    """V of the policy on one strongly connected component whose successors are final."""
+    k_samples = landing_state.shape[1]
+    if members.size == 1:
+        s = members[0]
+        r = choice[s]
+        if r < 0:
+            value[s] = 0.0
+            return
+        h = choice_hit[s]
+        won = 0.0
+        acc = 0.0
+        stay = 0.0
+        for k in range(k_samples):
+            t = landing_state[r, k]
+            if h >= 0 and hit_mask[h, k]:
+                won += 1.0
+            elif t == s:
+                stay += 1.0
+            elif t >= 0:
+                acc += value[t]
+        rest = k_samples - discount * stay
+        if rest > 0.0:  # V = (won + γ·acc + γ·stay·V)/K
+            value[s] = (won + discount * acc) / rest
+        return  # γ = 1 and every sample loops: any value is a fixed point, keep it
+    for _ in range(max_sweeps):
+        delta = 0.0
+        for s in members:
+            v = _row_backup(landing_state, hit_mask, choice[s], choice_hit[s], discount, value)
+            if abs(v - value[s]) > delta:
+                delta = abs(v - value[s])
+            value[s] = v
+        if delta <= tolerance:
+            return
 
 
 @njit(cache=True)
@@ -553,8 +721,8 @@ class ServoMDPPolicy(ClosedLoopPolicy):
     mdp: ServoMDP
 
     def __init__(self, mdp: ServoMDP, *, cache: int = 4, **kwargs: Any) -> None:
-        # A goal's solution holds Q for every row (33 MB at 18 mm, 130 MB with 1 mm nodes), and an
-        # episode has one goal: a few cached solutions are all that is ever reused.
+        # A goal's solution holds V for every state (4 MB with 1 mm nodes), and an episode has
+        # one goal: a few cached solutions are all that is ever reused.
         super().__init__(mdp, cache=cache, **kwargs)
         self._near = reach_mask(mdp.library.actuations, mdp.reach)
 
@@ -587,7 +755,7 @@ class ServoMDPPolicy(ClosedLoopPolicy):
         if state < 0:
             return None
         rows = mdp.rows(state)
-        q = sol.q[rows]
+        q = mdp.q_values(sol, rows)
         if q.size == 0 or q.max() <= 0.0:
             return None
         actions = mdp.row_action[rows][np.argsort(-q, kind="stable")[: self.lookahead]]

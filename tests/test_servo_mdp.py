@@ -17,7 +17,8 @@ from agents.servo_mdp import (
     DEFAULT_SERVO_NODE_STEP,
     ServoMDP,
     ServoMDPPolicy,
-    _servo_value_iteration,
+    _evaluate_policy,
+    _servo_policy_iteration,
     reach_mask,
     servo_node_step,
 )
@@ -49,40 +50,88 @@ def _predecessors(row_start, nxt):
     return sparse.csr_matrix((np.ones(int(ok.sum())), (dst[ok], src[ok])), shape=(n, n))
 
 
-def test_value_iteration_equals_the_best_of_all_policies():
-    """Gauss–Seidel on the hit-mask encoding = max over every deterministic policy π of
+def _hit_table(row_start, hit):
+    """(hit_start, hit_row, hit_mask) of a (P, K) hit array, as ServoMDP.solve encodes it."""
+    rows = np.flatnonzero(hit.any(axis=1))
+    state = np.searchsorted(row_start, rows, side="right") - 1
+    hit_start = np.searchsorted(state, np.arange(row_start.size)).astype(np.int64)
+    return hit_start, rows.astype(np.int64), hit[rows]
+
+
+def _policy_value(row_start, nxt, hit, rows, gamma):
+    """(I − γP_π)⁻¹ r_π of the policy playing ``rows`` (one per state), dense."""
+    n, k = rows.size, nxt.shape[1]
+    p = np.zeros((n, n))
+    for s, r in enumerate(rows):
+        for j, t in enumerate(nxt[r]):
+            if t >= 0 and not hit[r, j]:
+                p[s, t] += 1.0 / k
+    return np.linalg.solve(np.eye(n) - gamma * p, hit[rows].mean(axis=1))
+
+
+def test_policy_iteration_equals_the_best_of_all_policies():
+    """The solve on the hit-table encoding = max over every deterministic policy π of
     (I − γP_π)⁻¹ r_π, enumerated exhaustively on small random MDPs (any sweep order)."""
     rng = np.random.default_rng(0)
     n, actions, k = 4, 3, 3
     for trial in range(20):
         row_start = np.arange(n + 1, dtype=np.int64) * actions
         nxt = rng.integers(-1, n, size=(n * actions, k)).astype(np.int32)
-        hit_rows = np.flatnonzero(rng.random(n * actions) < 0.3)
-        hit_mask = rng.random((hit_rows.size, k)) < 0.5
-        hit_of = np.full(n * actions, -1, dtype=np.int64)
-        hit_of[hit_rows] = np.arange(hit_rows.size)
+        hit = (rng.random(n * actions) < 0.3)[:, None] & (rng.random((n * actions, k)) < 0.5)
         gamma = 0.9 if trial % 2 else 1.0 - 1e-9
-        value, q = np.zeros(n), np.zeros(n * actions)
-        back = _predecessors(row_start, nxt)
-        _servo_value_iteration(row_start, nxt, hit_of, hit_mask, gamma, 1e-13, 100_000, value,
-                               q, rng.permutation(n).astype(np.int64), back.indptr,
-                               back.indices)
-        hit = np.zeros((n * actions, k), dtype=bool)
-        hit[hit_rows] = hit_mask
-        reward = hit.mean(axis=1)
+        value = np.zeros(n)
+        _servo_policy_iteration(row_start, nxt, *_hit_table(row_start, hit), gamma, 1e-13,
+                                100_000, value, rng.permutation(n).astype(np.int64))
         best = np.zeros(n)
         for pi in itertools.product(range(actions), repeat=n):
             rows = row_start[:-1] + np.array(pi)
-            p = np.zeros((n, n))
-            for s, r in enumerate(rows):
-                for j, t in enumerate(nxt[r]):
-                    if t >= 0 and not hit[r, j]:
-                        p[s, t] += 1.0 / k
-            best = np.maximum(best, np.linalg.solve(np.eye(n) - gamma * p, reward[rows]))
+            best = np.maximum(best, _policy_value(row_start, nxt, hit, rows, gamma))
         np.testing.assert_allclose(value, best, atol=1e-7)
-        # Q of every row is its one-step backup of V (the loops back into its own state too).
-        later = np.where(nxt >= 0, gamma * value[np.maximum(nxt, 0)], 0.0)
-        np.testing.assert_allclose(q, np.where(hit, 1.0, later).mean(axis=1), atol=1e-7)
+
+
+def test_policy_evaluation_is_exact_on_graphs_with_cycles():
+    """_evaluate_policy (Tarjan's components, sinks first) gives (I − γP_π)⁻¹ r_π of a fixed
+    policy on random graphs with self-loops, cycles, drops, hits and states with no row,
+    from V = 0; a state with no row keeps V = 0."""
+    rng = np.random.default_rng(1)
+    n, k = 60, 4
+    for trial in range(10):
+        row_start = np.arange(n + 1, dtype=np.int64)  # one row per state: the policy's
+        # Mostly near neighbours (long cycles and self-loops), some drops.
+        nxt = (np.arange(n)[:, None] + rng.integers(-2, 3, size=(n, k))) % n
+        nxt = np.where(rng.random((n, k)) < 0.05, -1, nxt).astype(np.int32)
+        hit = (rng.random(n) < 0.2)[:, None] & (rng.random((n, k)) < 0.5)
+        choice = np.where(rng.random(n) < 0.1, -1, np.arange(n)).astype(np.int64)
+        _, hit_row, hit_mask = _hit_table(row_start, hit)
+        choice_hit = np.full(n, -1, dtype=np.int64)
+        for j, r in enumerate(hit_row):
+            choice_hit[r] = j
+        gamma = 0.97 if trial % 2 else 0.999
+        value = np.zeros(n)
+        _evaluate_policy(nxt, hit_mask, gamma, 1e-14, 1_000_000, value,
+                         rng.permutation(n).astype(np.int64), choice, choice_hit)
+        # The reference: states without a row are absorbing with V = 0.
+        go = np.where(choice[:, None] >= 0, nxt, -1)
+        expected = _policy_value(row_start, go, hit & (choice[:, None] >= 0), np.arange(n),
+                                 gamma)
+        np.testing.assert_allclose(value, expected, atol=1e-10)
+        assert np.all(value[choice < 0] == 0.0)
+
+
+def test_a_near_closed_cycle_is_solved_in_two_sweeps():
+    """Where the object circles between two states and rarely escapes to the goal — value
+    iteration's slow case (≈ 0.7 per sweep here, 40 sweeps to 10⁻⁵) — the policy's exact
+    evaluation finds the closed form after the first sweep and the second confirms it."""
+    row_start = np.array([0, 1, 2], dtype=np.int64)
+    nxt = np.array([[1, 1, 1, 0], [0, 0, 0, 0]], dtype=np.int32)  # A: 1 hit, 3 → B; B → A
+    hit = np.array([[False, False, False, True], [False] * 4])
+    gamma = 0.97
+    value = np.zeros(2)
+    sweeps = _servo_policy_iteration(row_start, nxt, *_hit_table(row_start, hit), gamma, 1e-12,
+                                     1000, value, np.array([0, 1], dtype=np.int64))
+    v_a = 0.25 / (1.0 - gamma**2 * 0.75)
+    np.testing.assert_allclose(value, [v_a, gamma * v_a], rtol=1e-12)
+    assert sweeps == 2
 
 
 def test_rows_are_the_ramping_flow_within_one_period(bowl, servo_mdp):
@@ -126,20 +175,37 @@ def test_solve_sweeps_only_what_can_reach_the_goal(servo_mdp):
     goal = c[56]
     sol = mdp.solve(goal, tolerance=1e-12)
     full = np.zeros(mdp.n_states)
-    q = np.zeros(mdp.n_rows)
     pos = mdp.landing.astype(np.float64) - goal
     hit = (np.hypot(pos[..., 0], pos[..., 1]) <= 0.003) & (mdp.landing_state >= 0)
-    rows = np.flatnonzero(hit.any(axis=1))
-    hit_of = np.full(mdp.n_rows, -1, dtype=np.int64)
-    hit_of[rows] = np.arange(rows.size)
-    back = _predecessors(mdp.row_start, mdp.landing_state)
-    _servo_value_iteration(mdp.row_start, mdp.landing_state, hit_of, hit[rows], 0.97, 1e-12,
-                           10_000, full, q, np.arange(mdp.n_states, dtype=np.int64),
-                           back.indptr, back.indices)
+    _servo_policy_iteration(mdp.row_start, mdp.landing_state, *_hit_table(mdp.row_start, hit),
+                            0.97, 1e-12, 10_000, full, np.arange(mdp.n_states, dtype=np.int64))
     np.testing.assert_allclose(sol.value, full, atol=1e-9)
     near = mdp.state_index[mdp.node_of(c[55])]
     far = mdp.state_index[mdp.node_of(c[0])]
     assert sol.value[near[near >= 0]].max() > sol.value[far[far >= 0]].max() > 0
+
+
+def test_q_values_are_the_backup_of_the_solved_values(servo_mdp):
+    """q_values gives each row's one-step backup of V (1 for a sample landing within η of the
+    goal and held, γ·V of its next state otherwise, 0 dropped), and V is the best of them:
+    V(s) = max(0, max_l Q(s, l)) at the fixed point."""
+    mdp = servo_mdp
+    goal = bowl_centres()[56]
+    sol = mdp.solve(goal, tolerance=1e-12, discount=0.9, goal_tolerance=0.004)
+    best = np.empty(mdp.n_states)
+    for s in range(mdp.n_states):
+        q = mdp.q_values(sol, mdp.rows(s))
+        best[s] = max(0.0, q.max(initial=0.0))
+        if s % 97 == 0:  # spelled out for a sample of states
+            for r, qr in zip(range(mdp.rows(s).start, mdp.rows(s).stop), q, strict=True):
+                terms = []
+                for xy, t in zip(mdp.landing[r].astype(float), mdp.landing_state[r],
+                                 strict=True):
+                    near = np.hypot(*(xy - goal)) <= 0.004
+                    terms.append(0.0 if t < 0 else 1.0 if near else 0.9 * sol.value[t])
+                assert qr == pytest.approx(np.mean(terms), abs=1e-12)
+    np.testing.assert_allclose(sol.value, best, atol=1e-10)
+    assert sol.value.max() > 0.5
 
 
 def test_row_travel_is_each_rows_farthest_landing(servo_mdp):
