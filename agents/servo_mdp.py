@@ -529,19 +529,29 @@ def _goal_hits(row_start, state_node, node_dist, row_travel, landing, landing_st
 
 
 @njit(cache=True, inline="always")
-def _row_backup(landing_state, hit_mask, r, h, discount, value):
-    """Q of row ``r``: (hits + γ·Σ_k V[next_k] over the samples that go on)/K; ``h`` its index
-    into ``hit_mask`` (−1: no sample hits)."""
-    k_samples = landing_state.shape[1]
+def _row_terms(landing_state, hit_mask, r, h, value, own):
+    """Row ``r``'s samples summed: (hits, Σ V[next] over the others that go on to a state other
+    than ``own``, how many go on to ``own``); ``h`` the row's index into ``hit_mask`` (−1: no
+    sample hits), ``own`` −1 to sum every sample's V."""
     won = 0.0
     acc = 0.0
-    for k in range(k_samples):
+    stay = 0.0
+    for k in range(landing_state.shape[1]):
         t = landing_state[r, k]
         if h >= 0 and hit_mask[h, k]:
             won += 1.0
+        elif t == own:
+            stay += 1.0
         elif t >= 0:
             acc += value[t]
-    return (won + discount * acc) / k_samples
+    return won, acc, stay
+
+
+@njit(cache=True, inline="always")
+def _row_backup(landing_state, hit_mask, r, h, discount, value):
+    """Q of row ``r``: (hits + γ·Σ_k V[next_k] over the samples that go on)/K."""
+    won, acc, _ = _row_terms(landing_state, hit_mask, r, h, value, -1)
+    return (won + discount * acc) / landing_state.shape[1]
 
 
 @njit(cache=True)
@@ -656,18 +666,7 @@ def _solve_component(members, landing_state, hit_mask, discount, tolerance, max_
         if r < 0:
             value[s] = 0.0
             return
-        h = choice_hit[s]
-        won = 0.0
-        acc = 0.0
-        stay = 0.0
-        for k in range(k_samples):
-            t = landing_state[r, k]
-            if h >= 0 and hit_mask[h, k]:
-                won += 1.0
-            elif t == s:
-                stay += 1.0
-            elif t >= 0:
-                acc += value[t]
+        won, acc, stay = _row_terms(landing_state, hit_mask, r, choice_hit[s], value, s)
         rest = k_samples - discount * stay
         if rest > 0.0:  # V = (won + γ·acc + γ·stay·V)/K
             value[s] = (won + discount * acc) / rest
