@@ -57,7 +57,7 @@ object's misses, the planner circles the goal until it times out. Finer nodes co
 measured with the exact solve, do not help enough to see (confirmed 100 18 mm tasks, version 2,
 README, "The solve"): 2 mm 0.938 over ten policy seeds, 4.1 M rows, built in 5.7 s, ≈ 0.5 s
 per goal; 1.5 mm 0.913 over three, 7.3 M rows; 1 mm 0.943 over three, 16.4 M rows, built in
-27 s, 2.3–3.5 s per goal, 2.2 GB to build."""
+27 s, 1.5–3.2 s per goal, 2.2 GB to build."""
 DEFAULT_SERVO_SAMPLES = 4
 """Noisy runs per (state, command). The process noise is 10 % of the travel, a small cloud;
 4 samples (not the node MDP's 8) keep the ≈ 4·10⁶ rows at 18 mm within memory and a fraction
@@ -255,7 +255,7 @@ class ServoMDP(SampledRows):
         value = np.zeros(self.n_states)
         iterations = _servo_policy_iteration(
             self.row_start, self.landing_state, hit_start, hit_row, hit_mask, float(discount),
-            float(tolerance), int(max_iterations), value, order)
+            float(tolerance), int(max_iterations), value, order, back.indptr, back.indices)
         return GoalValues(goal=g, value=value, q=None, iterations=int(iterations),
                           solve_seconds=time.perf_counter() - t0,
                           goal_tolerance=float(goal_tolerance), discount=float(discount))
@@ -472,22 +472,56 @@ def _transpose(indptr, indices, n):
 
 @njit(cache=True)
 def _servo_policy_iteration(row_start, landing_state, hit_start, hit_row, hit_mask, discount,
-                            tolerance, max_iterations, value, order):
+                            tolerance, max_iterations, value, order, back_indptr, back_indices):
     """V in place (from 0) over the states in ``order``: a greedy Gauss–Seidel sweep
     (:func:`_improve`), then the exact value of the policy it picked (:func:`_evaluate_policy`),
     until a sweep moves no value by more than ``tolerance``. Values only rise, toward V*, and
     the stopping rule is value iteration's, so the result is at least as close to the fixed
-    point. Returns the sweeps run."""
+    point. Returns the sweeps run.
+
+    While more than a quarter of the states move, every sweep visits every state. Once fewer
+    do, a sweep visits only the states something they land in has moved since (a state flags
+    its predecessors, the CSR ``back_indptr`` / ``back_indices``, once it has moved by more than
+    ``tolerance``/10 in all), and the evaluation starts from the states that sweep visited: on
+    an easy goal most values are final after the first sweep and its evaluation."""
     n = value.size
     choice = np.full(n, -1, dtype=np.int64)
     choice_hit = np.full(n, -1, dtype=np.int64)
+    dirty = np.zeros(n, dtype=np.bool_)
+    moved = np.zeros(n)  # |ΔV| since the state last flagged its predecessors
+    visited = np.empty(order.size, dtype=np.int64)
+    before = np.empty(n)
+    flag_at = 0.1 * tolerance
+    full = True
     for it in range(max_iterations):
-        if _improve(row_start, landing_state, hit_start, hit_row, hit_mask, discount, value,
-                    order, choice, choice_hit) <= tolerance:
+        delta, m = _improve(row_start, landing_state, hit_start, hit_row, hit_mask, discount,
+                            value, order, choice, choice_hit, full, dirty, moved, flag_at,
+                            visited, back_indptr, back_indices)
+        if delta <= tolerance:
             return it + 1
+        for s in order:
+            before[s] = value[s]
         _evaluate_policy(landing_state, hit_mask, discount, 0.01 * tolerance, max_iterations,
-                         value, order, choice, choice_hit)
+                         value, visited[:m], choice, choice_hit)
+        moving = 0
+        for s in order:
+            moved[s] += abs(value[s] - before[s])
+            if moved[s] > flag_at:
+                moving += 1
+        full = moving > order.size // 4
+        if not full:
+            for s in order:
+                _flag_if_moved(s, moved, dirty, flag_at, back_indptr, back_indices)
     return max_iterations
+
+
+@njit(cache=True, inline="always")
+def _flag_if_moved(s, moved, dirty, flag_at, back_indptr, back_indices):
+    """Flag s's predecessors for the next sweep once s has moved by more than ``flag_at``."""
+    if moved[s] > flag_at:
+        moved[s] = 0.0
+        for e in range(back_indptr[s], back_indptr[s + 1]):
+            dirty[back_indices[e]] = True
 
 
 @njit(cache=True)
@@ -556,13 +590,24 @@ def _row_backup(landing_state, hit_mask, r, h, discount, value):
 
 @njit(cache=True)
 def _improve(row_start, landing_state, hit_start, hit_row, hit_mask, discount, value, order,
-             choice, choice_hit):
-    """One Gauss–Seidel sweep of the Bellman backup over the states in ``order``, in place:
-    V(s) = max(0, max over its rows of Q), Q(row) = (hits + γ·Σ_k V[next_k] over the samples
-    that go on)/K. Records each state's best row (``choice``, −1 where none has value) and its
-    index into ``hit_row`` (``choice_hit``, −1: it cannot hit). Returns max |ΔV|."""
+             choice, choice_hit, full, dirty, moved, flag_at, visited, back_indptr,
+             back_indices):
+    """One Gauss–Seidel sweep of the Bellman backup over the states in ``order`` (all of them
+    if ``full``, else those flagged ``dirty``, whose flags it clears), in place: V(s) = max(0,
+    max over its rows of Q), Q(row) = (hits + γ·Σ_k V[next_k] over the samples that go on)/K.
+    Records each state's best row (``choice``, −1 where none has value) and its index into
+    ``hit_row`` (``choice_hit``, −1: it cannot hit), adds |ΔV| to ``moved`` (flagging the
+    predecessors of a state that moved; a ``full`` sweep restarts the count instead) and lists
+    the states it visited in ``visited``. Returns (max |ΔV|, states visited)."""
     delta = 0.0
+    m = 0
     for s in order:
+        if not full:
+            if not dirty[s]:
+                continue
+            dirty[s] = False
+        visited[m] = s
+        m += 1
         best = 0.0
         arg = -1
         arg_hit = -1
@@ -584,7 +629,12 @@ def _improve(row_start, landing_state, hit_start, hit_row, hit_mask, discount, v
         value[s] = best
         choice[s] = arg
         choice_hit[s] = arg_hit
-    return delta
+        if full:  # every state sees this sweep's values: count only what moves from here on
+            moved[s] = change
+        else:
+            moved[s] += change
+            _flag_if_moved(s, moved, dirty, flag_at, back_indptr, back_indices)
+    return delta, m
 
 
 @njit(cache=True)

@@ -58,6 +58,14 @@ def _hit_table(row_start, hit):
     return hit_start, rows.astype(np.int64), hit[rows]
 
 
+def _solve(row_start, nxt, hit, gamma, tolerance, max_iterations, value, order):
+    """_servo_policy_iteration on a (P, K) hit array, its predecessor graph built here."""
+    back = _predecessors(row_start, nxt)
+    return _servo_policy_iteration(row_start, nxt, *_hit_table(row_start, hit), gamma,
+                                   tolerance, max_iterations, value, order, back.indptr,
+                                   back.indices)
+
+
 def _policy_value(row_start, nxt, hit, rows, gamma):
     """(I − γP_π)⁻¹ r_π of the policy playing ``rows`` (one per state), dense."""
     n, k = rows.size, nxt.shape[1]
@@ -80,8 +88,8 @@ def test_policy_iteration_equals_the_best_of_all_policies():
         hit = (rng.random(n * actions) < 0.3)[:, None] & (rng.random((n * actions, k)) < 0.5)
         gamma = 0.9 if trial % 2 else 1.0 - 1e-9
         value = np.zeros(n)
-        _servo_policy_iteration(row_start, nxt, *_hit_table(row_start, hit), gamma, 1e-13,
-                                100_000, value, rng.permutation(n).astype(np.int64))
+        _solve(row_start, nxt, hit, gamma, 1e-13, 100_000, value,
+               rng.permutation(n).astype(np.int64))
         best = np.zeros(n)
         for pi in itertools.product(range(actions), repeat=n):
             rows = row_start[:-1] + np.array(pi)
@@ -127,8 +135,8 @@ def test_a_near_closed_cycle_is_solved_in_two_sweeps():
     hit = np.array([[False, False, False, True], [False] * 4])
     gamma = 0.97
     value = np.zeros(2)
-    sweeps = _servo_policy_iteration(row_start, nxt, *_hit_table(row_start, hit), gamma, 1e-12,
-                                     1000, value, np.array([0, 1], dtype=np.int64))
+    sweeps = _solve(row_start, nxt, hit, gamma, 1e-12, 1000, value,
+                    np.array([0, 1], dtype=np.int64))
     v_a = 0.25 / (1.0 - gamma**2 * 0.75)
     np.testing.assert_allclose(value, [v_a, gamma * v_a], rtol=1e-12)
     assert sweeps == 2
@@ -177,9 +185,23 @@ def test_solve_sweeps_only_what_can_reach_the_goal(servo_mdp):
     full = np.zeros(mdp.n_states)
     pos = mdp.landing.astype(np.float64) - goal
     hit = (np.hypot(pos[..., 0], pos[..., 1]) <= 0.003) & (mdp.landing_state >= 0)
-    _servo_policy_iteration(mdp.row_start, mdp.landing_state, *_hit_table(mdp.row_start, hit),
-                            0.97, 1e-12, 10_000, full, np.arange(mdp.n_states, dtype=np.int64))
+    _solve(mdp.row_start, mdp.landing_state, hit, 0.97, 1e-12, 10_000, full,
+           np.arange(mdp.n_states, dtype=np.int64))
     np.testing.assert_allclose(sol.value, full, atol=1e-9)
+    # And plain value iteration, vectorised (Jacobi), run to its fixed point.
+    nxt = mdp.landing_state
+    state = np.repeat(np.arange(mdp.n_states), np.diff(mdp.row_start))
+    reference = np.zeros(mdp.n_states)
+    for _ in range(20_000):
+        later = np.where(nxt >= 0, 0.97 * reference[np.maximum(nxt, 0)], 0.0)
+        q = np.where(hit, 1.0, later).mean(axis=1)
+        new = np.zeros(mdp.n_states)
+        np.maximum.at(new, state, q)
+        done = np.abs(new - reference).max() < 1e-14
+        reference = new
+        if done:
+            break
+    np.testing.assert_allclose(sol.value, reference, atol=1e-9)
     near = mdp.state_index[mdp.node_of(c[55])]
     far = mdp.state_index[mdp.node_of(c[0])]
     assert sol.value[near[near >= 0]].max() > sol.value[far[far >= 0]].max() > 0
