@@ -638,16 +638,17 @@ def _improve(row_start, landing_state, hit_start, hit_row, hit_mask, discount, v
 
 
 @njit(cache=True)
-def _evaluate_policy(landing_state, hit_mask, discount, tolerance, max_sweeps, value, order,
+def _evaluate_policy(landing_state, hit_mask, discount, tolerance, max_sweeps, value, roots,
                      choice, choice_hit):
-    """V of the policy ``choice`` (a row per state, −1: V = 0), in place, exact up to
-    ``tolerance``: its graph (s → the states its row's samples go on to) is nearly acyclic, so
-    its strongly connected components are solved one at a time in topological order, sinks
-    first (Tarjan's algorithm emits them so) — a state alone in closed form (its own loops
-    included), a cycle of states by Gauss–Seidel sweeps over it alone (until no value moves by
-    more than ``tolerance``, at most ``max_sweeps``), its successors already final. Starting
-    from values no higher than the policy's own (those of a greedy sweep), each sweep only
-    raises them, so the result lies between the start and V*."""
+    """V of the policy ``choice`` (a row per state, −1: V = 0) at ``roots`` and every state
+    they lead to, in place, exact up to ``tolerance``: its graph (s → the states its row's
+    samples go on to) is nearly acyclic, so its strongly connected components are solved one
+    at a time in topological order, sinks first (Tarjan's algorithm emits them so) — a state
+    alone in closed form (its own loops included), a cycle of states by Gauss–Seidel sweeps
+    over it alone (until no value moves by more than ``tolerance``, at most ``max_sweeps``),
+    its successors already final. Starting from values no higher than the policy's own (those
+    of a greedy sweep), each sweep only raises them, so the result lies between the start and
+    V*."""
     n = value.size
     k_samples = landing_state.shape[1]
     index = np.full(n, -1, dtype=np.int64)
@@ -658,7 +659,7 @@ def _evaluate_policy(landing_state, hit_mask, discount, tolerance, max_sweeps, v
     edge = np.empty(n, dtype=np.int64)  # the next sample to follow at each depth
     top = 0
     counter = 0
-    for root in order:
+    for root in roots:
         if index[root] >= 0:
             continue
         depth = 0
