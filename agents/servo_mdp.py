@@ -264,12 +264,8 @@ class ServoMDP(SampledRows):
         """Q of ``rows`` (a state's: :meth:`rows`) under ``solution``: the one-step backup of
         its V, with the goal tolerance and discount it was solved for."""
         g = solution.goal
-        landing = self.landing[rows].astype(np.float64)
-        nxt = self.landing_state[rows]
-        hit = (np.hypot(landing[..., 0] - g[0], landing[..., 1] - g[1])
-               <= solution.goal_tolerance) & (nxt >= 0)
-        later = np.where(nxt >= 0, solution.discount * solution.value[np.maximum(nxt, 0)], 0.0)
-        return np.where(hit, 1.0, later).mean(axis=1)
+        return _rows_q(self.landing, self.landing_state, rows.start, rows.stop, float(g[0]),
+                       float(g[1]), solution.goal_tolerance, solution.discount, solution.value)
 
     def start_state(self, start: ArrayLike) -> int:
         """The state the env resets to at ``start`` (m): its node and the reset rule's pair
@@ -550,9 +546,7 @@ def _goal_hits(row_start, state_node, node_dist, row_travel, landing, landing_st
                     masks = np.concatenate((masks, np.zeros((m, k_samples), np.bool_)))
                 any_hit = False
                 for k in range(k_samples):
-                    dx = np.float64(landing[r, k, 0]) - gx
-                    dy = np.float64(landing[r, k, 1]) - gy
-                    hit = landing_state[r, k] >= 0 and np.hypot(dx, dy) <= eta
+                    hit = _sample_hits(landing, landing_state, r, k, gx, gy, eta)
                     masks[m, k] = hit
                     any_hit = any_hit or hit
                 if any_hit:
@@ -560,6 +554,28 @@ def _goal_hits(row_start, state_node, node_dist, row_travel, landing, landing_st
                     m += 1
         hit_start[s + 1] = m
     return hit_start, rows[:m].copy(), masks[:m].copy()
+
+
+@njit(cache=True, inline="always")
+def _sample_hits(landing, landing_state, r, k, gx, gy, eta):
+    """Whether row ``r``'s sample ``k`` ends the episode at goal (``gx``, ``gy``): held and
+    within ``eta`` (m)."""
+    dx = np.float64(landing[r, k, 0]) - gx
+    dy = np.float64(landing[r, k, 1]) - gy
+    return landing_state[r, k] >= 0 and np.hypot(dx, dy) <= eta
+
+
+@njit(cache=True)
+def _rows_q(landing, landing_state, lo, hi, gx, gy, eta, discount, value):
+    """Q of rows ``lo:hi`` for goal (``gx``, ``gy``), tolerance ``eta`` (m): the one-step backup
+    of ``value``, each sample's hit found as the solve finds it."""
+    out = np.empty(hi - lo)
+    mask = np.zeros((1, landing_state.shape[1]), dtype=np.bool_)
+    for r in range(lo, hi):
+        for k in range(landing_state.shape[1]):
+            mask[0, k] = _sample_hits(landing, landing_state, r, k, gx, gy, eta)
+        out[r - lo] = _row_backup(landing_state, mask, r, 0, discount, value)
+    return out
 
 
 @njit(cache=True, inline="always")
