@@ -54,14 +54,21 @@ DEFAULT_SERVO_NODE_STEP = 0.002
 step must land within η = 3 mm of the goal, and the MDP plans it from the node, up to half a
 diagonal away from the object (1.4 mm at 2 mm nodes): where the node's landing hits and the
 object's misses, the planner circles the goal until it times out. Finer nodes cost more and,
-measured with the exact solve, do not help enough to see (confirmed 100 18 mm tasks, version 2,
-README, "The solve"): 2 mm 0.938 over ten policy seeds, 4.1 M rows, built in 5.7 s, ≈ 0.5 s
-per goal; 1.5 mm 0.913 over three, 7.3 M rows; 1 mm 0.943 over three, 16.4 M rows, built in
-27 s, 1.5–3.2 s per goal, 2.2 GB to build."""
-DEFAULT_SERVO_SAMPLES = 4
-"""Noisy runs per (state, command). The process noise is 10 % of the travel, a small cloud;
-4 samples (not the node MDP's 8) keep the ≈ 4·10⁶ rows at 18 mm within memory and a fraction
-of a second per goal solve."""
+measured with the exact solve and 4 samples per row, do not help enough to see (confirmed 100
+18 mm tasks, version 2, README, "The solve"): 2 mm 0.938 over ten policy seeds, 4.1 M rows,
+built in 5.7 s, ≈ 0.5 s per goal; 1.5 mm 0.913 over three, 7.3 M rows; 1 mm 0.943 over three,
+16.4 M rows, built in 27 s, 1.5–3.2 s per goal, 2.2 GB to build. More samples per row helped
+where finer nodes did not (:data:`DEFAULT_SERVO_SAMPLES`)."""
+DEFAULT_SERVO_SAMPLES = 8
+"""Noisy runs per (state, command). A goal's V is the best command's mean over these samples,
+so with few of them it is optimistic where the best command's samples were lucky — near the
+goal most of all, where one lucky sample is a hit. With 4, a policy solved on one set of
+samples is worth 0.90 at the confirmed 18 mm tasks' starts by its own values and 0.77 on an
+independent set (0.79 against 0.03 near task 37's goal; ``experiments.sample_optimism``;
+README, "Eight samples per row"). 8 halve the variance of every mean (0.88 against 0.81):
+962 of 1000 confirmed episodes against 944 with 4 (the same tasks and policy seeds, 34
+episodes saved and 16 lost), at 2× the build, memory and solve; 16 gave 0.96 over four
+seeds."""
 DEFAULT_NOISE_MARGIN = 2.0
 """The noise the planner plans for, as a multiple of the world's: its MDP samples and its
 rollouts draw process and observation noise ``DEFAULT_NOISE_MARGIN`` × the env's. The env's
@@ -241,11 +248,7 @@ class ServoMDP(SampledRows):
             raise ValueError(f"discount must be in (0, 1], got {discount!r}")
         t0 = time.perf_counter()
         g = np.asarray(goal, dtype=float).reshape(2)
-        pos = self.grid.positions
-        node_dist = np.hypot(pos[:, 0] - g[0], pos[:, 1] - g[1])
-        hit_start, hit_row, hit_mask = _goal_hits(
-            self.row_start, self.state_node, node_dist, self.row_travel, self.landing,
-            self.landing_state, float(g[0]), float(g[1]), self.max_travel, float(goal_tolerance))
+        hit_start, hit_row, hit_mask = self._goal_hits(g, goal_tolerance)
         # Sweep only the states that can reach the goal at all, in breadth-first order
         # backward from the states whose rows can hit it: value flows from the goal along
         # these paths, so the first sweep already carries it all the way (the rest stay 0).
@@ -259,6 +262,54 @@ class ServoMDP(SampledRows):
         return GoalValues(goal=g, value=value, q=None, iterations=int(iterations),
                           solve_seconds=time.perf_counter() - t0,
                           goal_tolerance=float(goal_tolerance), discount=float(discount))
+
+    def greedy_rows(self, solution: GoalValues) -> NDArray[np.int64]:
+        """(S,) the row of each state's best command under ``solution`` (−1 where none has
+        value): the policy whose value the solve's V is."""
+        hit_start, hit_row, hit_mask = self._goal_hits(solution.goal, solution.goal_tolerance)
+        n = self.n_states
+        choice = np.full(n, -1, dtype=np.int64)
+        _improve(self.row_start, self.landing_state, hit_start, hit_row, hit_mask,
+                 solution.discount, solution.value.copy(), np.arange(n), choice,
+                 np.full(n, -1, dtype=np.int64), True, np.zeros(n, dtype=np.bool_),
+                 np.zeros(n), 0.0, np.empty(n, dtype=np.int64), self._backward.indptr,
+                 self._backward.indices)
+        return choice
+
+    def policy_values(self, goal: ArrayLike, rows: ArrayLike, *,
+                      goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
+                      discount: float = DEFAULT_DISCOUNT) -> NDArray[np.float64]:
+        """(S,) the exact value, on this MDP's samples, of the fixed policy playing ``rows``
+        (one row index per state, −1: none) for ``goal`` (m) — e.g. :meth:`greedy_rows` of a
+        solution found on another build with other samples: a solve's V scores its own policy
+        on the samples it was chosen on, and so is optimistic; this scores it on fresh ones
+        (``experiments.sample_optimism``). The builds must share their rows (same library,
+        nodes and reach)."""
+        rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+        if rows.size != self.n_states:
+            raise ValueError(f"rows must give one row per state ({self.n_states}), got "
+                             f"{rows.size}")
+        mine = rows >= 0
+        if np.any(rows >= self.n_rows) or np.any(
+                self.row_state[rows[mine]] != np.flatnonzero(mine)):
+            raise ValueError("rows are not rows of their own states in this MDP (built on "
+                             "other maps, nodes or reach?)")
+        g = np.asarray(goal, dtype=float).reshape(2)
+        hit_start, hit_row, hit_mask = self._goal_hits(g, goal_tolerance)
+        choice_hit = _hit_index(rows, hit_start, hit_row)
+        value = np.zeros(self.n_states)
+        _evaluate_policy(self.landing_state, hit_mask, float(discount), 1e-12, 1_000_000,
+                         value, np.arange(self.n_states), rows, choice_hit)
+        return value
+
+    def _goal_hits(self, goal: NDArray[np.float64], goal_tolerance: float
+                   ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+        """:func:`_goal_hits` for ``goal`` (m) and η (m)."""
+        pos = self.grid.positions
+        node_dist = np.hypot(pos[:, 0] - goal[0], pos[:, 1] - goal[1])
+        return _goal_hits(self.row_start, self.state_node, node_dist, self.row_travel,
+                          self.landing, self.landing_state, float(goal[0]), float(goal[1]),
+                          self.max_travel, float(goal_tolerance))
 
     def q_values(self, solution: GoalValues, rows: slice) -> NDArray[np.float64]:
         """Q of ``rows`` (a state's: :meth:`rows`) under ``solution``: the one-step backup of
@@ -747,6 +798,21 @@ def _solve_component(members, landing_state, hit_mask, discount, tolerance, max_
             value[s] = v
         if delta <= tolerance:
             return
+
+
+@njit(cache=True)
+def _hit_index(choice, hit_start, hit_row):
+    """Each state's index into ``hit_row`` of its row ``choice`` (−1: none, or it cannot hit)."""
+    out = np.full(choice.size, -1, dtype=np.int64)
+    for s in range(choice.size):
+        r = choice[s]
+        if r < 0:
+            continue
+        for j in range(hit_start[s], hit_start[s + 1]):
+            if hit_row[j] == r:
+                out[s] = j
+                break
+    return out
 
 
 @njit(cache=True)

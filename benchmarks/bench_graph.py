@@ -3,12 +3,13 @@
 Side by side in one run on the same graph: build time; the full analysis (every shortest-path
 tree + SCC) with scipy.sparse.csgraph vs networkx, and their ratio; median ``next_action``
 latency after the first call for a goal; the node MDP's and the (node, servo pair) MDP's build,
-solve per goal and decision; the noise-free flow search (``agents.flow_search``) per query.
+solve per goal and decision (the servo MDP also with ``--servo-samples`` per row, default 4,
+beside the planner's 8); the noise-free flow search (``agents.flow_search``) per query.
 Targets (issues 3, 13): build ≤ 1 s, analysis ≥ 20× faster than networkx and ≤ 3 s,
 next_action ≤ 200 µs; an MDP build ≤ 30 s, a decision ≤ 1 ms.
 
     T42_CACHE_DIR=/tmp/t42 .venv/bin/python benchmarks/bench_graph.py [--radius-mm 18]
-        [--node-mm 2] [--servo-node-mm 2] [--queries 200] [--seed 0]
+        [--node-mm 2] [--servo-node-mm 2] [--servo-samples 4 16] [--queries 200] [--seed 0]
         [--library physical|synthetic]
 
 ``--library synthetic`` keeps the physical library's grid and caged workspace but replaces the
@@ -92,6 +93,9 @@ def main() -> None:
     ap.add_argument("--node-mm", type=float, default=2.0)
     ap.add_argument("--servo-node-mm", type=float, default=None,
                     help="the servo MDP's node spacing (default: its own, servo_node_step)")
+    ap.add_argument("--servo-samples", type=int, nargs="*", default=[4],
+                    help="other samples per row to time the servo MDP with, side by side with "
+                         "the planner's default (default: 4, the count before it was 8)")
     ap.add_argument("--queries", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--library", choices=("physical", "synthetic"), default="physical")
@@ -139,6 +143,7 @@ def main() -> None:
     from agents.mdp import MDPPolicy, SampledMDP
     from agents.servo_mdp import (
         DEFAULT_NOISE_MARGIN,
+        DEFAULT_SERVO_SAMPLES,
         ServoMDP,
         ServoMDPPolicy,
         planning_params,
@@ -159,10 +164,15 @@ def main() -> None:
     # for the noise margin × the env's noise.
     servo_node_mm = (servo_node_step(lib) * 1e3 if args.servo_node_mm is None
                      else args.servo_node_mm)
-    servo_mdp = _time_mdp(
-        lambda: ServoMDP.build(lib, node_step=servo_node_mm * 1e-3,
-                               params=planning_params(FlowParams(), DEFAULT_NOISE_MARGIN)),
-        ServoMDPPolicy, queries, servo_decision)
+    def servo_timing(samples: int) -> dict:
+        return _time_mdp(
+            lambda: ServoMDP.build(lib, node_step=servo_node_mm * 1e-3, samples=samples,
+                                   params=planning_params(FlowParams(), DEFAULT_NOISE_MARGIN)),
+            ServoMDPPolicy, queries, servo_decision)
+
+    servo_mdp = servo_timing(DEFAULT_SERVO_SAMPLES)
+    servo_others = {str(k): servo_timing(k) for k in args.servo_samples
+                    if k != DEFAULT_SERVO_SAMPLES}
     # The noise-free flow search that confirms world-reachable goals, on the same queries.
     from agents.flow_search import FlowSearch
 
@@ -191,6 +201,7 @@ def main() -> None:
         "next_action_p90_us": float(np.percentile(lat, 90) * 1e6),
         "mdp": node_mdp,
         "servo_mdp": {"node_mm": servo_node_mm, **servo_mdp},
+        "servo_mdp_other_samples": servo_others,
         "flow_search": flow_search,
         "targets": {"build_seconds": 1.0, "analysis_seconds": 3.0, "analysis_speedup": 20.0,
                     "next_action_median_us": 200.0, "mdp_build_seconds": 30.0,

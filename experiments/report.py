@@ -123,6 +123,9 @@ def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GR
     return RadiusSetup(radius_mm, lib, policy, reach, free)
 
 
+WORLD_TASKS_SAMPLES = 4
+"""Samples per row of the servo MDP whose candidates :func:`world_reachable_tasks` draws from
+(pinned, not the planner's default: the set stays the same when the planner changes)."""
 WORLD_TASKS_VERSION = 2
 """Bump when how :func:`world_reachable_tasks` draws changes (cached task sets are redrawn).
 2: the servo MDP simulates one row of each mirror pair and mirrors the other, so its noise
@@ -163,7 +166,7 @@ def world_reachable_tasks(setup: RadiusSetup, episodes: int, *, seed: int = 0,
         except (KeyError, TypeError, ValueError) as exc:
             warnings.warn(f"redrawing world-reachable tasks: cached {store.path(key)} "
                           f"unusable ({exc})", stacklevel=2)
-    mdp = ServoMDP.cached(setup.library, node_step=node_step)
+    mdp = ServoMDP.cached(setup.library, node_step=node_step, samples=WORLD_TASKS_SAMPLES)
     sampler = WorldGoalSampler(mdp, search=FlowSearch(setup.library) if confirm else None)
     tasks = make_task_set(setup.library, episodes, seed=seed, goal_sampler=sampler)
     if store is not None:

@@ -230,6 +230,40 @@ def test_q_values_are_the_backup_of_the_solved_values(servo_mdp):
     assert sol.value.max() > 0.5
 
 
+def test_a_policy_is_scored_on_any_build_of_the_same_rows(bowl, servo_mdp):
+    """greedy_rows + policy_values on the build a solution came from give back its V (the
+    solve's V is its greedy policy's value); on an independent build of the same rows (other
+    noise draws) the same policy is worth no more than that build's own optimum and differs
+    from its own-sample value; rows that are not their states' are refused."""
+    goal = bowl_centres()[56]
+    sol = servo_mdp.solve(goal, tolerance=1e-12)
+    rows = servo_mdp.greedy_rows(sol)
+    np.testing.assert_array_equal(rows >= 0, sol.value > 0)
+    assert np.all(servo_mdp.row_state[rows[rows >= 0]] == np.flatnonzero(rows >= 0))
+    np.testing.assert_allclose(servo_mdp.policy_values(goal, rows), sol.value, atol=1e-9)
+    other = ServoMDP.build(bowl, node_step=0.002, samples=3, seed=SEED + 1)
+    np.testing.assert_array_equal(other.row_action, servo_mdp.row_action)
+    fresh = other.policy_values(goal, rows)
+    best = other.solve(goal, tolerance=1e-12).value
+    assert np.all(fresh <= best + 1e-9)
+    assert np.abs(fresh - sol.value).max() > 1e-3
+    with pytest.raises(ValueError, match="one row per state"):
+        other.policy_values(goal, rows[:-1])
+    shifted = rows.copy()
+    s = int(np.flatnonzero(rows >= 0)[0])
+    shifted[s] = servo_mdp.row_start[s + 1]  # the next state's first row
+    with pytest.raises(ValueError, match="not rows of their own states"):
+        other.policy_values(goal, shifted)
+
+
+def test_sample_optimism_refuses_a_bad_task_count():
+    from experiments.sample_optimism import run
+
+    for bad in (0, 101, 2.5):
+        with pytest.raises(ValueError, match="tasks"):
+            run(tasks=bad)
+
+
 def test_row_travel_is_each_rows_farthest_landing(servo_mdp):
     """``row_travel`` bounds the hit check (rows whose node lies farther than it + η from the
     goal are not looked at; the solve above agrees with one that checks every row): it must
