@@ -121,8 +121,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--radius-mm", type=float, default=18.0)
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--node-step-mm", type=float, default=None,
-                    help="the MDP's node spacing (default: servo_mdp.servo_node_step, 2 mm; 1 mm "
-                         "is the planner that meets >= 0.95)")
+                    help="the MDP's node spacing (default: servo_mdp.servo_node_step, 2 mm)")
     ap.add_argument("--samples", type=int, default=DEFAULT_SERVO_SAMPLES)
     ap.add_argument("--lookahead", type=int, default=DEFAULT_LOOKAHEAD)
     ap.add_argument("--seed", type=int, default=0)
