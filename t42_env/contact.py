@@ -1297,8 +1297,13 @@ def couple_grid(
         q = q_out[i, j, k]
         keep = np.asarray(refine(xy[k], q[:, :2], q[:, 2:]), dtype=bool)
         i, j, k = i[keep], j[keep], k[keep]
-    # Grouped by node: the grid start's per-finger share is computed once per node.
-    order = np.lexsort((j, i, k))
+    # Grouped by node: the grid start's per-finger share is computed once per node. The nodes
+    # go in a fixed shuffled order because prange hands each thread one contiguous block of
+    # groups, and contact nodes cluster in space: in grid order one thread got most of the work
+    # (1.5 of 2 cores busy; shuffled, 2). Each group is solved on its own, so the order changes
+    # no result.
+    shuffled = np.random.default_rng(0).permutation(n)
+    order = np.lexsort((j, i, shuffled[k]))
     i, j, k = i[order], j[order], k[order]
     cells = np.stack([i, j, k], axis=-1).astype(np.int64)
     groups = np.flatnonzero(np.r_[True, np.diff(k) != 0, True]).astype(np.int64)

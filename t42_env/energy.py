@@ -38,8 +38,11 @@ first touches the object) and refined by a golden-section search.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -60,6 +63,8 @@ N_COLUMNS_BEYOND = 48
 GOLDEN_ITERATIONS = 18
 """Golden-section steps on q1 around the best column (bracket shrinks by 0.618 per step)."""
 CHUNK = 1024
+#: Cells per chunk of the caged test over a whole library (one ≈ 10 MB of temporaries).
+CAGED_CHUNK = 65536
 """Object positions solved together (bounds the temporary arrays to tens of MB)."""
 _TOL = 1e-9
 
@@ -327,6 +332,33 @@ def _solve_canonical(
     return q, energy, feasible
 
 
+_Chunk = TypeVar("_Chunk")
+
+
+def worker_threads() -> int:
+    """The cores this process may use (the threads :func:`map_chunks` runs on)."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def map_chunks(fn: Callable[[slice], _Chunk], n: int, chunk: int, *,
+               progress: str | None = None) -> list[_Chunk]:
+    """``fn`` over consecutive slices of ``range(n)`` of ``chunk`` items, in order, one thread
+    per core: numpy releases the GIL inside its array loops, so the chunks' vectorised work
+    runs side by side (the identified hand's 18 mm fingers: 4.4 s → 2.6 s on 2 cores, same
+    arrays). ``progress``: a progress bar's label."""
+    slices = [slice(start, start + chunk) for start in range(0, n, chunk)]
+    with ThreadPoolExecutor(max_workers=min(worker_threads(), max(len(slices), 1))) as pool:
+        results = pool.map(fn, slices)
+        if progress is not None:
+            from tqdm.auto import tqdm
+
+            results = tqdm(results, total=len(slices), desc=progress, unit="chunk")
+        return list(results)
+
+
 def finger_equilibrium(
     hand: HandParams,
     side: int,
@@ -347,20 +379,13 @@ def finger_equilibrium(
     obj = as_object(radius)
     canon = _canonical(side, p)
     theta_a = hand.actuator_angle(a)
-    qs, es, fs = [], [], []
-    chunks = range(0, p.shape[0], CHUNK)
-    if progress:
-        from tqdm.auto import tqdm
-
-        chunks = tqdm(chunks, desc=f"{'left' if side == LEFT else 'right'} finger", unit="chunk")
-    for start in chunks:
-        q, e, f = _solve_canonical(hand, obj, canon[start : start + CHUNK], theta_a)
-        qs.append(q)
-        es.append(e)
-        fs.append(f)
-    q = np.concatenate(qs, axis=1)
-    energy = np.concatenate(es, axis=1)
-    feasible = np.concatenate(fs)
+    parts = map_chunks(lambda rows: _solve_canonical(hand, obj, canon[rows], theta_a),
+                       p.shape[0], CHUNK,
+                       progress=f"{'left' if side == LEFT else 'right'} finger" if progress
+                       else None)
+    q = np.concatenate([part[0] for part in parts], axis=1)
+    energy = np.concatenate([part[1] for part in parts], axis=1)
+    feasible = np.concatenate([part[2] for part in parts])
     touching = finger_clearance(hand, side, obj, p[None], q) <= 1e-6
     return FingerEquilibrium(q=q, energy=energy, touching=touching & feasible, feasible=feasible)
 
@@ -569,7 +594,9 @@ def compute_maps(
     # test is mirror-symmetric too); elsewhere nothing is caged.
     i, j, k = np.nonzero(solve)
     is_caged = np.zeros((n, n, p.shape[0]), dtype=bool)
-    is_caged[i, j, k] = caged(hand, obj, p[k], q_left[i, j, k], q_right[i, j, k])
+    is_caged[i, j, k] = np.concatenate(map_chunks(
+        lambda c: caged(hand, obj, p[k[c]], q_left[i[c], j[c], k[c]], q_right[i[c], j[c], k[c]]),
+        i.size, CAGED_CHUNK)) if i.size else np.zeros(0, dtype=bool)
     if symmetric:
         def mirror(a: Array) -> Array:
             """Cell (i, j, (x, y)) from cell (j, i, (−x, y))."""

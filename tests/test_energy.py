@@ -327,3 +327,19 @@ def test_gradient_is_the_frictionless_contact_force(lib18_coarse: EnergyMapLibra
     assert g.shape[0] >= 100
     cos = np.sum(g * normal, axis=-1) / np.linalg.norm(g, axis=-1)
     assert np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max() < 2.0
+
+
+def test_chunked_threads_give_the_arrays_of_one_pass(hand: HandParams, rng, monkeypatch):
+    """The finger solve runs chunk by chunk on one thread per core (``map_chunks``): chunks of
+    7 positions — their ends falling anywhere — give bit for bit what one chunk gives."""
+    import t42_env.energy as energy_module
+
+    p = np.column_stack([rng.uniform(-0.06, 0.06, 40), rng.uniform(0.02, 0.1, 40)])
+    v = np.array([0.2, 0.6, 1.0])
+    whole = finger_equilibrium(hand, LEFT, 0.018, p, v)
+    monkeypatch.setattr(energy_module, "CHUNK", 7)
+    chunked = finger_equilibrium(hand, LEFT, 0.018, p, v)
+    for name in ("q", "energy", "touching", "feasible"):
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
+    assert energy_module.map_chunks(lambda s: list(range(20))[s], 20, 3) == [
+        list(range(k, min(k + 3, 20))) for k in range(0, 20, 3)]
