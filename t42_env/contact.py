@@ -550,8 +550,8 @@ def _qp(h: Array, g: Array, rows: Array, rhs: Array, n_rows: int, d: Array,
         work: NDArray[np.int64], lam: Array) -> int:
     """min ½dᵀh d + gᵀd subject to rhs_i + rows_i·d ≥ 0 (i < ``n_rows``; rhs ≥ 0, so d = 0 is
     feasible), h positive definite (4 × 4): the primal active-set method (Nocedal & Wright
-    §16.3) from d = 0. Writes d, the active rows ``work[:w]`` and their multipliers ``lam[:w]``;
-    returns w."""
+    §16.3) from d = 0. Writes d, the active rows ``work[:w]`` and their multipliers ``lam[:w]``
+    (0 for a row that became active on the last of the iterations); returns w."""
     w = 0
     hinv_r, p, y_col = np.empty(4), np.empty(4), np.empty(4)
     y = np.empty((4, 4))
@@ -582,6 +582,7 @@ def _qp(h: Array, g: Array, rows: Array, rhs: Array, n_rows: int, d: Array,
                 v += rows[work[a], k] * hinv_r[k]
             sl[a] = v
         if w and not _cholesky_solve(s, w, sl, lam, low):
+            lam[:w] = 0.0  # no multipliers known (the caller reads lam[:w])
             return w  # dependent rows: cannot happen for rows added as blocking
         longest = 0.0
         for k in range(4):
@@ -624,6 +625,9 @@ def _qp(h: Array, g: Array, rows: Array, rhs: Array, n_rows: int, d: Array,
             d[k] += beta * p[k]
         if block >= 0 and w < 4:
             work[w] = block
+            # Its multiplier is solved for on the next pass; if the iterations end first, the
+            # caller must not read the (uninitialised) memory there: 0, no force known.
+            lam[w] = 0.0
             w += 1
     return w
 
