@@ -2,14 +2,17 @@
 
     python benchmarks/bench_maps.py [--radius-mm 18] [--grid-mm 1] [--reference-points 24]
 
-The library build (``EnergyMapLibrary.build``) is timed end to end with its peak traced memory,
-after the numba kernels are loaded (compiled on a first run) on a tiny grid, with the share of
-(node, pair) cells where the fingers touch each other (finger–finger contact) and the machine's
-load (the machine is shared: CPU seconds over all threads are reported next to wall seconds).
+The library build (``EnergyMapLibrary.build``) of the identified hand — with finger–finger
+contact, its default, and without, side by side — is timed end to end with its peak traced
+memory, after the numba kernels are loaded (compiled on a first run) on a tiny grid, with the
+share of (node, pair) cells where the fingers touch each other (finger–finger contact) and the
+machine's load (the machine is shared: CPU seconds over all threads are reported next to wall
+seconds).
 The reference evaluates the definition directly: per object position and actuator value, a
 flood fill of the finger's configuration space on a 1° grid and a minimum over the admissible
 component (``t42_env.reference.finger_energy_bruteforce``), plus a raster flood fill for each
-map's caged test; it is timed on a few random positions and scaled to the full grid.
+map's caged test; it is timed on a few random positions and scaled to the full grid (the
+separable model's: the reference has no finger–finger contact).
 """
 
 from __future__ import annotations
@@ -95,14 +98,14 @@ def main() -> None:
     ap.add_argument("--radius-mm", type=float, default=18.0)
     ap.add_argument("--grid-mm", type=float, default=1.0)
     ap.add_argument("--reference-points", type=int, default=24)
-    ap.add_argument("--finger-contact", action="store_true",
-                    help="resolve finger–finger contact (experimental; off by default)")
     args = ap.parse_args()
-    hand = HandParams.t42().replace(finger_contact=args.finger_contact)
+    hand = HandParams.t42()  # with finger–finger contact, its default
+    separable = hand.replace(finger_contact=False)
     radius, spacing = args.radius_mm / 1000, args.grid_mm / 1000
     kernels = warm_up(hand, radius)
     build = time_build(hand, radius, spacing)
-    ref = time_reference(hand, radius, spacing, args.reference_points)
+    build_separable = time_build(separable, radius, spacing)
+    ref = time_reference(separable, radius, spacing, args.reference_points)
     print(
         json.dumps(
             {
@@ -112,9 +115,11 @@ def main() -> None:
                 "machine": {"python": platform.python_version(), "cpus": _cpus()},
                 "kernel_warm_up_seconds": round(kernels, 2),
                 "library_build": build,
+                # The same hand with the fingers touching only the object, in the same run.
+                "library_build_without_finger_contact": build_separable,
                 "bruteforce_reference": ref,
-                "speedup_vs_reference": round(
-                    ref["estimated_full_grid_seconds"] / build["seconds"]
+                "speedup_vs_reference_without_finger_contact": round(
+                    ref["estimated_full_grid_seconds"] / build_separable["seconds"]
                 ),
                 "target_seconds": 20.0,
                 "aim_seconds": 5.0,

@@ -30,9 +30,9 @@ WORLDS: dict[str, dict[str, object]] = {
 }
 """``t42 compare --backend`` worlds → env keyword arguments: the energy-flow simulator, the
 MuJoCo twin with its sourced friction (finger μ = 1.16, table and palm 0.3), the twin with no
-friction at all, and both without finger–finger contact (the energy model has none): the last
-one is the twin as close to the energy model's assumptions as it goes; and the robustness
-worlds above."""
+friction at all, and both without finger–finger contact (as the energy model with
+``finger_contact=False``): the frictionless twin with its finger contacts is the one closest to
+the default energy model's assumptions; and the robustness worlds above."""
 
 
 

@@ -264,6 +264,43 @@ def golden_section_min(
     return best_x
 
 
+def _open_finger_clear(hand: HandParams, obj: ObjectShape, p: Array
+                       ) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """For the left finger and objects at p (n, 2): the cone (direction, half-width; rad) the
+    object subtends for the straight finger (q2 = 0: one segment of length L1 + L2, whose first
+    contact ends the approach), and whether the object lies above the palm and clear of the
+    open finger — where the finger can close on it from open at all."""
+    base = np.array([-hand.base_half_separation, 0.0])
+    phi, hw = obj.link_cone(p - base, hand.finger_length, hand.link_half_thickness)
+    open_hits = np.abs(wrap_angle(hand.proximal_min_angle - phi)) < hw - _TOL
+    return phi, hw, (p[:, 1] >= obj.palm_height - _TOL) & ~open_hits
+
+
+def placeable(hand: HandParams, radius: float | ObjectShape, xy: ArrayLike) -> NDArray[np.bool_]:
+    """Whether an object at ``xy`` (n, 2) m can be placed in the open hand: above the palm and
+    clear of both open fingers (where the equilibria are defined: their ``feasible``). Cheap
+    geometry, no equilibrium solve."""
+    p = np.atleast_2d(np.asarray(xy, dtype=float))
+    obj = as_object(radius)
+    return (_open_finger_clear(hand, obj, _canonical(LEFT, p))[2]
+            & _open_finger_clear(hand, obj, _canonical(RIGHT, p))[2])
+
+
+def placement_margin(hand: HandParams, radius: float | ObjectShape, xy: ArrayLike) -> Array:
+    """How far (m) an object at ``xy`` (n, 2) is from touching the palm or either open,
+    straight finger (negative: overlapping). A distance, so 1-Lipschitz in the position: a
+    square of half-diagonal d around a point of margin > d is :func:`placeable` throughout
+    (the two agree in sign; a test checks it)."""
+    p = np.atleast_2d(np.asarray(xy, dtype=float))
+    obj = as_object(radius)
+    q1 = np.full(p.shape[0], hand.proximal_min_angle)
+    margin = p[:, 1] - obj.palm_height
+    for side in (LEFT, RIGHT):
+        base, _, tip = finger_points(hand, side, q1, np.zeros_like(q1))
+        margin = np.minimum(margin, obj.capsule_clearance(p, base, tip, hand.link_half_thickness))
+    return margin
+
+
 def _solve_canonical(
     hand: HandParams, obj: ObjectShape, p: Array, theta_a: Array
 ) -> tuple[Array, Array, NDArray[np.bool_]]:
@@ -272,12 +309,7 @@ def _solve_canonical(
     Returns q (A, n, 2), energy (A, n) and feasible (n,).
     """
     q1o, q1m, q2m = hand.proximal_min_angle, hand.proximal_max_angle, hand.distal_max_angle
-    base = np.array([-hand.base_half_separation, 0.0])
-    # The straight finger (q2 = 0) is one segment of length L1 + L2: its first contact ends the
-    # approach, and the open finger must not overlap the object at all.
-    phi, hw = obj.link_cone(p - base, hand.finger_length, hand.link_half_thickness)
-    open_hits = np.abs(wrap_angle(q1o - phi)) < hw - _TOL
-    feasible = (p[:, 1] >= obj.palm_height - _TOL) & ~open_hits
+    phi, hw, feasible = _open_finger_clear(hand, obj, p)
     ahead = ~np.isnan(hw) & (q1o <= phi - hw + _TOL)
     q1_end = np.where(ahead, np.clip(phi - hw, q1o, q1m), q1m)
     u1 = np.linspace(0.0, 1.0, N_COLUMNS_APPROACH)
@@ -527,6 +559,22 @@ def hand_equilibrium(
     energy = np.where(feasible, energy, np.nan)
     return HandEquilibrium(q_left=ql, q_right=qr, energy=energy, caged=is_caged,
                            feasible=feasible, finger_contact=contact)
+
+
+def hand_force(hand: HandParams, radius: float | ObjectShape, xy: ArrayLike,
+               actuation: ArrayLike, *, step: float = 1e-4) -> Array:
+    """γ = −∇M (N) of the whole hand at positions ``xy`` ((n, 2) or (2,), m) and one actuation
+    pair, by central differences of ``step`` (m) of :func:`hand_equilibrium`'s energy — with
+    the coupled fingers where they touch (``hand.finger_contact``), which the separable fields
+    of :class:`~t42_env.finger_fields.FingerField` cannot give. NaN where a stencil point is
+    not placeable."""
+    p = np.asarray(xy, dtype=float)
+    pts = np.atleast_2d(p)[:, None, :] + step * np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0],
+                                                          [0.0, -1.0]])
+    e = hand_equilibrium(hand, radius, pts.reshape(-1, 2), np.asarray(actuation, float)).energy
+    e = e.reshape(-1, 4)
+    out = -np.stack([e[:, 0] - e[:, 1], e[:, 2] - e[:, 3]], axis=-1) / (2.0 * step)
+    return out.reshape(p.shape)
 
 
 def compute_maps(

@@ -5,8 +5,9 @@ the commanded actuation), with what the real hand did:
 
 - **caged**: the share of real object positions the model cages, under the actuation the hand
   held (and, looser, under any of the 100 maps of the library);
-- **finger contact**: the share of those positions where the model's fingers touch each other
-  (the scores below use the separable finger fields, an approximation there);
+- **finger contact**: the share of those positions where the model's separable fingers would
+  pass through each other (with ``HandParams.finger_contact``, the default, the scores there
+  use the coupled equilibrium; without, the separable fields, an approximation);
 - **finger angles**: the median error of the model's equilibrium joint angles at the real
   position and actuation;
 - **direction of motion**: over windows where the object clearly moved under one constant
@@ -33,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from t42_env.energy import hand_equilibrium
+from t42_env.energy import hand_equilibrium, hand_force
 from t42_env.finger_fields import FingerField
 from t42_env.hand import HandParams
 from t42_env.recordings import (
@@ -220,6 +221,20 @@ def couple_where_touching(hand: HandParams, radius: float, xy: Array, actuation:
         hits[k] = bool(eq.caged[0])
 
 
+def couple_forces_where_touching(hand: HandParams, radius: float, ff: FingerField,
+                                 win: MotionWindows, g_start: Array, g_end: Array) -> None:
+    """In place: in the windows ``win`` where the separable fingers interpenetrate at the
+    start or the end actuation, γ at both (``g_start``, ``g_end`` (K, 2), N) from the coupled
+    equilibrium (:func:`~t42_env.energy.hand_force`, each window at its own pairs) instead of
+    the separable fields."""
+    touching = (ff.finger_contact(win.position, win.actuation_start)
+                | ff.finger_contact(win.position, win.actuation_end))
+    for k in np.flatnonzero(touching):
+        # The fields clamp a command past the range (a window's end can overshoot it): so here.
+        for g, a in ((g_start, win.actuation_start[k]), (g_end, win.actuation_end[k])):
+            g[k] = hand_force(hand, radius, win.position[k], np.clip(a, 0.0, 1.0))
+
+
 def score(
     hand: HandParams,
     recordings: Iterable[Recording],
@@ -233,8 +248,8 @@ def score(
     ``fields`` caches the :class:`FingerField` per object radius (built here if missing, on a
     ``grid_spacing`` m grid); ``every`` subsamples the rows scored for caging and angles. With
     ``hand.finger_contact`` the caged flags and finger angles where the separable fingers
-    interpenetrate come from the coupled equilibrium (:func:`couple_where_touching`); the
-    directions of motion stay separable.
+    interpenetrate come from the coupled equilibrium (:func:`couple_where_touching`), and so do
+    the forces of the motion windows where they do (:func:`couple_forces_where_touching`).
     """
     fields = {} if fields is None else fields
     caged_hits: list[Array] = []
@@ -266,6 +281,8 @@ def score(
         if win.i0.size:
             g_end = ff.hand_force(win.position, win.actuation_end)
             g_start = ff.hand_force(win.position, win.actuation_start)
+            if hand.finger_contact:
+                couple_forces_where_touching(hand, radius, ff, win, g_start, g_end)
             w_act.append(win.action)
             w_disp.append(win.displacement)
             w_flow.append(g_end)

@@ -92,19 +92,20 @@ class HandParams:
     of 7.79·10⁻⁴ rad of spool per load count with the load-to-torque estimate
     :data:`t42_env.recordings.TORQUE_PER_LOAD_COUNT` (it includes the tendon's stretch). The
     first estimate, 19 (XM430-W350 default P gain), was stiffer."""
-    finger_contact: bool = False
+    finger_contact: bool = True
     """Resolve finger–finger contact (:mod:`t42_env.contact`): where the two fingers' own
     equilibria would interpenetrate (28 % of the caged 18 mm cells), solve their coupled
     equilibrium with the links at least 2h apart (touching fingertips form an arch that cages).
-    *Experimental, off by default*: the coupled solve (a local SQP from five starts) has
-    converged on the identified hand — a 10⁻¹⁵ J tolerance, shorter steps or a twice finer
-    global start move no caged 18 mm contact cell by more than 4 µJ and keep the graph's
-    largest SCC at 269 nodes (2 mm grid) — but it finds the minimum its starts lead to: on the
-    parallel preset a finer global start still moves 2.3 % of the contact cells, by up to 72 mJ,
-    and upward forces of up to 3.7 N remain where none exist; the cold 18 mm build takes 27 s
-    (8 s without, load 2).
-    ``benchmarks/contact_sensitivity.py`` measures this. Off: the fingers touch only the
-    object and may pass through each other."""
+    On by default since the real fingers do stop against each other (with it, 0.991 of the
+    held-out real positions are caged, 0.944 without: ``t42 fidelity``). The coupled solve (a
+    local SQP from five starts) has converged on the identified hand — a 10⁻¹⁵ J tolerance,
+    shorter steps or a twice finer global start move no caged 18 mm contact cell by more than
+    4 µJ (``benchmarks/contact_sensitivity.py``) — but it finds the minimum its starts lead to:
+    on the parallel preset, whose fingers curl over the object, a finer global start still moves
+    2.3 % of the contact cells, by up to 72 mJ, so that preset keeps it off. The cold 18 mm
+    build takes ≈ 16.5 s with it (≈ 3.5 s without, 2 idle cores). ``False``: the fingers touch
+    only the object and may pass through each other (the separable maps: each finger's energy
+    on its own)."""
     joint_springs: bool = True
     """Include ½k1Δq1² + ½k2q2². ``False`` gives the pure Eq. 3 form, where the finger's
     configuration on the contact frontier is not unique."""
@@ -144,14 +145,16 @@ class HandParams:
     @classmethod
     def t42_parallel_estimate(cls) -> HandParams:
         """The first, pre-data estimate: base joints 100 mm apart and fingers that never open
-        past parallel (outward limit = spring rest = tendon zero = 0). Kept so reports can show
-        what the identified hand changes; it is not the real T42."""
+        past parallel (outward limit = spring rest = tendon zero = 0), whose fingers touch only
+        the object (``finger_contact=False``: the coupled solve is not global on this hand,
+        see that field). Kept so reports can show what the identified hand changes; it is not
+        the real T42."""
         return cls(
             base_half_separation=0.050, proximal_min_angle=0.0, proximal_tendon_zero=0.0,
             proximal_rest_angle=0.0, distal_rest_angle=0.0, distal_tendon_zero=0.0,
             proximal_pulley_radius=0.00635, distal_pulley_radius=0.008, distal_spring=0.49,
             actuator_travel=0.75 * 2.0 * math.pi, actuator_model="torque_limited",
-            servo_stiffness=19.0,
+            servo_stiffness=19.0, finger_contact=False,
         )
 
     def replace(self, **changes: object) -> HandParams:

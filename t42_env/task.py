@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from t42_env.dynamics import _is_real, njit, start_action
+from t42_env.energy import placeable, placement_margin
 from t42_env.maps import EnergyMapLibrary
 
 RewardType = Literal["sparse", "dense"]
@@ -50,6 +51,8 @@ REWARD_TERMS = ("goal", "drop")
 JITTER = 0.49
 """A drawn position lies within this fraction of a grid spacing of its caged node (< ½, so
 the node stays the nearest one)."""
+JITTER_TRIES = 8
+"""Jitters drawn around a node before :func:`sample_caged_position` takes the node itself."""
 
 
 def caged_nodes(library: EnergyMapLibrary) -> NDArray[np.int64]:
@@ -69,6 +72,7 @@ class _Nodes(NamedTuple):
     xs: list[float]
     ys: list[float]
     spacing: float
+    clear: list[bool]  # per caged node: its whole jitter square is placeable
 
 
 _NODES: weakref.WeakKeyDictionary[EnergyMapLibrary, _Nodes] = weakref.WeakKeyDictionary()
@@ -78,8 +82,16 @@ def _nodes(library: EnergyMapLibrary) -> _Nodes:
     """The library's :class:`_Nodes`, made once (every reset of every env draws from them)."""
     table = _NODES.get(library)
     if table is None:
-        table = _Nodes(caged_nodes(library).tolist(), int(library.ys.size),
-                       library.xs.tolist(), library.ys.tolist(), float(library.grid_spacing))
+        nodes = caged_nodes(library)
+        i, j = np.divmod(nodes, library.ys.size)
+        # The margin is a distance (1-Lipschitz): beyond the jitter square's half-diagonal
+        # (+ 1 µm for rounding) every jitter is placeable and needs no test of its own.
+        reach = math.sqrt(2.0) * JITTER * library.grid_spacing + 1e-6
+        margin = placement_margin(library.hand, library.object_radius,
+                                  np.stack([library.xs[i], library.ys[j]], axis=-1))
+        table = _Nodes(nodes.tolist(), int(library.ys.size), library.xs.tolist(),
+                       library.ys.tolist(), float(library.grid_spacing),
+                       (margin > reach).tolist())
         _NODES[library] = table
     return table
 
@@ -87,15 +99,24 @@ def _nodes(library: EnergyMapLibrary) -> _Nodes:
 def sample_caged_position(library: EnergyMapLibrary, rng: np.random.Generator
                           ) -> NDArray[np.float64]:
     """A uniformly drawn position (m) caged under at least one map: a caged node, jittered
-    within its cell (< half a spacing, so the node stays the nearest one). The default
-    start sampler, and the default goal draw."""
+    within its cell (< half a spacing, so the node stays the nearest one) but never where the
+    open hand could not hold the object (overlapping an open finger or the palm: no
+    equilibrium exists there, and a backend that places the object physically, the MuJoCo
+    twin, refuses it) — a jitter that lands there is drawn again, :data:`JITTER_TRIES` times,
+    then the node itself (placeable: it is caged). The default start sampler, and the default
+    goal draw."""
     t = _nodes(library)
-    i, j = divmod(t.nodes[rng.integers(len(t.nodes))], t.ny)
-    ux, uy = rng.uniform(-JITTER, JITTER, size=2).tolist()
-    # Scalar arithmetic on Python floats (the same IEEE operations as on arrays): resets are
-    # a per-env Python loop in the vector env, and one every ~30 steps of the single env.
-    return np.array([min(max(t.xs[i] + ux * t.spacing, t.xs[0]), t.xs[-1]),
-                     min(max(t.ys[j] + uy * t.spacing, t.ys[0]), t.ys[-1])])
+    k = rng.integers(len(t.nodes))
+    i, j = divmod(t.nodes[k], t.ny)
+    for _ in range(JITTER_TRIES):
+        ux, uy = rng.uniform(-JITTER, JITTER, size=2).tolist()
+        # Scalar arithmetic on Python floats (the same IEEE operations as on arrays): resets
+        # are a per-env Python loop in the vector env, and one every ~30 steps of the single env.
+        p = np.array([min(max(t.xs[i] + ux * t.spacing, t.xs[0]), t.xs[-1]),
+                      min(max(t.ys[j] + uy * t.spacing, t.ys[0]), t.ys[-1])])
+        if t.clear[k] or placeable(library.hand, library.object_radius, p)[0]:
+            return p
+    return np.array([t.xs[i], t.ys[j]])
 
 
 def _as_position(library: EnergyMapLibrary, value: ArrayLike, name: str) -> NDArray[np.float64]:

@@ -22,8 +22,10 @@ R18 = 0.018
 
 @pytest.fixture(scope="module")
 def hand() -> HandParams:
-    """The identified T42 with finger–finger contact resolved (off by default: experimental)."""
-    return HandParams.t42().replace(finger_contact=True)
+    """The identified T42, whose finger–finger contact is resolved (its default)."""
+    hand = HandParams.t42()
+    assert hand.finger_contact
+    return hand
 
 
 @pytest.fixture(scope="module")
@@ -33,9 +35,12 @@ def lib18_coarse(hand: HandParams) -> EnergyMapLibrary:
 
 
 def test_contact_off_is_the_separable_model(lib18_coarse: EnergyMapLibrary):
-    """By default the fingers touch only the object: no cell is a contact cell, and wherever the
-    contact model finds none its maps are exactly the separable ones."""
-    off = EnergyMapLibrary.build(HandParams.t42(), R18, grid_spacing=0.002)
+    """With contact off the fingers touch only the object: no cell is a contact cell, and
+    wherever the contact model finds none its maps are exactly the separable ones. The
+    pre-data parallel preset keeps it off (its coupled solve is not global)."""
+    assert not HandParams.t42_parallel_estimate().finger_contact
+    off = EnergyMapLibrary.build(HandParams.t42().replace(finger_contact=False), R18,
+                                 grid_spacing=0.002)
     assert not off.finger_contact.any()
     assert lib18_coarse.finger_contact.any()
     apart = ~lib18_coarse.finger_contact & off.caged & lib18_coarse.caged

@@ -173,10 +173,11 @@ def _flow_to_rest(lib: EnergyMapLibrary, l: int, steps: int = 60):
 
 
 def test_symmetric_closing_holds_the_object_on_the_centre_line():
-    """Under a symmetric actuation (a, a) every kept object flows to one rest point on the
-    centre line, above the palm (the fingers lean outward under it and push it up), and
-    closing harder holds it no farther from the palm (DESIGN §4.3)."""
-    lib = real_library()
+    """Fingers that touch only the object (``finger_contact=False``): under a symmetric
+    actuation (a, a) every kept object flows to one rest point on the centre line, above the
+    palm (the fingers lean outward under it and push it up), and closing harder holds it no
+    farther from the palm (DESIGN §4.3)."""
+    lib, _ = EnergyMapLibrary.cached(HandParams.t42().replace(finger_contact=False), 0.018)
     heights = []
     # (0.4, 0.4), (0.5, 0.5), (0.6, 0.6), (1, 1): below ≈ 0.3 the T42's tendons are slack
     # (taut only at the fully open finger at a = 0) and the fingers cage nothing.
@@ -190,6 +191,27 @@ def test_symmetric_closing_holds_the_object_on_the_centre_line():
     assert heights[0] > lib.object_radius + 0.01  # off the palm
     assert all(np.diff(heights) <= 1e-9)
     assert heights[0] > heights[-1]
+
+
+def test_touching_fingers_break_the_symmetry_of_a_symmetric_closing():
+    """With finger–finger contact (the default), closing fingers that meet over the object do
+    not form a symmetric arch: one stops against the other's distal link, a choice between two
+    mirror-image minima. Under (a, a) the kept objects therefore rest at pairs of mirror points
+    off the centre line — as many on each side, at mirrored positions — above the palm."""
+    lib = real_library()
+    assert lib.hand.finger_contact
+    for l in (33, 44, 55, 99):
+        rest, kept = _flow_to_rest(lib, l)
+        assert kept > 0.9
+        # The starts (the caged nodes) and the maps are mirror symmetric, so are the two sides'
+        # rest points, up to the flow's nearest-node look-ups (ties round to even).
+        s = lib.grid_spacing
+        right, left = rest[rest[:, 0] > 2 * s], rest[rest[:, 0] < -2 * s]
+        assert min(len(right), len(left)) > 0.3 * len(rest)  # off the centre line, both ways
+        assert abs(len(right) - len(left)) < 0.05 * len(rest)
+        np.testing.assert_allclose(np.median(right, axis=0) * [1, 1],
+                                   np.median(left, axis=0) * [-1, 1], atol=s)
+        assert np.median(rest[:, 1]) > lib.object_radius + 0.005  # off the palm
 
 
 def test_outward_leaning_fingers_push_the_object_away_from_the_palm():

@@ -17,6 +17,7 @@ from t42_env.fidelity import (
     MOTION_WINDOW,
     actuation_estimate,
     command_scale,
+    couple_forces_where_touching,
     couple_where_touching,
     motion_windows,
     score,
@@ -223,7 +224,8 @@ def test_coupled_fingers_cage_where_the_separable_ones_pass_through(real_split):
     from t42_env.contact import interpenetration
 
     _, held = real_split
-    hand = HandParams.t42()
+    contact_hand = HandParams.t42()
+    hand = dataclasses.replace(contact_hand, finger_contact=False)
     rec = next(r for r in held if "cyl20" in r.name)
     ff = FingerField.build(hand, rec.object_radius, grid_spacing=0.002)
     rows = np.arange(0, rec.n_steps, 20)
@@ -233,7 +235,7 @@ def test_coupled_fingers_cage_where_the_separable_ones_pass_through(real_split):
     touching = ff.finger_contact(p, a, configuration=q)
     assert touching.sum() >= 5
     q2, hits2 = q.copy(), hits.copy()
-    contact_hand = dataclasses.replace(hand, finger_contact=True)
+    assert contact_hand.finger_contact  # the identified hand's default
     couple_where_touching(contact_hand, rec.object_radius, p, a, touching, q2, hits2)
     np.testing.assert_array_equal(q2[~touching], q[~touching])
     np.testing.assert_array_equal(hits2[~touching], hits[~touching])
@@ -242,6 +244,43 @@ def test_coupled_fingers_cage_where_the_separable_ones_pass_through(real_split):
     with_contact = score(contact_hand, [rec], fields={rec.object_radius: ff}, every=20)
     assert with_contact.coupled_contact
     assert with_contact.caged_share == pytest.approx(hits2.mean())
+
+
+def test_motion_forces_come_from_the_coupled_fingers_where_they_touch(real_split):
+    """The direction-of-motion scores of a contact hand use the coupled equilibrium's γ in the
+    windows where the separable fingers interpenetrate (start or end actuation), and the
+    separable fields' elsewhere; the coupled γ there is a central difference of the coupled
+    energy, which differs from the separable one."""
+    import dataclasses
+
+    from t42_env.energy import hand_force
+
+    _, held = real_split
+    hand = HandParams.t42()
+    separable = dataclasses.replace(hand, finger_contact=False)
+    rec = next(r for r in held if "cyl20" in r.name)
+    ff = FingerField.build(separable, rec.object_radius, grid_spacing=0.002)
+    win = motion_windows(rec, actuation_estimate(hand, rec), scale=command_scale(hand))
+    g_start = ff.hand_force(win.position, win.actuation_start)
+    g_end = ff.hand_force(win.position, win.actuation_end)
+    g0, g1 = g_start.copy(), g_end.copy()
+    couple_forces_where_touching(hand, rec.object_radius, ff, win, g_start, g_end)
+    touching = (ff.finger_contact(win.position, win.actuation_start)
+                | ff.finger_contact(win.position, win.actuation_end))
+    assert 0 < touching.sum() < touching.size
+    np.testing.assert_array_equal(g_start[~touching], g0[~touching])
+    np.testing.assert_array_equal(g_end[~touching], g1[~touching])
+    k = int(np.flatnonzero(touching)[0])
+    a_end = np.clip(win.actuation_end[k], 0.0, 1.0)
+    np.testing.assert_allclose(g_end[k], hand_force(hand, rec.object_radius, win.position[k],
+                                                    a_end))
+    assert not np.allclose(g_end[touching], g1[touching])
+    # Where nothing touches, the central difference is the separable fields' γ (their 2 mm
+    # grid's interpolation: within 10 % + 0.2 N).
+    free = int(np.flatnonzero(~touching & np.isfinite(g1).all(axis=1))[0])
+    fd = hand_force(separable, rec.object_radius, win.position[free],
+                    np.clip(win.actuation_end[free], 0.0, 1.0))
+    assert np.linalg.norm(fd - g1[free]) < 0.1 * np.linalg.norm(fd) + 0.2
 
 
 def test_another_split_is_scored_whole(tmp_path):

@@ -92,3 +92,30 @@ def test_the_single_envs_distance_is_the_vector_envs():
     batched = goal_distance(a, b)
     single = [point_distance(*p.tolist(), *q.tolist()) for p, q in zip(a, b, strict=True)]
     np.testing.assert_array_equal(batched, single)
+
+
+def test_drawn_positions_are_placeable_in_the_open_hand(rng):
+    """A start is a caged node jittered within its cell; near the open fingers' edge a jitter
+    can leave the set where the object fits the open hand (no equilibrium exists there: the
+    twin refuses such a start). The sampler never returns one. Its shortcut for interior
+    nodes rests on ``placement_margin`` being a distance with the sign of ``placeable``."""
+    from env_fixtures import real_library
+
+    from t42_env.energy import placeable, placement_margin
+    from t42_env.task import _nodes, sample_caged_position
+
+    lib = real_library()
+    p = np.column_stack([rng.uniform(-0.12, 0.12, 20000), rng.uniform(0.0, 0.14, 20000)])
+    margin = placement_margin(lib.hand, lib.object_radius, p)
+    fits = placeable(lib.hand, lib.object_radius, p)
+    assert fits[margin > 1e-7].all() and not fits[margin < -1e-7].any()
+    assert 0.05 < fits.mean() < 0.95
+    # Lipschitz: moving by d changes the margin by at most d.
+    step = rng.normal(size=p.shape) * 1e-3
+    moved = placement_margin(lib.hand, lib.object_radius, p + step)
+    assert np.all(np.abs(moved - margin) <= np.linalg.norm(step, axis=1) + 1e-12)
+    table = _nodes(lib)
+    edge = [n for n, c in zip(table.nodes, table.clear, strict=True) if not c]
+    assert edge  # nodes whose jitter square reaches past the edge exist (the test bites)
+    draws = np.array([sample_caged_position(lib, np.random.default_rng(s)) for s in range(3000)])
+    assert placeable(lib.hand, lib.object_radius, draws).all()

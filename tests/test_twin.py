@@ -133,6 +133,7 @@ def test_pinned_object_feels_energy_gradient(hand: HandParams) -> None:
     equilibrium configuration within 0.5° (random caged positions and actuations)."""
     rng = np.random.default_rng(12)
     params = NO_FINGER_CONTACT.frictionless()
+    hand = hand.replace(finger_contact=False)  # the energy model's fingers pass through too
     for _ in range(6):
         p, a = sample_caged(hand, RADIUS, rng, actuation_pairs())
         check = force_check(hand, RADIUS, p, a, params)

@@ -95,8 +95,8 @@ def fidelity_report(args: argparse.Namespace) -> dict[str, object]:
     report: dict[str, object] = {"held_out": [r.name for r in held], "hands": {}}
     for name in hands:
         hand = _hand(name)
-        if getattr(args, "finger_contact", False):
-            hand = dataclasses.replace(hand, finger_contact=True)
+        if getattr(args, "no_finger_contact", False):
+            hand = dataclasses.replace(hand, finger_contact=False)
         s = score(hand, held, every=args.every).as_dict()
         graphs = {}
         for r_mm in args.radii_mm:
@@ -229,10 +229,10 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
     p.add_argument("--every", type=int_range(1), default=1, help="score every k-th row (1)")
     p.add_argument("--twin", action="store_true",
                    help="also replay the motion windows on the MuJoCo twin (≈ 1 min)")
-    p.add_argument("--finger-contact", action="store_true",
-                   help="the hands with finger-finger contact (HandParams.finger_contact): "
-                        "caged share and angles from the coupled equilibrium where the fingers "
-                        "touch (≈ 1 min); the graphs come from contact libraries (slow cold)")
+    p.add_argument("--no-finger-contact", action="store_true",
+                   help="the hands without finger-finger contact (the separable model: "
+                        "HandParams.finger_contact=False; the identified hand has it, the "
+                        "parallel estimate does not)")
     p.add_argument("-o", "--output", default=None, help="also write the report here (JSON)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_fidelity)

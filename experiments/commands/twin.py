@@ -1,8 +1,9 @@
 """``t42 twin-gap``: where the MuJoCo twin and the energy model agree, and where they do not.
 
-Pinned-object force checks at random caged (position, actuation) pairs, friction off — once as
-the energy model sees the hand (no finger–finger contact), once with the fingers colliding —
-and the share of the energy model's caged equilibria whose fingers pass through each other.
+Pinned-object force checks at random caged (position, actuation) pairs, friction off — once
+with the fingers passing through each other in both (the energy model without its finger–finger
+contact), once with them colliding in both — and the share of the separable energy model's
+caged equilibria whose fingers pass through each other (what its contact model resolves).
 The success gap of the agents is ``t42 compare --backend sim mujoco mujoco-frictionless``.
 """
 
@@ -35,14 +36,17 @@ def _cmd_twin_gap(args: argparse.Namespace) -> int:
     from t42_env.twin.model import TwinParams
 
     hand = HandParams.t42()
+    # The fingers passing through each other, in both: the energy model without its contact.
+    separable = hand.replace(finger_contact=False)
     r = args.radius_mm * 1e-3
     rng = np.random.default_rng(args.seed)
-    samples = [sample_caged(hand, r, rng, actuation_pairs()) for _ in range(args.samples)]
-    apart = [force_check(hand, r, p, a, TwinParams(finger_contacts=False).frictionless())
+    samples = [sample_caged(separable, r, rng, actuation_pairs()) for _ in range(args.samples)]
+    apart = [force_check(separable, r, p, a, TwinParams(finger_contacts=False).frictionless())
              for p, a in samples]
     touching = [force_check(hand, r, p, a, TwinParams().frictionless()) for p, a in samples]
     meet = [c for c in touching if c.fingers_touch]
-    lib, _ = EnergyMapLibrary.cached(hand, r, grid_spacing=args.grid_mm * 1e-3, progress=False)
+    lib, _ = EnergyMapLibrary.cached(separable, r, grid_spacing=args.grid_mm * 1e-3,
+                                     progress=False)
     report = {
         "radius_mm": args.radius_mm, "grid_mm": args.grid_mm, "samples": args.samples,
         "seed": args.seed,

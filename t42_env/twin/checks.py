@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from t42_env.energy import finger_gap, hand_equilibrium
+from t42_env.energy import finger_gap, hand_equilibrium, hand_force
 from t42_env.hand import HandParams
 from t42_env.maps import EnergyMapLibrary
 from t42_env.twin.backend import TwinHand
@@ -28,11 +28,9 @@ FAR_AWAY = (0.0, 0.3)
 def energy_gamma(
     hand: HandParams, radius: float, p: ArrayLike, actuation: ArrayLike, step: float = 1e-4
 ) -> NDArray[np.float64]:
-    """γ = −∇M (N) of the energy model at ``p`` (m) by central differences of ``step`` (m)."""
-    p = np.asarray(p, dtype=float)
-    pts = p + np.array([[step, 0.0], [-step, 0.0], [0.0, step], [0.0, -step]])
-    e = hand_equilibrium(hand, radius, pts, np.asarray(actuation, dtype=float)).energy
-    return -np.array([e[0] - e[1], e[2] - e[3]]) / (2.0 * step)
+    """γ = −∇M (N) of the energy model at ``p`` (m) by central differences of ``step`` (m)
+    (:func:`t42_env.energy.hand_force`)."""
+    return hand_force(hand, radius, p, actuation, step=step)
 
 
 def close_from_open(twin: TwinHand, actuation: ArrayLike, hold: float = 0.5) -> None:
