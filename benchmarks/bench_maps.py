@@ -3,11 +3,11 @@
     python benchmarks/bench_maps.py [--radius-mm 18] [--grid-mm 1] [--reference-points 24]
 
 The library build (``EnergyMapLibrary.build``) of the identified hand — with finger–finger
-contact, its default, and without, side by side — is timed end to end with its peak traced
-memory, after the numba kernels are loaded (compiled on a first run) on a tiny grid, with the
-share of (node, pair) cells where the fingers touch each other (finger–finger contact) and the
-machine's load (the machine is shared: CPU seconds over all threads are reported next to wall
-seconds).
+contact, its default, and without, side by side — is timed end to end (the separable one's peak
+traced memory from a second build), after the numba kernels are loaded (compiled on a first
+run) on a tiny grid, with the share of (node, pair) cells where the fingers touch each other
+and the machine's load (the machine is shared: CPU seconds over all threads are reported next
+to wall seconds).
 The reference evaluates the definition directly: per object position and actuator value, a
 flood fill of the finger's configuration space on a 1° grid and a minimum over the admissible
 component (``t42_env.reference.finger_energy_bruteforce``), plus a raster flood fill for each
@@ -33,19 +33,25 @@ from t42_env.maps import workspace_axes
 from t42_env.reference import caged_flood_fill, finger_energy_bruteforce
 
 
-def time_build(hand: HandParams, radius: float, spacing: float) -> dict:
-    tracemalloc.start()
+def time_build(hand: HandParams, radius: float, spacing: float, *, trace_memory: bool) -> dict:
+    """One cold build, timed untraced; with ``trace_memory`` a second one under tracemalloc
+    gives the peak traced memory (tracing sees every small array the compiled contact solver
+    allocates, which slows it ≈ 3×: so never in the timed build)."""
     t0, c0 = time.perf_counter(), time.process_time()
     lib = EnergyMapLibrary.build(hand, radius, grid_spacing=spacing)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
+    peak = None
+    if trace_memory:
+        tracemalloc.start()
+        EnergyMapLibrary.build(hand, radius, grid_spacing=spacing)
+        peak = round(tracemalloc.get_traced_memory()[1] / 2**20, 1)
+        tracemalloc.stop()
     feasible = np.broadcast_to(lib.feasible, lib.caged.shape)
     return {
         "seconds": round(seconds, 3),
         "cpu_seconds_all_threads": round(cpu, 3),
         "load_average_1min": round(os.getloadavg()[0], 2),
-        "peak_memory_mb": round(peak / 2**20, 1),
+        "peak_traced_memory_mb": peak,
         "grid_shape": [int(lib.xs.size), int(lib.ys.size)],
         "n_maps": lib.n_maps,
         "caged_nodes": int(lib.caged.sum()),
@@ -103,8 +109,8 @@ def main() -> None:
     separable = hand.replace(finger_contact=False)
     radius, spacing = args.radius_mm / 1000, args.grid_mm / 1000
     kernels = warm_up(hand, radius)
-    build = time_build(hand, radius, spacing)
-    build_separable = time_build(separable, radius, spacing)
+    build = time_build(hand, radius, spacing, trace_memory=False)
+    build_separable = time_build(separable, radius, spacing, trace_memory=True)
     ref = time_reference(separable, radius, spacing, args.reference_points)
     print(
         json.dumps(

@@ -13,9 +13,11 @@ goal to its actuation pair; each servo ramps toward it at the hand's servo speed
 (:attr:`HandParams.actuation_rate`, normalized actuation per second), so a large jump may not
 finish within one period and the hand's actuation a = (a_left, a_right) is part of the state.
 Along the way the fingers push the object with the net force γ(p; a) = −∇M_a (N) of the
-intermediate landscape: the hand's energy is a sum of two finger energies, each depending on its
-own actuator, so γ at a pair between the library's grid values is the bilinear blend of the four
-surrounding maps (exactly each finger's force interpolated linearly in its command). The caged
+intermediate landscape: where the fingers do not touch each other the hand's energy is a sum of
+two finger energies, each depending on its own actuator, so γ at a pair between the library's
+grid values is the bilinear blend of the four surrounding maps (exactly each finger's force
+interpolated linearly in its command); where they touch (``HandParams.finger_contact``) the
+blend interpolates between the coupled maps. The caged
 test during the ramp uses the nearest map in actuation (as the nearest node in space). A library
 whose maps are not a full grid of actuation pairs (a synthetic one) switches maps at once.
 

@@ -269,5 +269,9 @@ def identify(
         hand = with_compliance(hand, best["spring_ratio"], best["distal_rest_deg"],
                                best["proximal_rest_deg"])
         report["compliance"] = comp
+    # A model choice, not a fit: the identified hand's fingers stop against each other (the
+    # compliance grid above is scored as the base scores, with the fingers touching only the
+    # object — the coupled solve per candidate would multiply its cost).
+    hand = hand.replace(finger_contact=True)
     report["hand"] = dataclasses.asdict(hand)
     return Identification(hand=hand, report=report)

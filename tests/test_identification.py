@@ -197,6 +197,7 @@ def test_defaults_are_what_identify_finds(real_split):
     assert hand.actuator_model == fitted.actuator_model == "servo_spring"
     assert hand.servo_stiffness == pytest.approx(fitted.servo_stiffness, rel=1e-3)
     assert hand.actuator_travel == pytest.approx(full_range_travel(hand), abs=1e-3)
+    assert hand.finger_contact and fitted.finger_contact  # the identified hand's model choice
     report = json.loads((DOCS / "identification.json").read_text())
     best = report["compliance"]["best"]
     assert hand.distal_spring == pytest.approx(hand.proximal_spring * best["spring_ratio"])
