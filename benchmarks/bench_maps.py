@@ -27,7 +27,7 @@ import tracemalloc
 import numpy as np
 
 from t42_env import EnergyMapLibrary, HandParams
-from t42_env.energy import hand_equilibrium
+from t42_env.energy import hand_equilibrium, worker_threads
 from t42_env.hand import LEFT
 from t42_env.maps import workspace_axes
 from t42_env.reference import caged_flood_fill, finger_energy_bruteforce
@@ -118,7 +118,7 @@ def main() -> None:
                 "benchmark": "energy_map_library_build",
                 "radius_mm": args.radius_mm,
                 "grid_mm": args.grid_mm,
-                "machine": {"python": platform.python_version(), "cpus": _cpus()},
+                "machine": {"python": platform.python_version(), "cpus": worker_threads()},
                 "kernel_warm_up_seconds": round(kernels, 2),
                 "library_build": build,
                 # The same hand with the fingers touching only the object, in the same run.
@@ -133,10 +133,6 @@ def main() -> None:
             indent=1,
         )
     )
-
-
-def _cpus() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
 if __name__ == "__main__":

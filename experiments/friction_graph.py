@@ -1,7 +1,7 @@
 """Does contact friction connect the graph? The flow graph of the same hand in three worlds.
 
-    .venv/bin/python -m experiments.friction_graph                       # ≈ 8 min, JSON
-    .venv/bin/python -m experiments.friction_graph --actions-per-node 2  # ≈ 2 min
+    .venv/bin/python -m experiments.friction_graph                       # ≈ 20 min, JSON
+    .venv/bin/python -m experiments.friction_graph --actions-per-node 2  # ≈ 5 min
     .venv/bin/python -m experiments.friction_graph --worlds sim mujoco-frictionless mujoco
 
 The energy model's flow graph is one-way where the real object lives (README, "What the model
