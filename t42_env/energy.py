@@ -382,7 +382,9 @@ def map_chunks(fn: Callable[[slice], _Chunk], n: int, chunk: int, *,
     runs side by side (the identified hand's 18 mm fingers: 4.4 s → 2.6 s on 2 cores, same
     arrays). ``progress``: a progress bar's label."""
     slices = [slice(start, start + chunk) for start in range(0, n, chunk)]
-    with ThreadPoolExecutor(max_workers=min(worker_threads(), max(len(slices), 1))) as pool:
+    if len(slices) <= 1:  # nothing to run side by side: no pool (≈ 0.2 ms per call)
+        return [fn(part) for part in slices]
+    with ThreadPoolExecutor(max_workers=min(worker_threads(), len(slices))) as pool:
         results = pool.map(fn, slices)
         if progress is not None:
             from tqdm.auto import tqdm

@@ -14,13 +14,12 @@ import pytest
 
 from t42_env import HandParams, actuation_pairs
 from t42_env.dynamics import BACKENDS, Dynamics, FlowParams, make_dynamics, start_action
-from t42_env.energy import finger_equilibrium
+from t42_env.energy import finger_equilibrium, hand_force
 from t42_env.hand import LEFT
 from t42_env.twin.backend import MujocoDynamics, TwinHand
 from t42_env.twin.checks import (
     FAR_AWAY,
     close_from_open,
-    energy_gamma,
     finger_overlap,
     force_check,
     sample_caged,
@@ -143,7 +142,7 @@ def test_pinned_object_feels_energy_gradient(hand: HandParams) -> None:
         assert not check.fingers_touch
 
 
-def test_energy_gamma_is_the_library_gradient(lib18_coarse) -> None:
+def test_hand_force_is_the_library_gradient(lib18_coarse) -> None:
     """The fine central difference the cross-checks use and the library's grid gradient agree
     where the map is smooth over a grid cell (interior caged nodes)."""
     lib = lib18_coarse
@@ -155,7 +154,7 @@ def test_energy_gamma_is_the_library_gradient(lib18_coarse) -> None:
         if not lib.caged[l, i - 2:i + 3, j - 2:j + 3].all():
             continue
         p = np.array([lib.xs[i], lib.ys[j]])
-        fine = energy_gamma(lib.hand, lib.object_radius, p, lib.actuations[l])
+        fine = hand_force(lib.hand, lib.object_radius, p, lib.actuations[l])
         coarse = lib.gradient[l, :, i, j]
         # Central differences of step 2 mm and 0.1 mm; ∇M varies on the scale of a finger's
         # contact point moving, so a few per cent of |γ| + 0.1 N apart is smooth.

@@ -25,14 +25,6 @@ FAR_AWAY = (0.0, 0.3)
 """m: where a free object lies out of the fingers' reach (L1 + L2 = 0.11 m)."""
 
 
-def energy_gamma(
-    hand: HandParams, radius: float, p: ArrayLike, actuation: ArrayLike, step: float = 1e-4
-) -> NDArray[np.float64]:
-    """γ = −∇M (N) of the energy model at ``p`` (m) by central differences of ``step`` (m)
-    (:func:`t42_env.energy.hand_force`)."""
-    return hand_force(hand, radius, p, actuation, step=step)
-
-
 def close_from_open(twin: TwinHand, actuation: ArrayLike, hold: float = 0.5) -> None:
     """Fingers open and at rest, the servos ramp from 0 to ``actuation`` (at the servo speed,
     within 1 s) and hold it ``hold`` s more. A free object is put out of reach."""
@@ -70,7 +62,7 @@ def force_check(
     p = np.asarray(p, dtype=float)
     a = np.asarray(actuation, dtype=float)
     eq = hand_equilibrium(hand, radius, p[None], a)
-    gamma = energy_gamma(hand, radius, p, a)
+    gamma = hand_force(hand, radius, p, a)
     twin = TwinHand(hand, radius, params, pinned_at=(float(p[0]), float(p[1])))
     close_from_open(twin, a)
     force = twin.finger_force()
@@ -96,7 +88,7 @@ def sample_caged(
         p = np.array([rng.uniform(-0.03, 0.03), rng.uniform(radius, 0.09)])
         a = pairs[rng.integers(len(pairs))]
         if hand_equilibrium(hand, radius, p[None], a).caged[0] and np.linalg.norm(
-                energy_gamma(hand, radius, p, a)) >= min_force:
+                hand_force(hand, radius, p, a)) >= min_force:
             return p, a
 
 
@@ -125,5 +117,5 @@ def finger_overlap(library: EnergyMapLibrary) -> dict[str, object]:
     }
 
 
-__all__ = ["FAR_AWAY", "ForceCheck", "close_from_open", "energy_gamma", "finger_overlap",
+__all__ = ["FAR_AWAY", "ForceCheck", "close_from_open", "finger_overlap",
            "force_check", "sample_caged"]
