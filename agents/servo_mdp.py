@@ -340,6 +340,36 @@ class ServoMDP(SampledRows):
         seen[self.state_node[order]] = True
         return seen
 
+    def components(self, band: tuple[float, float] | None = None) -> dict[str, object]:
+        """The strongly connected components of the world's state graph (s → t when a sample
+        from s lands held in t): the graph of what the world itself can do, the servos' pair in
+        every state. Summary (JSON-ready): the number of states, the largest SCCs' sizes, the
+        nodes the largest one visits (as a share of all nodes with a state) and, with ``band``
+        (y_min, y_max) m, the share of the band's nodes it visits."""
+        from scipy.sparse import csgraph
+
+        n, labels = csgraph.connected_components(self._transitions, directed=True,
+                                                 connection="strong")
+        sizes = np.bincount(labels, minlength=n)
+        big = int(np.argmax(sizes)) if n else -1
+        nodes = np.unique(self.state_node)
+        in_big = np.unique(self.state_node[labels == big]) if n else nodes[:0]
+        out: dict[str, object] = {
+            "states": self.n_states, "components": int(n),
+            "largest_scc_states": int(sizes[big]) if n else 0,
+            "top_sccs_states": np.sort(sizes)[::-1][:5].tolist(),
+            "nodes": int(nodes.size), "largest_scc_nodes": int(in_big.size),
+            "largest_scc_node_share": float(in_big.size / nodes.size) if nodes.size else 0.0,
+        }
+        if band is not None:
+            y = self.grid.positions[nodes, 1]
+            in_band = nodes[(y >= band[0]) & (y <= band[1])]
+            out["band_m"] = [float(band[0]), float(band[1])]
+            out["band_nodes"] = int(in_band.size)
+            out["band_node_share_in_largest_scc"] = (
+                float(np.isin(in_band, in_big).mean()) if in_band.size else None)
+        return out
+
     @cached_property
     def _transitions(self) -> Any:
         """(S, S) CSR: s → t when a sample from s lands (held) in state t (each t once, in

@@ -1,5 +1,6 @@
-"""Real object positions over the model's caged workspace and its largest SCCs (``t42 plot
-fidelity``): where the recorded T42 moved the object, and where the model's graph connects."""
+"""Figures of how the model meets the recordings: real object positions over the model's caged
+workspace and its largest SCCs (``t42 plot fidelity``), and recorded against replayed object
+tracks (``t42 plot replay``)."""
 
 from __future__ import annotations
 
@@ -15,6 +16,10 @@ import numpy as np
 from agents.graph import EnergyGradientGraph
 from t42_env import EnergyMapLibrary, HandParams
 from t42_env.recordings import Recording
+from t42_env.replay import Prediction, ReplayWindows
+
+REPLAY_TRACK_EVERY = 5
+"""Window starts (of 2 s each) between drawn replays: one 10 s replay every 10 s."""
 
 _SCC_COLOURS = ("tab:blue", "tab:orange", "tab:green")
 
@@ -59,6 +64,52 @@ def plot_fidelity(
                      f"{np.degrees(h.proximal_min_angle):.0f}°, R = {radius * 1e3:g} mm",
                      fontsize=9)
         ax.legend(fontsize=7, loc="lower right", markerscale=3)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def plot_replay(
+    windows: Sequence[ReplayWindows], predictions: dict[str, Sequence[Prediction]],
+    out: str | Path, *, names: Sequence[str] = ("world", "frictionless"),
+    every: int = REPLAY_TRACK_EVERY,
+) -> Path:
+    """One panel per recording: the recorded object track (black) and, from every
+    ``every``-th window start, each named predictor's open-loop replay of the longest horizon
+    (its end marked), in mm over the hand frame."""
+    n = len(windows)
+    cols = min(n, 3)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.4 * rows), dpi=110,
+                             squeeze=False)
+    colours = dict(zip(names, ("tab:blue", "tab:red", "tab:green", "tab:purple"), strict=False))
+    for ax, (r, win) in zip(axes.ravel(), enumerate(windows), strict=False):
+        rec = win.recording
+        ax.plot(rec.object_xy[:, 0] * 1e3, rec.object_xy[:, 1] * 1e3, "k-", lw=0.8,
+                label="recorded object")
+        for name in names:
+            if name not in predictions:
+                continue
+            pos, held = predictions[name][r]
+            for k in range(0, win.n_windows, every):
+                m = int(win.length[k])
+                track = pos[k, : m + 1] * 1e3
+                ax.plot(track[:, 0], track[:, 1], "-", color=colours[name], lw=0.9, alpha=0.8,
+                        label=name if k == 0 else None)
+                ax.plot(track[-1, 0], track[-1, 1], "o" if held[k, m] else "x", ms=3,
+                        color=colours[name])
+        ax.set_aspect("equal")
+        ax.set_title(f"{rec.name} (R = {rec.object_radius * 1e3:g} mm)", fontsize=9)
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("y (mm)")
+        ax.legend(fontsize=7, loc="lower right")
+    for ax in axes.ravel()[n:]:
+        ax.axis("off")
+    fig.suptitle("Open-loop replay of the held-out runs: 10 s windows from the recorded start "
+                 "(o: still held, x: dropped)", fontsize=10)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()

@@ -156,6 +156,17 @@ DEFAULT_PROCESS_NOISE = 0.1
 """Dimensionless. *Estimate*: per-axis standard deviation of the position error after a control
 period, as a fraction of the distance travelled in it (slip, unmodelled contact effects)."""
 
+STICKING_PADS = "sticking_pads"
+"""Contact model of the identified T42: the object moves with its two sticking pads when the
+actuation changes (the carry of :mod:`t42_env.grip`) and slides down the energy landscape only
+where the pads cannot hold it (fewer than two touch, or no stable grasp)."""
+FRICTIONLESS = "frictionless"
+"""Contact model of the paper: the object follows the energy gradient γ = −∇M at all times
+("the object's movement is uniquely described by the gradient of the energy map"), resisted only
+by the support friction f."""
+CONTACT_MODELS = (STICKING_PADS, FRICTIONLESS)
+"""The contact models :class:`FlowParams` accepts."""
+
 DEFAULT_OBSERVATION_NOISE = 0.0005
 """m. *Estimate*: per-axis standard deviation of the overhead camera's object position (ArUco at
 ≈0.3–0.5 mm per pixel)."""
@@ -190,6 +201,17 @@ class FlowParams:
     actuation_ramp: bool = True
     """Servos ramp toward each command at the hand's servo speed (the T42). ``False``: the
     paper's idealisation, the commanded map applies at once for the whole period."""
+    contact_model: str = STICKING_PADS
+    """How the pads hold the object (:data:`CONTACT_MODELS`): :data:`STICKING_PADS`, the
+    identified T42 (the recordings' object moves with the fingers and stays put between
+    commands), or :data:`FRICTIONLESS`, the paper's gradient flow (:meth:`frictionless`)."""
+
+    @classmethod
+    def frictionless(cls, **changes: Any) -> FlowParams:
+        """The paper's premise as a world: the object always slides down the energy gradient
+        (no pad friction); the other fields as given (``actuation_ramp=False`` adds the paper's
+        instant switch of maps)."""
+        return cls(**{"contact_model": FRICTIONLESS, **changes})
 
     def __post_init__(self) -> None:
         positive = {"control_period": "s", "mobility": "m/(N·s)", "max_speed": "m/s"}
@@ -208,17 +230,24 @@ class FlowParams:
                 raise ValueError(f"{name} must be ≤ {high:g} {unit}, got {getattr(self, name)!r}")
         if not isinstance(self.actuation_ramp, bool | np.bool_):
             raise ValueError(f"actuation_ramp must be a bool, got {self.actuation_ramp!r}")
+        if self.contact_model not in CONTACT_MODELS:
+            raise ValueError(f"contact_model must be one of {list(CONTACT_MODELS)}, got "
+                             f"{self.contact_model!r}")
         if self.max_substep is not None and not (
             _is_real(self.max_substep) and math.isfinite(self.max_substep) and self.max_substep > 0
         ):
             raise ValueError(f"max_substep must be a positive length (m) or None, "
                              f"got {self.max_substep!r}")
 
+    def substep_length(self, library: EnergyMapLibrary) -> float:
+        """Longest travel per integration (sub-)step, m: ``max_substep``, or half a map cell."""
+        return self.max_substep if self.max_substep is not None else 0.5 * library.grid_spacing
+
     def n_substeps(self, library: EnergyMapLibrary) -> int:
         """Sub-steps per control period: travel at v_max split into pieces ≤ max_substep, and
         (while the servos ramp) actuation changes ≤ half the smallest value spacing per
         sub-step (``ValueError`` above :data:`MAX_SUBSTEPS`: one action would take minutes)."""
-        h = self.max_substep if self.max_substep is not None else 0.5 * library.grid_spacing
+        h = self.substep_length(library)
         n = max(1, math.ceil(self.max_speed * self.control_period / h - 1e-9))
         values = _flow_table(library).values  # ramp_values, computed once per library
         if self.actuation_ramp and values.size > 1:
@@ -252,6 +281,8 @@ class _FlowTable:
     grad: NDArray[np.float64]  # (nx, ny, L, 2) γ, N; 0 where not caged (weight 0 there anyway)
     caged: NDArray[np.bool_]  # (nx, ny, L)
     wall: NDArray[np.bool_]  # (nx, ny) the object cannot be there: palm or an open finger
+    carry: NDArray[np.float64]  # (nx, ny, L, 4) C₀₀, C₀₁, C₁₀, C₁₁, m per unit actuation
+    gripped: NDArray[np.bool_]  # (nx, ny, L)
     geometry: NDArray[np.float64]  # indexed by _X0, _Y0, _X1, _Y1, _DX, _DY, _PALM (m)
     low: NDArray[np.float64]  # (x0, y0), m
     high: NDArray[np.float64]  # (x1, y1), m
@@ -284,6 +315,10 @@ def _flow_table(library: EnergyMapLibrary) -> _FlowTable:
         # l + n + 1) lie within a few cache lines and one page instead of four maps apart.
         grad = np.ascontiguousarray(np.transpose(g, (2, 3, 0, 1)))
         node_caged = np.ascontiguousarray(np.transpose(caged, (1, 2, 0)))
+        carry = np.where(caged[..., None, None], library.carry, 0.0)
+        carry = np.ascontiguousarray(np.transpose(carry, (1, 2, 0, 3, 4)).reshape(
+            *caged.shape[1:], caged.shape[0], 4))
+        gripped = np.ascontiguousarray(np.transpose(library.gripped & caged, (1, 2, 0)))
         (x0, x1), (y0, y1) = library.bounds
         dx = float(library.xs[1] - library.xs[0])
         dy = float(library.ys[1] - library.ys[0])
@@ -293,7 +328,7 @@ def _flow_table(library: EnergyMapLibrary) -> _FlowTable:
         # Palm wall at y = R; never below the grid's first row (which is R up to rounding).
         geometry = np.array([x0, y0, x1, y1, dx, dy, max(library.object_radius, y0)])  # _X0…
         wall = np.ascontiguousarray(~library.feasible)
-        table = _FlowTable(grad, node_caged, wall, geometry, geometry[[_X0, _Y0]],
+        table = _FlowTable(grad, node_caged, wall, carry, gripped, geometry, geometry[[_X0, _Y0]],
                            geometry[[_X1, _Y1]], start,
                            np.ascontiguousarray(ramp_values(library), dtype=np.float64))
         _TABLES[library] = table
@@ -330,13 +365,6 @@ def _node(x, y, geo, nx, ny):
 
 
 @_flow_leaf
-def _held(caged, m, x, y, geo):
-    """Inside the grid and the nearest node is caged under map m (as EnergyMapLibrary.is_caged)."""
-    i, j = _node(x, y, geo, caged.shape[0], caged.shape[1])
-    return i >= 0 and caged[i, j, m]
-
-
-@_flow_leaf
 def _walled(wall, x, y, geo):
     """Inside the grid and the nearest node is a wall: a place the object cannot be because the
     palm or a finger at its open joint limit is there (EnergyMapLibrary.feasible is False)."""
@@ -359,20 +387,31 @@ def _start_actions_kernel(start, pos, geo, out):
 
 
 @_flow_jit
-def _slide(caged, wall, m, x, y, h, geo, vx, vy):
+def _slide(caged, wall, values, m, al, ar, x, y, h, geo, phys, vx, vy):
     """The object is pushed into a wall: keep the velocity component that the wall allows
-    (the larger one first), or stay where it is. Returns the new (x, y)."""
+    (the larger one first), or stay where it is; held as :func:`_held_at` (m, al, ar) says.
+    Returns the new (x, y)."""
     palm = geo[_PALM]
     for first_x in (abs(vx) >= abs(vy), abs(vx) < abs(vy)):
         xn = x + h * vx if first_x else x
         yn = y if first_x else max(y + h * vy, palm)
-        if _held(caged, m, xn, yn, geo) and not _walled(wall, xn, yn, geo):
+        if (_held_at(caged, values, m, al, ar, xn, yn, geo, phys)
+                and not _walled(wall, xn, yn, geo)):
             return xn, yn
     return x, y
 
 
-# Entries of the kernels' ``phys`` array (compile-time constants in numba).
-_DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING = range(8)
+# Entries of the kernels' ``phys`` array (compile-time constants in numba). _PADS: 1 for the
+# sticking-pad contact model, 0 frictionless; _CARRY_STEP: the longest carry per mini-step (m).
+(_DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING, _PADS,
+ _CARRY_STEP) = range(10)
+N_PHYS = 10
+
+GRIP_SHARE = 0.0
+"""The pads hold the object where more than this share (by interpolation weight) of the caged
+grid corners around it are gripped (:attr:`EnergyMapLibrary.gripped`): anywhere a gripped
+corner is near, the carry is interpolated (0 at the corners that are not gripped, so it fades
+toward the edge of the gripped region); elsewhere the object slides."""
 
 
 @_flow_leaf
@@ -404,6 +443,33 @@ def _map_force(grad, caged, m, i0, j0, tx, ty):
 
 
 @_flow_leaf
+def _map_carry(carry, caged, gripped, m, i0, j0, tx, ty):
+    """Bilinear carry of map m in cell (i0, j0) at (tx, ty) over its caged corners, not
+    normalised: (Σw·C₀₀, Σw·C₀₁, Σw·C₁₀, Σw·C₁₁, Σw·gripped, Σw)."""
+    c00 = 0.0
+    c01 = 0.0
+    c10 = 0.0
+    c11 = 0.0
+    wg = 0.0
+    ws = 0.0
+    for di in range(2):
+        wx = tx if di == 1 else 1.0 - tx
+        for dj in range(2):
+            i = i0 + di
+            j = j0 + dj
+            if caged[i, j, m]:
+                w = wx * (ty if dj == 1 else 1.0 - ty)
+                c00 += w * carry[i, j, m, 0]
+                c01 += w * carry[i, j, m, 1]
+                c10 += w * carry[i, j, m, 2]
+                c11 += w * carry[i, j, m, 3]
+                if gripped[i, j, m]:
+                    wg += w
+                ws += w
+    return c00, c01, c10, c11, wg, ws
+
+
+@_flow_leaf
 def _fraction(values, a, phys):
     """Fractional index of actuation a in the increasing value set (clamped to its ends):
     one division for an evenly spaced set, a scan otherwise."""
@@ -421,11 +487,65 @@ def _fraction(values, a, phys):
 
 
 @_flow_leaf
-def _nearest_map(values, al, ar, phys):
-    """The map whose actuation pair is nearest to (al, ar) (the caged test during a ramp)."""
+def _held_at(caged, values, m, al, ar, x, y, geo, phys):
+    """Inside the grid and the nearest node caged: under map m (m ≥ 0, or a library without a
+    value grid), or (m < 0) under any map around actuation (al, ar) that weighs in its blend —
+    at a map's own pair exactly that map; between the grid's pairs the object is lost only when
+    no map around the actuation holds it (the caged set between maps is not computed)."""
+    i, j = _node(x, y, geo, caged.shape[0], caged.shape[1])
+    if i < 0:
+        return False
+    if m >= 0 or values.shape[0] < 2:
+        return caged[i, j, m]
     n = values.shape[0]
-    return (math.floor(_fraction(values, al, phys) + 0.5) * n
-            + math.floor(_fraction(values, ar, phys) + 0.5))
+    il, ir, tl, tr = _corner_maps(values, al, ar, phys)
+    for dl in range(2):
+        if (tl if dl == 1 else 1.0 - tl) <= 0.0:
+            continue
+        for dr in range(2):
+            if (tr if dr == 1 else 1.0 - tr) > 0.0 and caged[i, j, (il + dl) * n + ir + dr]:
+                return True
+    return False
+
+
+@_flow_leaf
+def _held_where_crossing(caged, values, al, ar, bl, br, x, y, geo, phys):
+    """While the servos move from (al, ar) to (bl, br) in one sub-step, the object at (x, y)
+    stays caged at the moment either finger passes one of the value grid's values (the maps
+    there are the hand's actual configurations; between them :func:`_held_at` holds it
+    wherever any neighbouring map does, so a map that opens the cage on the way is tested
+    where the ramp crosses it): under that value's maps for the crossing finger and the
+    neighbours of the other finger's actuation then."""
+    n = values.shape[0]
+    if n < 2:
+        return True
+    i, j = _node(x, y, geo, caged.shape[0], caged.shape[1])
+    if i < 0:
+        return False
+    for f in range(2):
+        u0 = _fraction(values, al if f == 0 else ar, phys)
+        u1 = _fraction(values, bl if f == 0 else br, phys)
+        if u1 == u0:
+            continue
+        k = math.floor(u1) if u1 > u0 else math.ceil(u1)
+        if (k - u0) * (k - u1) > 0.0 or k == u0:
+            continue  # no grid value passed strictly after the start of the sub-step
+        t = (k - u0) / (u1 - u0)
+        w0 = _fraction(values, ar, phys) if f == 0 else _fraction(values, al, phys)
+        w1 = _fraction(values, br, phys) if f == 0 else _fraction(values, bl, phys)
+        w = w0 + t * (w1 - w0)  # the other finger's fractional index at the crossing
+        lo = min(math.floor(w), n - 1)
+        frac = w - lo
+        held = False
+        for d in range(2):
+            if (frac if d == 1 else 1.0 - frac) <= 0.0 or lo + d > n - 1:
+                continue
+            m = k * n + lo + d if f == 0 else (lo + d) * n + k
+            if caged[i, j, m]:
+                held = True
+        if not held:
+            return False
+    return True
 
 
 @_flow_leaf
@@ -436,6 +556,18 @@ def _ramp(a0, target, max_change):
     if abs(d) <= max_change:
         return target
     return a0 + max_change if d > 0.0 else a0 - max_change
+
+
+@_flow_leaf
+def _corner_maps(values, al, ar, phys):
+    """The four maps around actuation (al, ar) on the value grid and their bilinear weights:
+    (il, ir, tl, tr) — maps (il + dl)·n + ir + dr, weights (tl or 1 − tl)·(tr or 1 − tr)."""
+    n = values.shape[0]
+    ul = _fraction(values, al, phys)
+    ur = _fraction(values, ar, phys)
+    il = min(math.floor(ul), n - 2)
+    ir = min(math.floor(ur), n - 2)
+    return il, ir, ul - il, ur - ir
 
 
 @_flow_jit
@@ -449,12 +581,7 @@ def _velocity(grad, caged, values, m, al, ar, x, y, geo, phys, blend):
         sx, sy, ws = _map_force(grad, caged, m, i0, j0, tx, ty)
     else:
         n = values.shape[0]
-        ul = _fraction(values, al, phys)
-        ur = _fraction(values, ar, phys)
-        il = min(math.floor(ul), n - 2)
-        ir = min(math.floor(ur), n - 2)
-        tl = ul - il
-        tr = ur - ir
+        il, ir, tl, tr = _corner_maps(values, al, ar, phys)
         sx = 0.0
         sy = 0.0
         ws = 0.0
@@ -484,57 +611,151 @@ def _velocity(grad, caged, values, m, al, ar, x, y, geo, phys, blend):
 
 
 @_flow_jit
-def _midpoint(grad, caged, values, m, al, ar, x, y, h, geo, phys, vx, vy, blend):
+def _carry(carry, caged, gripped, values, m, al, ar, x, y, geo, phys, blend):
+    """The pads' carry at (x, y) under map m — or, with ``blend``, actuation (al, ar) between
+    the value grid's maps — interpolated as γ is (caged corners, renormalised): returns
+    (C₀₀, C₀₁, C₁₀, C₁₁, grip share) with C in m per unit actuation (C₀₁ = ∂x/∂a_right, …);
+    all 0 where no corner is caged."""
+    i0, j0, tx, ty = _cell(caged, x, y, geo)
+    if not blend:
+        c00, c01, c10, c11, wg, ws = _map_carry(carry, caged, gripped, m, i0, j0, tx, ty)
+    else:
+        n = values.shape[0]
+        il, ir, tl, tr = _corner_maps(values, al, ar, phys)
+        c00 = 0.0
+        c01 = 0.0
+        c10 = 0.0
+        c11 = 0.0
+        wg = 0.0
+        ws = 0.0
+        for dl in range(2):
+            wl = tl if dl == 1 else 1.0 - tl
+            if wl == 0.0:
+                continue
+            for dr in range(2):
+                w = wl * (tr if dr == 1 else 1.0 - tr)
+                if w == 0.0:
+                    continue
+                a, b, c, d, g, s = _map_carry(carry, caged, gripped, (il + dl) * n + ir + dr,
+                                              i0, j0, tx, ty)
+                c00 += w * a
+                c01 += w * b
+                c10 += w * c
+                c11 += w * d
+                wg += w * g
+                ws += w * s
+    if ws <= 1e-12:
+        return 0.0, 0.0, 0.0, 0.0, 0.0
+    inv = 1.0 / ws
+    return c00 * inv, c01 * inv, c10 * inv, c11 * inv, wg * inv
+
+
+@_flow_jit
+def _midpoint(grad, caged, values, m, al, ar, hl, hr, x, y, h, geo, phys, vx, vy, blend):
     """One explicit-midpoint step of length h (s) from (x, y), whose velocity is (vx, vy), in
-    the landscape of actuation (al, ar) at the step's middle; positions projected onto the palm
-    wall. Caged is tested under map m. Returns (x, y, still held)."""
+    the landscape of map m or (``blend``) actuation (al, ar) at the step's middle; positions
+    projected onto the palm wall. Caged is tested as :func:`_held_at` (m, hl, hr). Returns
+    (x, y, still held)."""
     xm = x + 0.5 * h * vx
     ym = max(y + 0.5 * h * vy, geo[_PALM])  # the palm is a wall: centre y ≥ R
-    if not _held(caged, m, xm, ym, geo):
+    if not _held_at(caged, values, m, hl, hr, xm, ym, geo, phys):
         return xm, ym, False
     vx, vy = _velocity(grad, caged, values, m, al, ar, xm, ym, geo, phys, blend)
     x += h * vx
     y = max(y + h * vy, geo[_PALM])
-    return x, y, _held(caged, m, x, y, geo)
+    return x, y, _held_at(caged, values, m, hl, hr, x, y, geo, phys)
 
 
 @_flow_jit
-def _flow_object(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar, z0, z1):
+def _carry_step(carry, caged, gripped, values, al, ar, dal, dar, x, y, geo, phys):
+    """Carry the object from (x, y) while the actuation moves from (al, ar) by (dal, dar), in
+    mini-steps of at most phys[_CARRY_STEP] of travel, each by the explicit midpoint rule in
+    the actuation (the carry at the mini-step's middle). Stops early where the pads let go
+    (grip share :data:`GRIP_SHARE` or less) or the object leaves the cage (:func:`_held_at`
+    the actuation it has reached).
+    Returns (x, y, held, fraction of the actuation change carried out)."""
+    c00, c01, c10, c11, share = _carry(carry, caged, gripped, values, -1, al, ar, x, y, geo,
+                                       phys, True)
+    if share <= GRIP_SHARE:
+        return x, y, True, 0.0
+    travel = math.hypot(c00 * dal + c01 * dar, c10 * dal + c11 * dar)
+    k = max(1, math.ceil(travel / phys[_CARRY_STEP] - 1e-9))
+    palm = geo[_PALM]
+    for i in range(k):
+        ml = al + (i + 0.5) * dal / k
+        mr = ar + (i + 0.5) * dar / k
+        if i > 0:
+            c00, c01, c10, c11, share = _carry(carry, caged, gripped, values, -1,
+                                               al + i * dal / k, ar + i * dar / k, x, y, geo,
+                                               phys, True)
+            if share <= GRIP_SHARE:
+                return x, y, True, i / k
+        xm = x + 0.5 * (c00 * dal + c01 * dar) / k
+        ym = max(y + 0.5 * (c10 * dal + c11 * dar) / k, palm)
+        if not _held_at(caged, values, -1, ml, mr, xm, ym, geo, phys):
+            return xm, ym, False, (i + 0.5) / k
+        c00, c01, c10, c11, share = _carry(carry, caged, gripped, values, -1, ml, mr, xm, ym,
+                                           geo, phys, True)
+        x += (c00 * dal + c01 * dar) / k
+        y = max(y + (c10 * dal + c11 * dar) / k, palm)
+        if not _held_at(caged, values, -1, al + (i + 1) * dal / k, ar + (i + 1) * dar / k,
+                        x, y, geo, phys):
+            return x, y, False, (i + 1.0) / k
+    return x, y, True, 1.0
+
+
+@_flow_jit
+def _flow_object(grad, caged, wall, carry, gripped, values, geo, phys, n_sub, m, xs, ys, al,
+                 ar, z0, z1):
     """Integrate one object from (xs, ys) for one control period while the servos ramp from
     actuation (al, ar) toward map m's pair; (z0, z1) are its standard-normal process-noise
     draws. Returns (x, y, still held, a_left, a_right at the end of the period)."""
-    x, y, ok, held_map, end_l, end_r = _integrate(grad, caged, wall, values, geo, phys, n_sub,
-                                                  m, xs, ys, al, ar)
-    x, y, ok = _perturb(caged, wall, geo, phys, held_map, xs, ys, x, y, ok, z0, z1)
+    x, y, ok, held_m, end_l, end_r = _integrate(grad, caged, wall, carry, gripped, values, geo,
+                                                phys, n_sub, m, xs, ys, al, ar)
+    x, y, ok = _perturb(caged, wall, values, geo, phys, held_m, end_l, end_r, xs, ys, x, y, ok,
+                        z0, z1)
     return x, y, ok, end_l, end_r
 
 
 @_flow_jit
-def _perturb(caged, wall, geo, phys, held_map, xs, ys, x, y, ok, z0, z1):
+def _perturb(caged, wall, values, geo, phys, m, hl, hr, xs, ys, x, y, ok, z0, z1):
     """Process noise after one period: per-axis σ × the distance travelled from (xs, ys), never
-    through a wall; the caged test under ``held_map`` again. Returns (x, y, still held)."""
+    through a wall; the caged test (:func:`_held_at` m, hl, hr) again. Returns (x, y, still
+    held)."""
     if ok and phys[_SIGMA] > 0.0:
         travel = math.hypot(x - xs, y - ys)
         xn = x + phys[_SIGMA] * travel * z0
         yn = max(y + phys[_SIGMA] * travel * z1, geo[_PALM])
         if not _walled(wall, xn, yn, geo):  # noise does not push through a wall
             x, y = xn, yn
-            ok = _held(caged, held_map, x, y, geo)
+            ok = _held_at(caged, values, m, hl, hr, x, y, geo, phys)
     return x, y, ok
 
 
 @_flow_jit
-def _integrate(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar):
+def _integrate(grad, caged, wall, carry, gripped, values, geo, phys, n_sub, m, xs, ys, al,
+               ar):
     """The noise-free part of :func:`_flow_object`: (x, y, still held, the map the caged test
-    uses at the end, a_left, a_right at the end)."""
-    dt = phys[_DT]
-    palm = geo[_PALM]
+    uses at the end — −1: the maps around the end actuation, :func:`_held_at` —, a_left,
+    a_right at the end)."""
     n = values.shape[0]
     tl = al
     tr = ar
     if n >= 2:
         tl = values[m // n]
         tr = values[m % n]
+    return _integrate_to(grad, caged, wall, carry, gripped, values, geo, phys, n_sub, m, tl, tr,
+                         xs, ys, al, ar)
+
+
+@_flow_jit
+def _integrate_to(grad, caged, wall, carry, gripped, values, geo, phys, n_sub, m, tl, tr, xs,
+                  ys, al, ar):
+    """:func:`_integrate` toward the actuation pair (tl, tr): map m's, or (m = −1, a value
+    grid only) any pair of the value range, whose landscape is the blend of its four maps."""
+    dt = phys[_DT]
+    palm = geo[_PALM]
+    pads = phys[_PADS] > 0.0
     max_change = phys[_RATE] * phys[_PERIOD]
     end_l = _ramp(al, tl, max_change)
     end_r = _ramp(ar, tr, max_change)
@@ -544,10 +765,21 @@ def _integrate(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar):
     cl = al  # the actuation now; (al, ar) stays the ramp's origin
     cr = ar
     rate = phys[_RATE]
-    held_map = m if (al == tl and ar == tr) else _nearest_map(values, al, ar, phys)
-    ok = _held(caged, held_map, x, y, geo)
+    held_m = m if (al == tl and ar == tr) else -1
+    ok = _held_at(caged, values, held_m, al, ar, x, y, geo, phys)
     if not ok:
-        return x, y, ok, held_map, end_l, end_r
+        return x, y, ok, held_m, end_l, end_r
+    if pads and math.isinf(rate) and (al != tl or ar != tr):
+        # An instant switch: the pads carry the object through the whole jump at once, then
+        # the period goes on in the commanded landscape.
+        x, y, ok, _ = _carry_step(carry, caged, gripped, values, al, ar, tl - al, tr - ar, x, y,
+                                  geo, phys)
+        ok = ok and _held_at(caged, values, m, tl, tr, x, y, geo, phys)
+        cl = tl
+        cr = tr
+        held_m = m
+        if not ok:
+            return x, y, ok, held_m, end_l, end_r
     for _ in range(n_sub):
         h = dt
         if cl != tl or cr != tr:
@@ -558,14 +790,32 @@ def _integrate(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar):
             t += dt
             el = _ramp(al, tl, rate * t)
             er = _ramp(ar, tr, rate * t)
-            held_map = m if (el == tl and er == tr) else _nearest_map(values, el, er, phys)
-            vx, vy = _velocity(grad, caged, values, m, cl, cr, x, y, geo, phys, True)
-            xn, yn, ok = _midpoint(grad, caged, values, held_map, ml, mr, x, y, dt, geo, phys,
-                                   vx, vy, True)
+            held_m = m if (el == tl and er == tr) else -1
+            done = 0.0
+            xn, yn, ok = x, y, True
+            if pads:
+                # Sticking pads: the object goes where the pads take it.
+                xn, yn, ok, done = _carry_step(carry, caged, gripped, values, cl, cr, el - cl,
+                                               er - cr, x, y, geo, phys)
+            if ok and done < 1.0:
+                # The pads let go (or there are none): it slides down the blended landscape.
+                vx, vy = _velocity(grad, caged, values, m, cl, cr, xn, yn, geo, phys, True)
+                xn, yn, ok = _midpoint(grad, caged, values, held_m, ml, mr, el, er, xn, yn,
+                                       dt * (1.0 - done), geo, phys, vx, vy, True)
+            else:
+                vx, vy = (xn - x) / dt, (yn - y) / dt
+            if ok:
+                ok = _held_where_crossing(caged, values, cl, cr, el, er, xn, yn, geo, phys)
             cl = el
             cr = er
         else:
-            vx, vy = _velocity(grad, caged, values, m, tl, tr, x, y, geo, phys, False)
+            blend = m < 0
+            if pads:
+                share = _carry(carry, caged, gripped, values, m, tl, tr, x, y, geo, phys,
+                               blend)[4]
+                if share > GRIP_SHARE:
+                    break  # held by the pads in a static landscape: it stays
+            vx, vy = _velocity(grad, caged, values, m, tl, tr, x, y, geo, phys, blend)
             if vx == 0.0 and vy == 0.0:
                 break  # the field is static: an object at rest stays at rest
             if vy < 0.0 and y > palm and y + dt * vy < palm:
@@ -574,37 +824,37 @@ def _integrate(grad, caged, wall, values, geo, phys, n_sub, m, xs, ys, al, ar):
                 tau = (y - palm) / -vy
                 x += tau * vx
                 y = palm
-                ok = _held(caged, m, x, y, geo)
+                ok = _held_at(caged, values, m, tl, tr, x, y, geo, phys)
                 if not ok:
                     break
                 h = dt - tau
-                vx, vy = _velocity(grad, caged, values, m, tl, tr, x, y, geo, phys, False)
+                vx, vy = _velocity(grad, caged, values, m, tl, tr, x, y, geo, phys, blend)
                 if vx == 0.0 and vy == 0.0:
                     break
-            xn, yn, ok = _midpoint(grad, caged, values, m, tl, tr, x, y, h, geo, phys, vx, vy,
-                                   False)
-            held_map = m
+            xn, yn, ok = _midpoint(grad, caged, values, m, tl, tr, tl, tr, x, y, h, geo, phys,
+                                   vx, vy, blend)
+            held_m = m
         if not ok and _walled(wall, xn, yn, geo):
             # Pressed against the palm or an open finger: not an escape. The wall's
             # reaction cancels the push into it; the object slides along it or stays.
             ok = True
-            xn, yn = _slide(caged, wall, held_map, x, y, h, geo, vx, vy)
+            xn, yn = _slide(caged, wall, values, held_m, cl, cr, x, y, h, geo, phys, vx, vy)
             if xn == x and yn == y and cl == tl and cr == tr:
                 break  # stuck against the wall in a static field
         x, y = xn, yn
         if not ok:
             break
-    return x, y, ok, held_map, end_l, end_r
+    return x, y, ok, held_m, end_l, end_r
 
 
 @njit(cache=True)
-def _flow_kernel(grad, caged, wall, values, geo, phys, n_sub, pos, act, actions, noise, out,
-                 held, act_out):
+def _flow_kernel(grad, caged, wall, carry, gripped, values, geo, phys, n_sub, pos, act, actions,
+                 noise, out, held, act_out):
     """:func:`_flow_object` for each of N objects: positions (N, 2), actuations (N, 2)."""
     for k in range(pos.shape[0]):
-        x, y, ok, el, er = _flow_object(grad, caged, wall, values, geo, phys, n_sub, actions[k],
-                                        pos[k, 0], pos[k, 1], act[k, 0], act[k, 1], noise[k, 0],
-                                        noise[k, 1])
+        x, y, ok, el, er = _flow_object(grad, caged, wall, carry, gripped, values, geo, phys,
+                                        n_sub, actions[k], pos[k, 0], pos[k, 1], act[k, 0],
+                                        act[k, 1], noise[k, 0], noise[k, 1])
         out[k, 0] = x
         out[k, 1] = y
         held[k] = ok
@@ -613,21 +863,43 @@ def _flow_kernel(grad, caged, wall, values, geo, phys, n_sub, pos, act, actions,
 
 
 @njit(cache=True, nogil=True)
-def _flow_samples_kernel(grad, caged, wall, values, geo, phys, n_sub, pos, act, actions, noise,
-                         out, held):
+def _flow_samples_kernel(grad, caged, wall, carry, gripped, values, geo, phys, n_sub, pos, act,
+                         actions, noise, out, held):
     """K noisy outcomes per object (noise (N, K, 2) → out (N, K, 2), held (N, K)): the flow is
     deterministic and the noise comes after it, so each object is integrated once. ``nogil``:
     a large batch runs on several threads at once (:meth:`FlowPlan.samples`)."""
     for k in range(pos.shape[0]):
-        x, y, ok, held_map, _, _ = _integrate(grad, caged, wall, values, geo, phys, n_sub,
-                                              actions[k], pos[k, 0], pos[k, 1], act[k, 0],
-                                              act[k, 1])
+        x, y, ok, held_m, el, er = _integrate(grad, caged, wall, carry, gripped, values, geo,
+                                              phys, n_sub, actions[k], pos[k, 0], pos[k, 1],
+                                              act[k, 0], act[k, 1])
         for s in range(noise.shape[1]):
-            xs, ys, oks = _perturb(caged, wall, geo, phys, held_map, pos[k, 0], pos[k, 1], x, y,
-                                   ok, noise[k, s, 0], noise[k, s, 1])
+            xs, ys, oks = _perturb(caged, wall, values, geo, phys, held_m, el, er, pos[k, 0],
+                                   pos[k, 1], x, y, ok, noise[k, s, 0], noise[k, s, 1])
             out[k, s, 0] = xs
             out[k, s, 1] = ys
             held[k, s] = oks
+
+
+@njit(cache=True)
+def _track_kernel(grad, caged, wall, carry, gripped, values, geo, phys, n_sub, pos, act, path,
+                  out, held):
+    """Objects (W, 2) whose hands start at actuations (W, 2) and are commanded the pairs of
+    ``path`` (W, K, 2) one control period each: positions (W, K, 2) and held (W, K) after each
+    period (a dropped object stays where it left the cage, held False from then on)."""
+    for w in range(pos.shape[0]):
+        x = pos[w, 0]
+        y = pos[w, 1]
+        al = act[w, 0]
+        ar = act[w, 1]
+        ok = True
+        for k in range(path.shape[1]):
+            if ok:
+                x, y, ok, _, al, ar = _integrate_to(grad, caged, wall, carry, gripped, values,
+                                                    geo, phys, n_sub, -1, path[w, k, 0],
+                                                    path[w, k, 1], x, y, al, ar)
+            out[w, k, 0] = x
+            out[w, k, 1] = y
+            held[w, k] = ok
 
 
 def flow_step(
@@ -683,6 +955,37 @@ def ramp_actuations(
     return FlowPlan.build(library, params, 0.0).ramp(_start_actuations(library, act, a), act)
 
 
+def flow_track(
+    library: EnergyMapLibrary, positions: ArrayLike, actuations: ArrayLike, path: ArrayLike,
+    params: FlowParams = FlowParams(),
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Move W objects along commanded actuation paths, noise-free: object w starts at
+    ``positions[w]`` (m) with its hand at ``actuations[w]`` and is commanded the pair
+    ``path[w, k]`` for control period k (any pairs within the library's value range, not only
+    its maps': the landscape between maps is the blend of the four around the pair). Returns
+    the positions (W, K, 2), m, after each period and ``held`` (W, K) (False from the period
+    the object leaves the cage on). What a recorded command sequence does in this world."""
+    pos = np.ascontiguousarray(positions, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 2 or not np.all(np.isfinite(pos)):
+        raise ValueError(f"positions must be a finite (W, 2) array in m, got shape {pos.shape}")
+    w = pos.shape[0]
+    start = _start_actuations(library, np.zeros(w, dtype=np.int64), actuations)
+    p = np.ascontiguousarray(path, dtype=np.float64)
+    if p.ndim != 3 or p.shape[0] != w or p.shape[2] != 2 or not np.all(np.isfinite(p)):
+        raise ValueError(f"path must be a finite ({w}, K, 2) array of actuation pairs, got "
+                         f"shape {p.shape}")
+    _start_actuations(library, np.zeros(p.shape[0] * p.shape[1], dtype=np.int64),
+                      p.reshape(-1, 2))
+    plan = FlowPlan.build(library, params, 0.0)
+    if plan.values.size < 2:
+        raise ValueError("flow_track needs a library whose maps are a grid of actuation pairs "
+                         "and servos that ramp (actuation_ramp=True) or sticking pads")
+    out = np.empty((w, p.shape[1], 2))
+    held = np.empty((w, p.shape[1]), dtype=np.bool_)
+    _track_kernel(*plan.kernel_args, pos, start, p, out, held)
+    return out, held
+
+
 @njit(cache=True)
 def _ramp_kernel(start, target, max_change, out):
     """:func:`_ramp` for every entry of (N, 2) arrays."""
@@ -729,12 +1032,17 @@ class KernelArgs(NamedTuple):
     """(nx, ny, L), node-major as ``grad``."""
     wall: NDArray[np.bool_]
     """(nx, ny): the palm or an open finger is there."""
+    carry: NDArray[np.float64]
+    """(nx, ny, L, 4) the pads' carry C₀₀, C₀₁, C₁₀, C₁₁ (m per unit actuation)."""
+    gripped: NDArray[np.bool_]
+    """(nx, ny, L): both pads hold the object in a stable grasp."""
     values: NDArray[np.float64]
     """The per-finger actuation values the servos ramp across (empty: no ramp)."""
     geometry: NDArray[np.float64]
     """Indexed by _X0, _Y0, _X1, _Y1, _DX, _DY, _PALM (m)."""
     phys: NDArray[np.float64]
-    """Indexed by _DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING."""
+    """Indexed by _DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING,
+    _PADS, _CARRY_STEP."""
     n_substeps: int
 
 
@@ -753,24 +1061,31 @@ class FlowPlan:
         """The plan for ``library``, ``params`` and process-noise level ``sigma``."""
         n_sub = params.n_substeps(library)
         table = _flow_table(library)
-        ramp = params.actuation_ramp and table.values.size >= 2
+        grid = table.values.size >= 2
+        ramp = params.actuation_ramp and grid
+        pads = params.contact_model == STICKING_PADS
+        # Sticking pads carry the object with the actuation's change, so they need the value
+        # grid even without a ramp: an instant switch is then a ramp of infinite speed.
+        keep_values = ramp or (pads and grid)
         v = table.values
         spacing = np.diff(v) if v.size >= 2 else np.ones(1)
         even = bool(np.allclose(spacing, spacing[0], rtol=0, atol=1e-12))
-        phys = np.zeros(8)
-        phys[[_DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING]] = (
+        phys = np.zeros(N_PHYS)
+        phys[[_DT, _MOBILITY, _VMAX, _FRICTION, _SIGMA, _RATE, _PERIOD, _INV_SPACING, _PADS,
+              _CARRY_STEP]] = (
             params.control_period / n_sub, params.mobility, params.max_speed,
             params.friction_force, sigma, library.hand.actuation_rate if ramp else math.inf,
-            params.control_period, 1.0 / spacing[0] if even else 0.0)
-        return cls(table, n_sub, phys, table.values if ramp else np.zeros(0),
+            params.control_period, 1.0 / spacing[0] if even else 0.0,
+            float(pads), params.substep_length(library))
+        return cls(table, n_sub, phys, table.values if keep_values else np.zeros(0),
                    np.ascontiguousarray(library.actuations, dtype=np.float64))
 
     @property
     def kernel_args(self) -> KernelArgs:
         """The leading arguments of :func:`_flow_object` / :func:`_flow_kernel`."""
         t = self.table
-        return KernelArgs(t.grad, t.caged, t.wall, self.values, t.geometry, self.phys,
-                          self.n_substeps)
+        return KernelArgs(t.grad, t.caged, t.wall, t.carry, t.gripped, self.values, t.geometry,
+                          self.phys, self.n_substeps)
 
     def run(
         self, pos: NDArray[np.float64], act: NDArray[np.int64], noise: NDArray[np.float64],

@@ -39,10 +39,11 @@ from t42_env.finger_fields import FingerField
 from t42_env.hand import HandParams
 from t42_env.recordings import (
     ACTUATION_PER_STEP,
+    BACKDRIVE_PER_LOAD_COUNT,
     RECORDED_ACTUATOR_TRAVEL,
-    TORQUE_PER_LOAD_COUNT,
     Recording,
 )
+from t42_env.replay import trivial_direction
 
 Array = NDArray[np.float64]
 
@@ -72,28 +73,81 @@ TARGETS: dict[str, float] = {
 share of clearly moving steps whose x / y direction the model predicts."""
 
 
-def actuation_estimate(
-    hand: HandParams, rec: Recording, *, rows: int = CALIBRATION_ROWS, taut: float = TAUT_LOAD
-) -> Array:
-    """(N, 2) absolute actuation (left, right) of a recording: calibrated offset + commands.
+ANCHOR_ROWS = 300
+"""Rows (30 s) before a row whose taut-tendon rows re-anchor the absolute actuation there
+(:func:`anchored_actuation`): long hand-driven runs drift by up to 0.1 (the right tendon's
+take-up creeps), so one calibration at the start does not hold for minutes."""
+MIN_ANCHOR_ROWS = 20
+"""Fewest taut rows in the look-back that re-anchor the actuation; with fewer the run's
+calibration (:func:`actuation_estimate`) holds."""
 
-    The offset of each finger is the median, over the first ``rows`` rows whose load exceeds
-    ``taut`` (all of the first rows if none does), of (θ(q_observed) + back-drive)/travel − the
-    commanded change so far; the back-drive is what the model's servo gives way under the
-    recorded load (:meth:`HandParams.backdrive`, :data:`TORQUE_PER_LOAD_COUNT`).
-    """
-    out = np.empty((rec.n_steps, 2))
+
+def _offset_samples(hand: HandParams, rec: Recording, taut: float, backdrive: float
+                    ) -> tuple[Array, Array]:
+    """Per row and finger, the absolute actuation the observed configuration implies minus the
+    commanded change so far — (θ(q) + back-drive)/travel − change, the back-drive ``backdrive``
+    rad per load count — and whether that finger's tendon is taut there (load above
+    ``taut``): (N, 2) each."""
     change = rec.actuation_change * command_scale(hand)
+    samples = np.empty((rec.n_steps, 2))
     for k, q in enumerate((rec.q_left, rec.q_right)):
-        servo = hand.backdrive(np.maximum(rec.loads[:, k], 0.0) * TORQUE_PER_LOAD_COUNT)
+        servo = backdrive * np.maximum(rec.loads[:, k], 0.0)
         take_up = (hand.tendon_angle(q[:, 0], q[:, 1]) + servo) / hand.actuator_travel
-        first = np.arange(rec.n_steps) < rows
-        use = first & (rec.loads[:, k] > taut)
-        if not use.any():
-            use = first
-        offset = float(np.median(take_up[use] - change[use, k]))
-        out[:, k] = offset + change[:, k]
+        samples[:, k] = take_up - change[:, k]
+    return samples, rec.loads > taut
+
+
+def actuation_estimate(
+    hand: HandParams, rec: Recording, *, rows: int = CALIBRATION_ROWS, taut: float = TAUT_LOAD,
+    backdrive: float = BACKDRIVE_PER_LOAD_COUNT,
+) -> Array:
+    """(N, 2) absolute actuation (left, right) of a recording: calibrated offset + commands,
+    within the command's range [0, 1] (a command below 0 leaves the tendon as slack as 0 does).
+
+    The offset of each finger is the median, over its first ``rows`` rows with a taut tendon
+    (load above ``taut``), of (θ(q_observed) + back-drive)/travel − the commanded change so far;
+    the back-drive is what the rig's servo and tendon give way under the recorded load,
+    ``backdrive`` rad per count (:data:`~t42_env.recordings.BACKDRIVE_PER_LOAD_COUNT`). A
+    finger whose tendon is never
+    taut uses its first ``rows`` rows: a slack tendon's command lies at or below that take-up.
+    """
+    samples, is_taut = _offset_samples(hand, rec, taut, backdrive)
+    change = rec.actuation_change * command_scale(hand)
+    return np.clip(_run_offsets(samples, is_taut, rows) + change, 0.0, 1.0)
+
+
+def _run_offsets(samples: Array, is_taut: NDArray[np.bool_], rows: int) -> Array:
+    """(2,) each finger's offset: the median of its first ``rows`` taut samples (of its first
+    ``rows`` samples if it is never taut)."""
+    out = np.empty(2)
+    for k in range(2):
+        use = np.flatnonzero(is_taut[:, k])[:rows]
+        if use.size == 0:
+            use = np.arange(min(rows, samples.shape[0]))
+        out[k] = float(np.median(samples[use, k]))
     return out
+
+
+def anchored_actuation(
+    hand: HandParams, rec: Recording, *, lookback: int = ANCHOR_ROWS, taut: float = TAUT_LOAD,
+    backdrive: float = BACKDRIVE_PER_LOAD_COUNT,
+) -> Array:
+    """(N, 2) absolute actuation re-anchored along the run: at each row, the offset is the
+    median over the taut rows among the ``lookback`` rows up to it (only what the rig had seen
+    by then), or, with fewer than :data:`MIN_ANCHOR_ROWS`, :func:`actuation_estimate`'s; within
+    [0, 1]."""
+    samples, is_taut = _offset_samples(hand, rec, taut, backdrive)
+    change = rec.actuation_change * command_scale(hand)
+    offset = np.broadcast_to(_run_offsets(samples, is_taut, CALIBRATION_ROWS),
+                             samples.shape).copy()
+    for k in range(2):
+        count = np.cumsum(is_taut[:, k])
+        for i in range(rec.n_steps):
+            lo = max(0, i - lookback + 1)
+            if count[i] - (count[lo - 1] if lo else 0) >= MIN_ANCHOR_ROWS:
+                window = samples[lo : i + 1, k][is_taut[lo : i + 1, k]]
+                offset[i, k] = float(np.median(window))
+    return np.clip(offset + change, 0.0, 1.0)
 
 
 def command_scale(hand: HandParams) -> float:
@@ -216,7 +270,7 @@ def couple_where_touching(hand: HandParams, radius: float, xy: Array, actuation:
     recorded row has its own pair) replaces the configuration ``q`` (N, 2, 2) rad and the caged
     flag ``hits`` (N,)."""
     for k in np.flatnonzero(touching):
-        eq = hand_equilibrium(hand, radius, xy[k][None], actuation[k])
+        eq = hand_equilibrium(hand, radius, xy[k][None], np.clip(actuation[k], 0.0, 1.0))
         q[k, 0], q[k, 1] = eq.q_left[0], eq.q_right[0]
         hits[k] = bool(eq.caged[0])
 
@@ -242,11 +296,14 @@ def score(
     fields: dict[float, FingerField] | None = None,
     grid_spacing: float = 0.002,
     every: int = 1,
+    backdrive: float = BACKDRIVE_PER_LOAD_COUNT,
 ) -> FidelityScores:
     """All scores of ``hand`` on ``recordings`` (each with the object radius in its name).
 
     ``fields`` caches the :class:`FingerField` per object radius (built here if missing, on a
-    ``grid_spacing`` m grid); ``every`` subsamples the rows scored for caging and angles. With
+    ``grid_spacing`` m grid); ``every`` subsamples the rows scored for caging and angles;
+    ``backdrive`` (rad per load count) calibrates the absolute actuation
+    (:func:`anchored_actuation`). With
     ``hand.finger_contact`` the caged flags and finger angles where the separable fingers
     interpenetrate come from the coupled equilibrium (:func:`couple_where_touching`), and so do
     the forces of the motion windows where they do (:func:`couple_forces_where_touching`).
@@ -259,12 +316,13 @@ def score(
     w_disp: list[Array] = []
     w_flow: list[Array] = []
     w_effect: list[Array] = []
+    w_rule: list[Array] = []
     for rec in recordings:
         radius = rec.object_radius
         if radius not in fields:
             fields[radius] = FingerField.build(hand, radius, grid_spacing=grid_spacing)
         ff = fields[radius]
-        act = actuation_estimate(hand, rec)
+        act = anchored_actuation(hand, rec, backdrive=backdrive)
         rows = np.arange(0, rec.n_steps, max(1, every))
         p = rec.object_xy[rows]
         a = act[rows]
@@ -287,6 +345,7 @@ def score(
             w_disp.append(win.displacement)
             w_flow.append(g_end)
             w_effect.append(g_end - g_start)
+            w_rule.append(trivial_direction(win.action[:, None, :]))
     hits = np.concatenate(caged_hits) if caged_hits else np.zeros(0, bool)
     err = np.concatenate(errors) if errors else np.zeros((0, 2, 2))
     names = ("left_q1", "left_q2", "right_q1", "right_q2")
@@ -297,6 +356,8 @@ def score(
         acts, disp = np.concatenate(w_act), np.concatenate(w_disp)
         motion["flow"] = _direction_table(acts, disp, np.concatenate(w_flow), clear=CLEAR_MOTION)
         motion["action_effect"] = _direction_table(acts, disp, np.concatenate(w_effect),
+                                                   clear=CLEAR_MOTION)
+        motion["trivial_rules"] = _direction_table(acts, disp, np.concatenate(w_rule),
                                                    clear=CLEAR_MOTION)
     return FidelityScores(
         n_positions=int(hits.size),

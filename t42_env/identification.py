@@ -44,6 +44,7 @@ from t42_env.recordings import (
     fit_circle,
     frames_by_session,
 )
+from t42_env.replay import WorldReplay, replay, replay_objective
 
 Array = NDArray[np.float64]
 
@@ -209,21 +210,93 @@ def fit_compliance(
     recordings: Sequence[Recording],
     hand: HandParams,
     *,
+    backdrive: float,
     grid_spacing: float = 0.002,
     every: int = 5,
     progress: Callable[[Iterable], Iterable] | None = None,
 ) -> dict[str, object]:
-    """Score every candidate of :func:`compliance_candidates` on ``recordings`` and pick the
-    best by :func:`compliance_objective`. Returns the table and the choice."""
+    """Score every candidate of :func:`compliance_candidates` on ``recordings`` (their actuation
+    calibrated with ``backdrive`` rad per load count) and pick the best by
+    :func:`compliance_objective`. Returns the table and the choice."""
     cands = compliance_candidates(hand)
     it = progress(cands) if progress is not None else cands
     table = []
     for change, h in it:
-        s = score(h, recordings, grid_spacing=grid_spacing, every=every).as_dict()
+        s = score(h, recordings, grid_spacing=grid_spacing, every=every,
+                  backdrive=backdrive).as_dict()
         table.append({**change, "objective": list(compliance_objective(s)), "scores": s})
     best = max(range(len(table)), key=lambda i: tuple(table[i]["objective"]))
     return {"candidates": table, "best": {k: table[best][k] for k in COMPLIANCE_GRID},
             "best_index": best}
+
+
+# ---------------------------------------------------------------------------- replay
+REPLAY_STIFFNESS_BOUNDS = (0.1, 1.5)
+"""The servo stiffness searched by :func:`fit_by_replay`, as factors of the load-based one."""
+REPLAY_BACKDRIVE_BOUNDS = (0.5, 16.0)
+"""The calibration's back-drive per load count searched, as factors of the transmission
+regression's (:data:`t42_env.recordings.BACKDRIVE_PER_LOAD_COUNT`'s lower bound)."""
+REPLAY_XTOL = 0.05
+"""Tolerance of each search in log of the parameter (5 %)."""
+
+
+def fit_by_replay(
+    recordings: Sequence[Recording], hand: HandParams, *, backdrive: float,
+    params: object = None, progress: Callable[[str], None] | None = None,
+) -> dict[str, object]:
+    """The servo stiffness K (N·m/rad) and the recordings' back-drive per load count (rad of
+    spool per count: how the absolute actuation is calibrated, :mod:`t42_env.fidelity`) whose
+    sticking-pad world best replays ``recordings`` open loop
+    (:func:`t42_env.replay.replay_objective`: the median error over persistence's, averaged
+    over 1, 3 and 10 s).
+
+    Both are what the replay exposes: the pads carry the object as far as the servos' give lets
+    the closed chain move (:mod:`t42_env.grip`), and the load-based K rests on a torque-per-
+    count estimate; the back-drive per count sets how tightly the calibrated hand grips, and
+    its regression on noisy loads (``backdrive``, the transmission fit's) is a lower bound.
+    Profile search: for each K (bounded Brent in log K, :data:`REPLAY_STIFFNESS_BOUNDS` ×
+    ``hand``'s), the best back-drive (bounded Brent in its log,
+    :data:`REPLAY_BACKDRIVE_BOUNDS` × ``backdrive``) — a K costs a library per object, a
+    back-drive only a replay. ``params``: the world's :class:`~t42_env.dynamics.FlowParams`
+    (default: the sticking pads). Returns every evaluation and the best."""
+    from scipy.optimize import minimize_scalar
+
+    from t42_env.dynamics import FlowParams
+
+    flow = params if params is not None else FlowParams()
+    k0 = hand.servo_stiffness
+    table: list[dict[str, object]] = []
+
+    def evaluate(h: HandParams, world: WorldReplay, log_c: float) -> float:
+        c = backdrive * math.exp(log_c)
+        _, _, scores = replay(h, recordings, {"world": world}, backdrive=c)
+        value = replay_objective(scores)
+        table.append({"servo_stiffness": h.servo_stiffness, "backdrive_rad_per_count": c,
+                      "objective": value,
+                      "horizons": {k: {n: row["world"][n] for n in
+                                       ("median_mm", "ratio_to_persistence", "beats_persistence",
+                                        "false_drops")}
+                                   for k, row in scores["horizons"].items()}})
+        if progress is not None:
+            progress(f"K = {h.servo_stiffness:.3f} N·m/rad, back-drive {c:.3g} rad/count: "
+                     f"replay objective {value:.4f}")
+        return value
+
+    def profile(log_k: float) -> float:
+        h = hand.replace(servo_stiffness=k0 * math.exp(log_k))
+        world = WorldReplay(h, flow)
+        res = minimize_scalar(lambda lc: evaluate(h, world, lc),
+                              bounds=tuple(math.log(b) for b in REPLAY_BACKDRIVE_BOUNDS),
+                              method="bounded", options={"xatol": REPLAY_XTOL})
+        return float(res.fun)
+
+    minimize_scalar(profile, bounds=tuple(math.log(b) for b in REPLAY_STIFFNESS_BOUNDS),
+                    method="bounded", options={"xatol": REPLAY_XTOL})
+    best = min(table, key=lambda r: r["objective"])
+    return {"evaluations": table, "best": best, "load_based_servo_stiffness": k0,
+            "regressed_backdrive_rad_per_count": backdrive,
+            "implied_torque_per_count_nm": best["servo_stiffness"]
+            * best["backdrive_rad_per_count"]}
 
 
 # ---------------------------------------------------------------------------- all of it
@@ -232,11 +305,15 @@ def identify(
     *,
     base: HandParams | None = None,
     compliance: bool = True,
+    replay_fit: bool = True,
     progress: Callable[[Iterable], Iterable] | None = None,
+    status: Callable[[str], None] | None = None,
 ) -> Identification:
-    """Fit geometry, transmission and (optionally) compliance on ``recordings``; the other
-    fields of ``base`` (default :meth:`HandParams.t42_parallel_estimate`, the pre-data
-    estimate, so nothing identified leaks in) are kept."""
+    """Fit geometry, transmission, (optionally) compliance and (optionally) the servo stiffness
+    and the calibration's back-drive per load count by open-loop replay
+    (:func:`fit_by_replay`) on ``recordings``; the other fields of
+    ``base`` (default :meth:`HandParams.t42_parallel_estimate`, the pre-data estimate, so
+    nothing identified leaks in) are kept. ``status`` receives a line per replay evaluation."""
     base = base if base is not None else HandParams.t42_parallel_estimate()
     geometry = fit_geometry(recordings)
     q1_min = float(geometry["proximal_min_angle_rad"])
@@ -263,8 +340,9 @@ def identify(
     hand = hand.replace(actuator_travel=full_range_travel(hand))
     report: dict[str, object] = {"geometry": geometry, "transmission": transmission,
                                  "recordings": [r.name for r in recordings]}
-    if compliance:
-        comp = fit_compliance(recordings, hand, progress=progress)
+    regressed = left["backdrive_rad_per_load_count"] if left is not None else None
+    if compliance and regressed is not None:
+        comp = fit_compliance(recordings, hand, backdrive=regressed, progress=progress)
         best = comp["best"]
         hand = with_compliance(hand, best["spring_ratio"], best["distal_rest_deg"],
                                best["proximal_rest_deg"])
@@ -273,5 +351,9 @@ def identify(
     # compliance grid above is scored as the base scores, with the fingers touching only the
     # object — the coupled solve per candidate would multiply its cost).
     hand = hand.replace(finger_contact=True)
+    if replay_fit and regressed is not None:
+        fit = fit_by_replay(recordings, hand, backdrive=regressed, progress=status)
+        hand = hand.replace(servo_stiffness=float(fit["best"]["servo_stiffness"]))
+        report["replay"] = fit
     report["hand"] = dataclasses.asdict(hand)
     return Identification(hand=hand, report=report)

@@ -37,17 +37,14 @@ from t42_env.geometry import node_index
 from t42_env.hand import HandParams
 from t42_env.objects import Disk
 
-MODEL_VERSION = "t42-energy-5"
-"""Bumped whenever the energy model changes its numbers, so old cache files are not reused
-(3: finger–finger contact, :mod:`t42_env.contact`; 4: its coupled solve converged — a
-trust-region SQP instead of the compass search — which changes the contact cells only; 5: a
-torque-limited actuator's kink modelled in that solve, which changes its contact cells only)."""
+MODEL_VERSION = "t42-energy-6"
+"""Bumped whenever the energy model changes its numbers, so old cache files are not reused."""
 
 DEFAULT_GRID_SPACING = 0.001
 """Map grid spacing, m (1 mm: the issue's resolution target)."""
 
 _ARRAYS = ("xs", "ys", "actuations", "energy", "gradient", "caged", "q_left", "q_right",
-           "finger_contact")
+           "finger_contact", "carry", "gripped")
 
 
 def default_cache_dir() -> Path:
@@ -124,7 +121,10 @@ class EnergyMapLibrary:
     ``caged`` (L, nx, ny) bool; ``q_left``, ``q_right`` (L, nx, ny, 2) equilibrium joint angles,
     rad (NaN where the object cannot be placed) — never inside each other; ``finger_contact``
     (L, nx, ny) bool: the fingers touch each other there (their own equilibria would
-    interpenetrate; the coupled equilibrium of :mod:`t42_env.contact` is stored); ``hand``;
+    interpenetrate; the coupled equilibrium of :mod:`t42_env.contact` is stored); ``carry``
+    (L, nx, ny, 2, 2), m per unit actuation: how the object moves with sticking pads when the
+    actuation changes (column f: ∂centre/∂a_f; :mod:`t42_env.grip`), 0 where not ``gripped``
+    (L, nx, ny) bool: both pads touch the object in a stable stuck grasp; ``hand``;
     ``object_radius``, m.
     """
 
@@ -139,6 +139,8 @@ class EnergyMapLibrary:
     q_left: NDArray[np.float64]
     q_right: NDArray[np.float64]
     finger_contact: NDArray[np.bool_]
+    carry: NDArray[np.float64]
+    gripped: NDArray[np.bool_]
     build_seconds: float = 0.0
 
     def __post_init__(self) -> None:
@@ -152,6 +154,8 @@ class EnergyMapLibrary:
             "q_left": (n_maps, nx, ny, 2),
             "q_right": (n_maps, nx, ny, 2),
             "finger_contact": (n_maps, nx, ny),
+            "carry": (n_maps, nx, ny, 2, 2),
+            "gripped": (n_maps, nx, ny),
         }
         for name, shape in expect.items():
             if getattr(self, name).shape != shape:
@@ -173,6 +177,7 @@ class EnergyMapLibrary:
     ) -> EnergyMapLibrary:
         """Compute all maps for ``hand`` and an object of radius ``object_radius`` (m)."""
         from t42_env.energy import compute_maps
+        from t42_env.grip import carry_maps
 
         object_radius, grid_spacing, values = normalize_inputs(object_radius, grid_spacing,
                                                                actuation_values)
@@ -184,18 +189,23 @@ class EnergyMapLibrary:
             raise ValueError(f"the hand cages an object of radius {object_radius * 1e3:g} mm "
                              f"nowhere, under any of the {len(values) ** 2} actuations")
         grad = energy_gradient(result.energy, xs, ys)
+        pairs = actuation_pairs(values)
+        carry, gripped = carry_maps(hand, object_radius, xs, ys, pairs, result.caged,
+                                    result.q_left, result.q_right)
         return cls(
             hand=hand,
             object_radius=object_radius,
             xs=xs,
             ys=ys,
-            actuations=actuation_pairs(values),
+            actuations=pairs,
             energy=result.energy,
             gradient=grad,
             caged=result.caged,
             q_left=result.q_left,
             q_right=result.q_right,
             finger_contact=result.finger_contact,
+            carry=carry,
+            gripped=gripped,
             build_seconds=time.perf_counter() - t0,
         )
 
@@ -520,7 +530,7 @@ class EnergyMapLibrary:
         ``field(l, X, Y)`` returns (energy, caged) arrays of shape (L, nx, ny) for map indices
         ``l`` (L, 1, 1) and grid coordinates ``X``, ``Y`` (1, nx, ny); γ comes from the same
         finite differences as a physical library. Finger configurations are 0 (open) and every
-        node is feasible.
+        node is feasible, and no pads grip (no carry): the object only slides.
         """
         xs = np.asarray(xs, dtype=float)
         ys = np.asarray(ys, dtype=float)
@@ -546,6 +556,8 @@ class EnergyMapLibrary:
             q_left=q_open,
             q_right=q_open.copy(),
             finger_contact=np.zeros(energy.shape, dtype=bool),
+            carry=np.zeros((*energy.shape, 2, 2)),
+            gripped=np.zeros(energy.shape, dtype=bool),
         )
 
 

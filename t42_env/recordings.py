@@ -113,6 +113,17 @@ openhand ``read_load`` returns Present Current (2.69 mA per count, XM430 control
 XM430-W350 datasheet gives 4.1 N·m stall torque at 2.3 A (12 V); torque ∝ current, no-load
 current neglected."""
 
+BACKDRIVE_PER_LOAD_COUNT = 5.0207e-3
+"""rad of spool per recorded load count: how far the commanded spool angle runs ahead of the
+one the finger's configuration takes up, per count of servo load (the servo's and the
+tendon's give together); the calibration of the recordings' absolute actuation
+(:mod:`t42_env.fidelity`) rests on it. *Identified by open-loop replay* with the servo
+stiffness (``t42 identify``, :func:`t42_env.identification.fit_by_replay`): the value whose
+calibrated starts the sticking-pad world best replays from. The transmission fit's regression
+of the same quantity on the loads gives 7.79·10⁻⁴ (13 574 taut rows of the clean left finger):
+a lower bound, since the servo's current reading is noisy and noise in a regressor shrinks its
+slope."""
+
 DEFAULT_JOINT_DISTANCE = 0.0625
 """m: distance from the base joint to the distal joint along the proximal link (a pooled
 circle fit of the left distal marker in the proximal link's frame puts the distal joint at
@@ -170,9 +181,14 @@ class RecordingError(ValueError):
 
 def object_radius_from_name(name: str) -> float:
     """Object radius (m) from its name: ``cyl<D>`` is most likely a cylinder of diameter D mm
-    (cyl35 → 17.5 mm). NaN for names that are not ``cyl<D>``."""
-    m = re.fullmatch(r"cyl(\d+(?:\.\d+)?)", name.strip())
-    return float(m.group(1)) * 0.5 * _MM if m else float("nan")
+    (cyl35 → 17.5 mm), with or without a suffix naming the rig's hand or the object's colour
+    (``cyl35_red``, ``cyl35-blue``). Raises :class:`ValueError` for any other name: an object
+    whose size is unknown cannot be scored."""
+    m = re.fullmatch(r"cyl(\d+(?:\.\d+)?)(?:[_\-][A-Za-z0-9_\-]*)?", name.strip())
+    if m is None or float(m.group(1)) <= 0:
+        raise ValueError(f"object name {name!r} does not give its size: expected 'cyl<diameter "
+                         f"in mm>' with an optional '_suffix' (e.g. 'cyl35' or 'cyl35_red')")
+    return float(m.group(1)) * 0.5 * _MM
 
 
 def _array(archive: Any, key: str, path: Path) -> np.ndarray:
@@ -440,6 +456,128 @@ def fit_hand_frame(states_list: Iterable[ArrayLike], *, name: str = "hand frame"
     return frame
 
 
+# --- which servo drives which finger -----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ServoMapping:
+    """How a session's recorded columns belong to the hand's fingers.
+
+    ``action_columns`` (left, right): the column of ``actions`` that commands each finger;
+    ``load_columns`` (left, right): the column of the loads (0 = ``load0``, 1 = ``load1``) that
+    each finger's servo reports (a servo reports its own load, so these follow the action
+    columns); ``load_signs`` (left, right): the sign that makes a finger's load positive when it
+    presses closed. ``evidence``: the statistics the mapping was read from (empty when given).
+    """
+
+    action_columns: tuple[int, int] = (1, 0)
+    load_columns: tuple[int, int] = (1, 0)
+    load_signs: tuple[float, float] = (-1.0, 1.0)
+    evidence: Mapping[str, float] = field(default_factory=dict, compare=False)
+
+    def as_dict(self) -> dict[str, object]:
+        """A JSON-ready dict."""
+        return {"action_columns": list(self.action_columns),
+                "load_columns": list(self.load_columns), "load_signs": list(self.load_signs),
+                "evidence": dict(self.evidence)}
+
+
+RIG_MAPPING = ServoMapping()
+"""The recording rig's wiring (data README): ``actions[:, 1]`` and ``load1`` belong to the left
+finger (the one at small camera x), ``actions[:, 0]`` and ``load0`` to the right one, +1
+closes; ``load1`` reads negative while its finger presses closed."""
+
+MAPPING_WINDOW = 20
+"""Clean rows (2 s) per window of :func:`detect_servo_mapping`'s regression."""
+MIN_MAPPING_T = 4.0
+"""t-statistic a mapping decision needs (below it the session is refused as ambiguous)."""
+LOAD_SIGN_AGREEMENT = 0.8
+"""Share of a load's rows that must read one sign for that to be its closing sign (the rig's
+loads agree in 97–100 % of their rows)."""
+
+
+def detect_servo_mapping(
+    items: Sequence[tuple[ArrayLike, ArrayLike]], frame: HandFrame, *, name: str = "session",
+    joint_distance: JointDistance = DEFAULT_JOINT_DISTANCE,
+) -> ServoMapping:
+    """Read from the data which action column drives which finger, and each load's sign.
+
+    ``items``: (states, actions) of the session's files, raw (:func:`read_raw`). Over clean
+    windows of :data:`MAPPING_WINDOW` rows, the change of each finger's proximal angle and of
+    each load is regressed on the change of the two commanded columns. A servo that closes its
+    finger (+1 closes) raises that finger's angle: the statistic
+    d = (β_left,1 − β_left,0) + (β_right,0 − β_right,1) is positive for the rig's wiring
+    (column 1 drives the left finger) and negative for the swapped one — and stays
+    identifiable when the two columns are mostly commanded in opposite directions. Each load
+    goes with its servo's own column; its closing sign is the one most of its rows read
+    (:data:`LOAD_SIGN_AGREEMENT`), or else that of its response to the command. Raises
+    :class:`RecordingError` (naming ``name``) where either decision falls short of
+    :data:`MIN_MAPPING_T` — a session that cannot tell is refused, never scored with a guess.
+    """
+    w = MAPPING_WINDOW
+    ys, xs = [], []
+    for states, actions in items:
+        st = np.asarray(states, dtype=float)
+        act = np.asarray(actions, dtype=float)[: len(st)]
+        keep = np.flatnonzero(good_rows(st))
+        if keep.size <= w:
+            continue
+        markers = frame.to_hand(st[keep, _MARKER_COLS].reshape(-1, 4, 2))
+        q_left, q_right = joint_angles(markers, frame.base_half_separation, joint_distance)
+        loads = st[keep][:, _LOAD_COLS]
+        command = np.vstack([np.zeros((1, 2)), np.cumsum(act[:-1], axis=0)])[keep]
+        i0 = np.flatnonzero(keep[w:] - keep[:-w] == w)[:: w // 2]
+        i1 = i0 + w
+        ys.append(np.column_stack([q_left[i1, 0] - q_left[i0, 0],
+                                   q_right[i1, 0] - q_right[i0, 0], loads[i1] - loads[i0]]))
+        xs.append(command[i1] - command[i0])
+    if not xs or sum(len(x) for x in xs) < 10:
+        raise RecordingError(name, "too few clean rows to tell which servo drives which finger "
+                                   f"(need ≥ 10 windows of {w} rows); pass mapping=")
+    y, x = np.concatenate(ys), np.concatenate(xs)
+    if np.linalg.matrix_rank(x) < 2 and not np.any(x):
+        raise RecordingError(name, "no commands recorded: cannot tell which servo drives which "
+                                   "finger; pass mapping=")
+    beta, *_ = np.linalg.lstsq(x, y, rcond=None)
+    resid = y - x @ beta
+    dof = max(len(y) - 2, 1)
+    var = np.sum(resid**2, axis=0) / dof
+    cov = np.linalg.pinv(x.T @ x)
+    c = np.array([-1.0, 1.0])
+    d = (beta[1, 0] - beta[0, 0]) + (beta[0, 1] - beta[1, 1])
+    t_finger = d / np.sqrt(max((var[0] + var[1]) * float(c @ cov @ c), 1e-300))
+    if abs(t_finger) < MIN_MAPPING_T:
+        raise RecordingError(
+            name, f"cannot tell which servo drives which finger (t = {t_finger:.1f}, need "
+                  f"|t| ≥ {MIN_MAPPING_T:g}): the fingers' angles do not follow the commands; "
+                  "pass mapping=")
+    left, right = (1, 0) if t_finger > 0 else (0, 1)
+    raw = np.concatenate([np.asarray(st, dtype=float)[:, _LOAD_COLS] for st, _ in items])
+    signs, t_loads = [], []
+    for col in (left, right):
+        # A servo that holds a grip pulls one way: the sign most of its rows read is its
+        # closing sign; where the rows do not agree, its response to its own command decides.
+        positive = float(np.mean(raw[:, col] > 0.0))
+        b = beta[col, 2 + col]
+        t = b / np.sqrt(max(var[2 + col] * cov[col, col], 1e-300))
+        if max(positive, 1.0 - positive) >= LOAD_SIGN_AGREEMENT:
+            sign = 1.0 if positive > 0.5 else -1.0
+        elif abs(t) >= MIN_MAPPING_T:
+            sign = float(np.sign(b))
+        else:
+            raise RecordingError(
+                name, f"load{col}'s sign is unknown: {positive:.0%} of its rows are positive and "
+                      f"its response to its servo's command has t = {t:.1f} (need "
+                      f"|t| ≥ {MIN_MAPPING_T:g}); pass mapping=")
+        signs.append(sign)
+        t_loads.append(float(t))
+    return ServoMapping(
+        action_columns=(left, right), load_columns=(left, right),
+        load_signs=(signs[0], signs[1]),
+        evidence={"t_finger": float(t_finger), "t_load_left": t_loads[0],
+                  "t_load_right": t_loads[1], "n_windows": len(y)})
+
+
 # --- recordings --------------------------------------------------------------------------------
 
 
@@ -475,6 +613,7 @@ class Recording:
     markers: Array
     frame: HandFrame
     n_file_rows: int = 0
+    mapping: ServoMapping = RIG_MAPPING
 
     def __repr__(self) -> str:
         return (
@@ -513,7 +652,11 @@ class Recording:
 
 
 def _session_key(meta: Mapping[str, Any]) -> str:
-    return f"{meta['object']}:{meta.get('kind', 'unknown')}"
+    """Object, hand (where the file names one: a rig may record with several) and run kind:
+    the files that share a camera placement and a wiring."""
+    hand = meta.get("hand")
+    return ":".join([str(meta["object"]), *([str(hand)] if hand else []),
+                     str(meta.get("kind", "unknown"))])
 
 
 def _session_label(key: str, paths: Iterable[str | os.PathLike[str]]) -> str:
@@ -554,12 +697,15 @@ def make_recording(
     frame: HandFrame,
     *,
     joint_distance: JointDistance = DEFAULT_JOINT_DISTANCE,
+    mapping: ServoMapping = RIG_MAPPING,
 ) -> Recording:
-    """A :class:`Recording` from raw arrays (as returned by :func:`read_raw`) and a frame."""
+    """A :class:`Recording` from raw arrays (as returned by :func:`read_raw`), a frame and the
+    session's servo ``mapping``."""
     p = Path(path)
     s = np.asarray(states, dtype=float)
     n = len(s)
-    a_lr = np.asarray(actions, dtype=float)[:n, [1, 0]]  # (left, right); extra rows dropped
+    # (left, right); extra rows dropped
+    a_lr = np.asarray(actions, dtype=float)[:n, list(mapping.action_columns)]
     change = np.zeros((n, 2))
     change[1:] = ACTUATION_PER_STEP * np.cumsum(a_lr[:-1], axis=0)
     keep = np.flatnonzero(good_rows(s))
@@ -567,25 +713,31 @@ def make_recording(
     markers = frame.to_hand(g[:, _MARKER_COLS].reshape(-1, 4, 2))
     q_left, q_right = joint_angles(markers, frame.base_half_separation, joint_distance)
     obj_name = str(meta["object"])
+    try:
+        radius = object_radius_from_name(obj_name)
+    except ValueError as exc:
+        raise RecordingError(p, str(exc)) from None
+    loads = g[:, _LOAD_COLS][:, list(mapping.load_columns)] * np.array(mapping.load_signs)
     return Recording(
         name=p.stem,
         path=p,
         session=_session_key(meta),
         object_name=obj_name,
-        object_radius=object_radius_from_name(obj_name),
+        object_radius=radius,
         kind=str(meta.get("kind", "unknown")),
         meta=dict(meta),
         object_xy=_readonly(frame.to_hand(g[:, 0:2] * _MM)),
         object_angle=_readonly(wrap_angle(g[:, 2] - frame.rotation)),
         q_left=_readonly(q_left),
         q_right=_readonly(q_right),
-        loads=_readonly(np.column_stack([-g[:, 12], g[:, 11]])),
+        loads=_readonly(loads),
         actions=_readonly(a_lr[keep]),
         actuation_change=_readonly(change[keep]),
         row_index=_readonly_int(keep),
         markers=_readonly(markers),
         frame=frame,
         n_file_rows=n,
+        mapping=mapping,
     )
 
 
@@ -595,16 +747,34 @@ def _readonly_int(a: ArrayLike) -> NDArray[np.int64]:
     return out
 
 
+def _session_recordings(
+    key: str, items: Sequence[tuple[Path, Array, Array, dict[str, Any]]],
+    joint_distance: JointDistance, frame: HandFrame | None, mapping: ServoMapping | None,
+) -> list[Recording]:
+    """The recordings of one session: its frame (fitted unless given) and servo mapping
+    (detected unless given), then each file."""
+    label = _session_label(key, [f for f, _, _, _ in items])
+    if frame is None:
+        frame = fit_hand_frame([s for _, s, _, _ in items], name=label)
+    if mapping is None:
+        mapping = detect_servo_mapping([(s, a) for _, s, a, _ in items], frame, name=label,
+                                       joint_distance=joint_distance)
+    return [make_recording(f, s, a, m, frame, joint_distance=joint_distance, mapping=mapping)
+            for f, s, a, m in items]
+
+
 def load_session(
     paths: Sequence[str | os.PathLike[str]],
     *,
     joint_distance: JointDistance = DEFAULT_JOINT_DISTANCE,
     frame: HandFrame | None = None,
+    mapping: ServoMapping | None = None,
 ) -> list[Recording]:
-    """Load files of one session with one hand frame pooled over all of them (or ``frame``).
+    """Load files of one session with one hand frame pooled over all of them (or ``frame``)
+    and one servo mapping read from them (:func:`detect_servo_mapping`, or ``mapping``).
 
-    Raises :class:`RecordingError` for a bad file, files from different sessions, or a frame
-    that cannot be fitted. Sorted by name.
+    Raises :class:`RecordingError` for a bad file, files from different sessions, a frame that
+    cannot be fitted or a mapping that cannot be told. Sorted by name.
     """
     if not paths:
         raise RecordingError("<no files>", "load_session needs at least one file")
@@ -612,9 +782,7 @@ def load_session(
     keys = {_session_key(meta) for _, _, _, meta in raw}
     if len(keys) > 1:
         raise RecordingError(raw[0][0], f"files belong to different sessions {sorted(keys)}")
-    if frame is None:
-        frame = fit_hand_frame([s for _, s, _, _ in raw], name=_session_label(keys.pop(), paths))
-    recs = [make_recording(p, s, a, m, frame, joint_distance=joint_distance) for p, s, a, m in raw]
+    recs = _session_recordings(keys.pop(), raw, joint_distance, frame, mapping)
     return sorted(recs, key=lambda r: r.name)
 
 
@@ -623,11 +791,15 @@ def load_recordings(
     *,
     pattern: str = "*.npz",
     joint_distance: JointDistance = DEFAULT_JOINT_DISTANCE,
+    mapping: ServoMapping | None = None,
 ) -> list[Recording]:
-    """Load every ``pattern`` file of ``directory`` (default :func:`default_data_dir`), fit one
-    hand frame per session (object + kind) from its pooled good rows, sorted by name.
+    """Load every ``pattern`` file of ``directory`` (default :func:`default_data_dir`); per
+    session (object, hand if named, kind) fit one hand frame from its pooled good rows and read
+    which servo drives which finger (:func:`detect_servo_mapping`; ``mapping`` imposes one on
+    every session instead). Sorted by name.
 
-    Raises :class:`RecordingError` for a missing or empty directory or any bad file.
+    Raises :class:`RecordingError` for a missing or empty directory, any bad file, or a session
+    whose frame or mapping cannot be told.
     """
     d = Path(directory) if directory is not None else default_data_dir()
     if not d.exists():
@@ -643,11 +815,7 @@ def load_recordings(
         sessions.setdefault(_session_key(meta), []).append((f, states, actions, meta))
     recs: list[Recording] = []
     for key, items in sessions.items():
-        label = _session_label(key, [f for f, _, _, _ in items])
-        frame = fit_hand_frame([s for _, s, _, _ in items], name=label)
-        recs += [
-            make_recording(f, s, a, m, frame, joint_distance=joint_distance) for f, s, a, m in items
-        ]
+        recs += _session_recordings(key, items, joint_distance, None, mapping)
     return sorted(recs, key=lambda r: r.name)
 
 

@@ -10,6 +10,9 @@ Used by the tests and the benchmark to check :mod:`t42_env.energy`:
 * :func:`hand_energy_bruteforce` does the same for both fingers together in their 4-D
   configuration space, where the fingers must also stay clear of each other (finger–finger
   contact, :mod:`t42_env.contact`).
+* :class:`StuckChain` writes out the closed chain of two pads rolling on the object and finds
+  its energy minimum with a general-purpose constrained optimiser, to check the analytic carry
+  of :mod:`t42_env.grip` against finite differences of real minima.
 """
 
 from __future__ import annotations
@@ -220,3 +223,68 @@ def hand_energy_bruteforce(
         feasible=True,
     )
 
+
+
+@dataclass(frozen=True)
+class StuckChain:
+    """The closed chain of two fingers rolling without slipping on a disk, written out plainly
+    (no derivatives): the reference for :mod:`t42_env.grip`.
+
+    Reference configuration ``z0`` = (q_left (2), q_right (2), θ = 0) with the object's centre
+    ``c0`` touching link ``links[f]`` (1 proximal, 2 distal) of each finger. Each contact's
+    distance along its link follows the rolling: s = s₀ + R·(α − α₀) − σR·θ.
+    """
+
+    hand: HandParams
+    radius: float
+    z0: NDArray[np.float64]
+    c0: NDArray[np.float64]
+    links: tuple[int, int]
+
+    def centre(self, z: NDArray[np.float64], finger: int) -> NDArray[np.float64]:
+        """The object centre (2,) m that finger ``finger``'s contact places in configuration
+        ``z`` (5,)."""
+        side = (LEFT, RIGHT)[finger]
+        h = self.hand
+        q1, q2 = z[2 * finger], z[2 * finger + 1]
+        base, joint, _ = finger_points(h, side, q1, q2)
+        distal = self.links[finger] == 2
+        start = joint if distal else base
+
+        def link_angle(zz: NDArray[np.float64]) -> float:
+            return float(zz[2 * finger] + (zz[2 * finger + 1] if distal else 0.0))
+
+        alpha = link_angle(z)
+        u = np.array([-side * np.sin(alpha), np.cos(alpha)])
+        n = np.array([-side * np.cos(alpha), -np.sin(alpha)])
+        b0, j0, _ = finger_points(h, side, self.z0[2 * finger], self.z0[2 * finger + 1])
+        a0 = link_angle(self.z0)
+        u0 = np.array([-side * np.sin(a0), np.cos(a0)])
+        s0 = float(np.dot(self.c0 - (j0 if distal else b0), u0))
+        s = s0 + self.radius * (alpha - a0) - side * self.radius * (z[4] - self.z0[4])
+        return np.asarray(start + s * u + (self.radius + h.link_half_thickness) * n)
+
+    def energy(self, z: NDArray[np.float64], actuation: ArrayLike) -> float:
+        """The hand's energy (J): joint springs and back-driven servos of both fingers."""
+        h = self.hand
+        a = np.asarray(actuation, dtype=float)
+        e = 0.0
+        for f in range(2):
+            q1, q2 = z[2 * f], z[2 * f + 1]
+            e += float(h.spring_energy(q1, q2)
+                       + h.actuator_energy(h.actuator_travel * a[f] - h.tendon_angle(q1, q2)))
+        return e
+
+    def minimum(self, actuation: ArrayLike, start: ArrayLike) -> NDArray[np.float64]:
+        """The configuration (5,) of least energy on the chain near ``start`` (SLSQP with the
+        closure c_left = c_right as the equality constraint, tight tolerance)."""
+        from scipy.optimize import minimize
+
+        res = minimize(self.energy, np.asarray(start, dtype=float), args=(actuation,),
+                       method="SLSQP",
+                       constraints=[{"type": "eq",
+                                     "fun": lambda z: self.centre(z, 0) - self.centre(z, 1)}],
+                       options={"ftol": 1e-15, "maxiter": 500})
+        if not res.success:
+            raise RuntimeError(f"stuck-chain minimum not found: {res.message}")
+        return np.asarray(res.x)

@@ -15,6 +15,7 @@ from t42_env import EnergyMapLibrary, HandParams
 from t42_env import dynamics as dyn
 from t42_env.dynamics import (
     BACKENDS,
+    CONTACT_MODELS,
     Dynamics,
     EnergyFlowDynamics,
     FlowParams,
@@ -27,6 +28,7 @@ from t42_env.dynamics import (
 )
 
 QUIET = FlowParams(process_noise=0.0, observation_noise=0.0, friction_force=0.0)
+PAPER = FlowParams.frictionless(process_noise=0.0, observation_noise=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -137,9 +139,11 @@ def test_interpolated_gamma_matches_library(bowl):
     np.testing.assert_allclose((out - p0) / T, bowl.gamma(actions, p0), rtol=1e-5, atol=1e-4)
 
 
-def test_physical_flow_is_mirror_symmetric():
-    """M_(a,b)(x, y) = M_(b,a)(−x, y) ⇒ the flow of the mirrored start under the mirrored action
-    is the mirrored flow (noise-free), including which objects are dropped."""
+@pytest.mark.parametrize("contact_model", CONTACT_MODELS)
+def test_physical_flow_is_mirror_symmetric(contact_model):
+    """M_(a,b)(x, y) = M_(b,a)(−x, y) and the mirrored carry ⇒ the flow of the mirrored start
+    under the mirrored action, from the mirrored servo pair, is the mirrored flow (noise-free),
+    including which objects are dropped — in both contact models."""
     from t42_env.actions import mirror_action
 
     lib = real_library()
@@ -150,12 +154,17 @@ def test_physical_flow_is_mirror_symmetric():
     p += rng.uniform(-0.3, 0.3, p.shape) * lib.grid_spacing
     p[:, 1] = np.maximum(p[:, 1], lib.ys[0])
     a = rng.integers(0, 100, 300)
-    quiet = FlowParams(process_noise=0.0)
-    out, caged = flow_step(lib, p, a, quiet)
-    out_m, caged_m = flow_step(lib, p * [-1, 1], mirror_action(a), quiet)
+    start = lib.actuations[rng.integers(0, 100, 300)] + rng.uniform(-0.04, 0.04, (300, 2))
+    start = np.clip(start, 0.1, 1.0)
+    quiet = FlowParams(process_noise=0.0, contact_model=contact_model)
+    out, caged = flow_step(lib, p, a, quiet, actuations=start)
+    out_m, caged_m = flow_step(lib, p * [-1, 1], mirror_action(a), quiet,
+                               actuations=start[:, ::-1])
     assert 0 < caged.sum() < 300  # some objects kept, some dropped: both branches checked
     agree = caged == caged_m
     assert agree.mean() > 0.99  # a start exactly on a cage edge may round either way
+    moved = np.linalg.norm(out - p, axis=1) > 1e-4
+    assert moved[agree & caged].mean() > 0.3  # not a symmetry of objects that stay put
     np.testing.assert_allclose(out_m[agree & caged] * [-1, 1], out[agree & caged], atol=1e-9)
 
 
@@ -164,7 +173,7 @@ def _flow_to_rest(lib: EnergyMapLibrary, l: int, steps: int = 60):
     nodes = np.argwhere(lib.caged[l])
     p = np.stack([lib.xs[nodes[:, 0]], lib.ys[nodes[:, 1]]], axis=-1)
     alive = np.ones(len(p), dtype=bool)
-    quiet = FlowParams(process_noise=0.0)
+    quiet = FlowParams.frictionless(process_noise=0.0)
     for _ in range(steps):
         new, held = flow_step(lib, p, np.full(len(p), l), quiet)
         alive &= held
@@ -173,8 +182,9 @@ def _flow_to_rest(lib: EnergyMapLibrary, l: int, steps: int = 60):
 
 
 def test_symmetric_closing_holds_the_object_on_the_centre_line():
-    """Fingers that touch only the object (``finger_contact=False``): under a symmetric
-    actuation (a, a) every kept object flows to one rest point on the centre line, above the
+    """Fingers that touch only the object (``finger_contact=False``), the frictionless flow:
+    under a symmetric actuation (a, a) every kept object flows to one rest point on the centre
+    line, above the
     palm (the fingers lean outward under it and push it up), and closing harder holds it no
     farther from the palm (DESIGN §4.3)."""
     lib, _ = EnergyMapLibrary.cached(HandParams.t42().replace(finger_contact=False), 0.018)
@@ -194,7 +204,8 @@ def test_symmetric_closing_holds_the_object_on_the_centre_line():
 
 
 def test_touching_fingers_break_the_symmetry_of_a_symmetric_closing():
-    """With finger–finger contact (the default), closing fingers that meet over the object do
+    """The frictionless flow with finger–finger contact (the default), closing fingers that
+    meet over the object do
     not form a symmetric arch: one stops against the other's distal link, a choice between two
     mirror-image minima. Under (a, a) the kept objects therefore rest at pairs of mirror points
     off the centre line — as many on each side, at mirrored positions — above the palm."""

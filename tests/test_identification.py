@@ -28,7 +28,7 @@ from t42_env.hand import LEFT, RIGHT
 from t42_env.identification import fit_geometry, fit_transmission, full_range_travel, identify
 from t42_env.recordings import (
     ACTUATION_PER_STEP,
-    TORQUE_PER_LOAD_COUNT,
+    BACKDRIVE_PER_LOAD_COUNT,
     HandFrame,
     Recording,
     load_recordings,
@@ -97,17 +97,17 @@ def test_actuation_estimate_recovers_the_offset():
     change = np.zeros((n, 2))
     change[1:] = ACTUATION_PER_STEP * np.cumsum(actions[:-1], axis=0)
     a = true_offset + change * command_scale(hand)  # the rig's units → the model's
-    # Joint angles whose tendon take-up is travel·a less the servo's back-drive under the
+    # Joint angles whose tendon take-up is travel·a less the rig's back-drive under the
     # recorded load (q2 fixed, q1 solved).
     loads = np.full((n, 2), 100.0)
     q2 = 0.3
-    take_up = a * hand.actuator_travel - hand.backdrive(loads * TORQUE_PER_LOAD_COUNT)
+    take_up = a * hand.actuator_travel - BACKDRIVE_PER_LOAD_COUNT * loads
     take_up = take_up * hand.spool_radius
     q1 = (take_up - hand.distal_pulley_radius * (q2 - hand.distal_tendon_zero)) / (
         hand.proximal_pulley_radius) + hand.proximal_tendon_zero
     rec = _recording("cal", np.zeros((n, 2)), np.stack([q1[:, 0], np.full(n, q2)], 1),
                      np.stack([q1[:, 1], np.full(n, q2)], 1), loads, actions)
-    assert hand.backdrive(100 * TORQUE_PER_LOAD_COUNT) > 0.01  # the correction matters
+    assert BACKDRIVE_PER_LOAD_COUNT * 100 > 0.01  # the correction matters
     est = actuation_estimate(hand, rec)
     np.testing.assert_allclose(est, a, atol=1e-12)
 
@@ -154,7 +154,8 @@ def test_model_made_recording_scores_perfectly():
                                  for k in range(2)])
     torque = hand.servo_stiffness * np.maximum(backdrive, 0.0)
     assert np.all(torque < hand.actuator_torque) and np.all(backdrive > 0.005)  # pressing
-    rec = _recording("model", xy, q[0], q[1], torque / TORQUE_PER_LOAD_COUNT, actions)
+    # The loads such a rig reads: its back-drive per count turns them back into the back-drive.
+    rec = _recording("model", xy, q[0], q[1], backdrive / BACKDRIVE_PER_LOAD_COUNT, actions)
     np.testing.assert_allclose(actuation_estimate(hand, rec), a, atol=2e-3)
     s = score(hand, [rec], fields={0.0175: ff})
     assert s.caged_share == pytest.approx(float(ff.is_caged(xy, a).mean()))
@@ -183,10 +184,13 @@ def test_real_geometry(real_split):
 
 def test_defaults_are_what_identify_finds(real_split):
     """``HandParams.t42()`` carries the geometry and transmission that ``identify`` fits on the
-    default training split (rounded as written in hand.py), and the compliance recorded in the
-    committed report ``docs/identification.json``."""
+    default training split (rounded as written in hand.py), and the compliance and the
+    replay-fitted servo stiffness and back-drive per load count recorded in the committed report
+    ``docs/identification.json`` (whose load-based stiffness and regressed back-drive are what
+    the fit here finds)."""
     train, _ = real_split
-    fitted = identify(train, compliance=False).hand
+    result = identify(train, compliance=False, replay_fit=False)
+    fitted = result.hand
     hand = HandParams.t42()
     assert hand.base_half_separation == pytest.approx(fitted.base_half_separation, abs=5e-5)
     assert hand.proximal_min_angle == pytest.approx(fitted.proximal_min_angle,
@@ -195,7 +199,6 @@ def test_defaults_are_what_identify_finds(real_split):
     assert hand.proximal_pulley_radius == pytest.approx(fitted.proximal_pulley_radius, abs=5e-5)
     assert hand.distal_pulley_radius == pytest.approx(fitted.distal_pulley_radius, abs=5e-5)
     assert hand.actuator_model == fitted.actuator_model == "servo_spring"
-    assert hand.servo_stiffness == pytest.approx(fitted.servo_stiffness, rel=1e-3)
     assert hand.actuator_travel == pytest.approx(full_range_travel(hand), abs=1e-3)
     assert hand.finger_contact and fitted.finger_contact  # the identified hand's model choice
     report = json.loads((DOCS / "identification.json").read_text())
@@ -203,6 +206,14 @@ def test_defaults_are_what_identify_finds(real_split):
     assert hand.distal_spring == pytest.approx(hand.proximal_spring * best["spring_ratio"])
     assert hand.distal_rest_angle == pytest.approx(math.radians(best["distal_rest_deg"]))
     assert hand.proximal_rest_angle == pytest.approx(math.radians(best["proximal_rest_deg"]))
+    replay = report["replay"]
+    assert replay["load_based_servo_stiffness"] == pytest.approx(fitted.servo_stiffness, rel=1e-3)
+    regressed = result.report["transmission"]["left"]["backdrive_rad_per_load_count"]
+    assert replay["regressed_backdrive_rad_per_count"] == pytest.approx(regressed, rel=1e-3)
+    assert hand.servo_stiffness == pytest.approx(replay["best"]["servo_stiffness"], rel=1e-3)
+    assert pytest.approx(replay["best"]["backdrive_rad_per_count"],
+                                                     rel=1e-3) == BACKDRIVE_PER_LOAD_COUNT
+    assert replay["best"]["objective"] == min(e["objective"] for e in replay["evaluations"])
 
 
 def test_identified_hand_beats_the_parallel_estimate_on_held_out_runs(real_split):

@@ -12,11 +12,14 @@ from t42_env.recordings import (
     ACTUATION_PER_STEP,
     COLUMNS,
     DEFAULT_HELD_OUT,
+    MIN_MAPPING_T,
+    RIG_MAPPING,
     RecordingError,
     default_data_dir,
     fit_hand_frame,
     load_recordings,
     load_session,
+    object_radius_from_name,
     read_raw,
     split_recordings,
 )
@@ -42,15 +45,19 @@ def _synthetic(
     rng = np.random.default_rng(seed)
     t = np.linspace(0.0, 1.0, n)
     ph = rng.uniform(0, 2 * np.pi, 4)
+
+    def triangle(phase: np.ndarray) -> np.ndarray:  # in [−1, 1], constant |slope|, as a servo
+        return 2.0 / np.pi * np.arcsin(np.sin(phase))
+
     q_left = np.column_stack(
         [
-            np.radians(-15 + 45 * q1_span * np.sin(2 * np.pi * t + ph[0])),
+            np.radians(-15 + 45 * q1_span * triangle(2 * np.pi * t + ph[0])),
             np.radians(35 + 25 * np.sin(3 * np.pi * t + ph[1])),
         ]
     )
     q_right = np.column_stack(
         [
-            np.radians(-5 + 40 * q1_span * np.sin(2 * np.pi * t + ph[2])),
+            np.radians(-5 + 40 * q1_span * triangle(3 * np.pi * t + ph[2])),
             np.radians(30 + 20 * np.sin(5 * np.pi * t + ph[3])),
         ]
     )
@@ -74,8 +81,13 @@ def _synthetic(
     states = np.column_stack(
         [obj_cam * 1e3, obj_angle + theta, markers_cam.reshape(n, 8), load_right, -load_left]
     )
-    # file column 0 drives the right finger, column 1 the left one; N + 1 rows
-    actions = np.column_stack([rng.choice([-1.0, 1.0], n + 1), rng.choice([0.0, 1.5, -1.5], n + 1)])
+    # file column 0 drives the right finger, column 1 the left one (each finger turns the way
+    # its own command says, +1 closing, as the rig's do); N + 1 rows
+    def commands(q1: np.ndarray, size: float) -> np.ndarray:
+        return size * np.sign(np.diff(q1, append=q1[-1:] * 2 - q1[-2:-1]))
+
+    actions = np.column_stack([commands(q_right[:, 0], 1.0), commands(q_left[:, 0], 1.5)])
+    actions = np.vstack([actions, actions[-1:]])
     return {
         "states": states,
         "actions": actions,
@@ -191,8 +203,10 @@ def test_short_file_needs_the_session_pool(synthetic):
     short = next(r for r in recs if r.name == "short")
     assert short.n_steps == 30
     np.testing.assert_allclose(
-        load_session([d / "short.npz"], frame=short.frame)[0].q_left, short.q_left
-    )
+        load_session([d / "short.npz"], frame=short.frame, mapping=short.mapping)[0].q_left,
+        short.q_left)
+    with pytest.raises(RecordingError, match="which servo drives which finger"):
+        load_session([d / "short.npz"], frame=short.frame)  # 30 rows cannot tell
     with pytest.raises(RecordingError, match="different sessions"):
         load_session([d / "a.npz", d / "c.npz"])
 
@@ -366,3 +380,90 @@ def test_joint_distance_per_finger(synthetic):
     np.testing.assert_allclose(a.q_left, ref.q_left)
     np.testing.assert_allclose(a.q_right[:, 0], ref.q_right[:, 0])
     assert np.max(np.abs(a.q_right[:, 1] - ref.q_right[:, 1])) > np.radians(5)
+
+
+# --- which servo drives which finger -----------------------------------------------------------
+
+
+def _session_dir(d: Path, *, swap: bool = False, random_actions: bool = False,
+                 obj: str = "cyl35") -> tuple[Path, dict[str, np.ndarray]]:
+    """One session of two synthetic files, wired as the rig (column 1 → left finger) or
+    swapped (column 0 → left, and the loads' columns and signs with it); or with commands
+    that the fingers do not follow."""
+    d.mkdir()
+    truth = {}
+    for name, seed in (("a", 11), ("b", 12)):
+        g = _synthetic(300, (0.024, 0.021), np.radians(2.0), seed)
+        states, actions = g["states"].copy(), g["actions"].copy()
+        if swap:
+            actions = actions[:, ::-1]
+            states[:, 11], states[:, 12] = -states[:, 12].copy(), -states[:, 11].copy()
+        if random_actions:
+            rng = np.random.default_rng(seed)
+            actions = rng.choice([-1.0, 0.0, 1.0], size=actions.shape)
+        _write(d / f"{name}.npz", states, actions, _meta(obj))
+        truth[name] = g
+    return d, truth
+
+
+def test_rig_wiring_is_read_from_the_data(synthetic):
+    _, _, recs = synthetic
+    for r in recs:
+        if r.name != "short":
+            assert r.mapping == RIG_MAPPING, r.name
+            assert r.mapping.evidence["t_finger"] > MIN_MAPPING_T
+
+
+def test_swapped_wiring_is_detected_and_used(tmp_path: Path):
+    """A hand wired the other way round: column 0 drives the left finger, load1 reports the
+    right servo with the opposite sign. The loader finds it and gives the same recording."""
+    d, truth = _session_dir(tmp_path / "swapped", swap=True)
+    recs = load_recordings(d)
+    for r in recs:
+        assert r.mapping.action_columns == (0, 1) and r.mapping.load_columns == (0, 1)
+        assert r.mapping.evidence["t_finger"] < -MIN_MAPPING_T
+        g = truth[r.name]
+        keep = r.row_index
+        np.testing.assert_array_equal(r.actions, g["actions"][keep][:, [1, 0]])
+        np.testing.assert_allclose(r.loads, g["loads"][keep])
+    # Imposing the rig's wiring on it gives the swapped commands: what scoring would get wrong.
+    forced = load_recordings(d, mapping=RIG_MAPPING)
+    assert not np.array_equal(forced[0].actions, recs[0].actions)
+
+
+def test_commands_the_fingers_do_not_follow_are_refused(tmp_path: Path):
+    d, _ = _session_dir(tmp_path / "random", random_actions=True)
+    with pytest.raises(RecordingError, match="which servo drives which finger") as err:
+        load_recordings(d)
+    assert "pass mapping=" in str(err.value) and "random" in str(err.value)
+
+
+def test_object_names_with_a_suffix(tmp_path: Path):
+    assert object_radius_from_name("cyl35") == pytest.approx(0.0175)
+    assert object_radius_from_name("cyl35_red") == pytest.approx(0.0175)
+    assert object_radius_from_name("cyl22.5-blue") == pytest.approx(0.01125)
+    for bad in ("box35", "cyl", "cyl0", "35cyl"):
+        with pytest.raises(ValueError, match="does not give its size"):
+            object_radius_from_name(bad)
+    d, _ = _session_dir(tmp_path / "red", obj="cyl35_red")
+    recs = load_recordings(d)
+    assert all(r.object_radius == pytest.approx(0.0175) for r in recs)
+    assert {r.session for r in recs} == {"cyl35_red:test path"}
+    d2, _ = _session_dir(tmp_path / "box", obj="box35")
+    with pytest.raises(RecordingError, match=r"a\.npz.*does not give its size"):
+        load_recordings(d2)
+
+
+def test_a_second_hand_is_its_own_session(tmp_path: Path):
+    """Files that name their hand are fitted per hand: two hands of one rig with one object do
+    not share a frame or a wiring."""
+    d = tmp_path / "two"
+    d.mkdir()
+    for name, seed, hand, origin in (("a", 21, "red", (0.024, 0.021)),
+                                     ("b", 22, "blue", (0.030, 0.015))):
+        g = _synthetic(300, origin, 0.0, seed)
+        _write(d / f"{name}.npz", g["states"], g["actions"], _meta("cyl35", hand=hand))
+    recs = load_recordings(d)
+    assert {r.session for r in recs} == {"cyl35:red:test path", "cyl35:blue:test path"}
+    assert recs[0].frame is not recs[1].frame
+    assert abs(recs[0].frame.origin[0] - recs[1].frame.origin[0]) > 0.005

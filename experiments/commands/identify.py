@@ -7,6 +7,7 @@ import argparse
 import dataclasses
 import json
 import math
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -60,7 +61,9 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     train, _ = _recordings(args)
     progress = None if args.no_progress else (
         lambda it: tqdm(it, desc="compliance candidates", unit="hand"))
-    result = identify(train, compliance=not args.no_compliance, progress=progress)
+    result = identify(train, compliance=not args.no_compliance, replay_fit=not args.no_replay,
+                      progress=progress,
+                      status=None if args.no_progress else (lambda m: print(m, file=sys.stderr)))
     text = json.dumps(result.report, indent=1)
     if out is not None:
         out.write_text(text + "\n")
@@ -81,16 +84,64 @@ def _cmd_identify(args: argparse.Namespace) -> int:
                   f"rms {t['residual_rms_rad']:.3f} rad over {t['n_rows']} rows")
         if "compliance" in result.report:
             print(f"  compliance: {result.report['compliance']['best']}")
+        if "replay" in result.report:
+            fit = result.report["replay"]
+            best = fit["best"]
+            print(f"  by open-loop replay: servo stiffness K = {best['servo_stiffness']:.3f} "
+                  f"N·m/rad (load-based {fit['load_based_servo_stiffness']:.3f}), back-drive "
+                  f"{best['backdrive_rad_per_count']:.3g} rad per load count (regressed "
+                  f"{fit['regressed_backdrive_rad_per_count']:.3g}); replay objective "
+                  f"{best['objective']:.3f}")
     return 0
 
 
+REPLAY_PREDICTORS = ("persistence", "constant_velocity", "action_drift", "knn", "world",
+                     "frictionless", "twin")
+"""The replay table's rows, in order: the trivial rules, the learned reference, the identified
+world (sticking pads), the paper's frictionless flow and (``--twin``) the MuJoCo twin."""
+
+
+def replay_report(hand: HandParams, train: Sequence[Recording], held: Sequence[Recording], *,
+                  twin: bool = False) -> tuple[dict[str, object], list, dict]:
+    """Open-loop replay of the held-out runs (:mod:`t42_env.replay`) by every predictor of
+    :data:`REPLAY_PREDICTORS` (the rules and the learned reference fitted on ``train``).
+    Returns the scores (JSON-ready), the windows and the predictions (for the figure)."""
+    from t42_env.dynamics import FlowParams
+    from t42_env.replay import (
+        ActionDrift,
+        NearestNeighbours,
+        WorldReplay,
+        constant_velocity,
+        replay,
+    )
+
+    drift = ActionDrift(train)
+    predictors = {"constant_velocity": constant_velocity, "action_drift": drift,
+                  "knn": NearestNeighbours(hand, train), "world": WorldReplay(hand),
+                  "frictionless": WorldReplay(hand, FlowParams.frictionless())}
+    if twin:
+        from t42_env.twin.fidelity import TwinReplay
+        from t42_env.twin.model import servo_actuator
+
+        try:
+            servo_actuator(hand)
+            predictors["twin"] = TwinReplay(hand)
+        except ValueError:
+            pass  # this hand has no twin (a rigid servo): the table says so by its absence
+    windows, predictions, scores = replay(hand, held, predictors)
+    scores["action_drift_rule_m_per_row"] = drift.as_dict()
+    scores["world_params"] = dataclasses.asdict(FlowParams())
+    return scores, windows, predictions
+
+
 def fidelity_report(args: argparse.Namespace) -> dict[str, object]:
-    """Scores of each asked-for hand on the held-out recordings, and its graphs' structure."""
+    """Scores of each asked-for hand on the held-out recordings, its open-loop replay beside
+    the trivial rules, and its graphs' structure."""
     from agents.graph import EnergyGradientGraph
     from t42_env import EnergyMapLibrary
     from t42_env.fidelity import score
 
-    _, held = _recordings(args)
+    train, held = _recordings(args)
     hands = HANDS if args.hand == "both" else (args.hand,)
     report: dict[str, object] = {"held_out": [r.name for r in held], "hands": {}}
     for name in hands:
@@ -110,7 +161,8 @@ def fidelity_report(args: argparse.Namespace) -> dict[str, object]:
                 "next_scc": second, "ratio_to_next": sizes[0] / second if second else None,
                 "top_sccs": sizes[:5],
             }
-        report["hands"][name] = {"scores": s, "graphs": graphs,
+        replayed, _, _ = replay_report(hand, train, held, twin=getattr(args, "twin", False))
+        report["hands"][name] = {"scores": s, "replay": replayed, "graphs": graphs,
                                  "where_the_object_lives": _heights(hand, held)}
         if getattr(args, "twin", False):
             report["hands"][name]["twin"] = _twin_scores(hand, held)
@@ -180,12 +232,31 @@ def _cmd_fidelity(args: argparse.Namespace) -> int:
         for r_mm, g in r["graphs"].items():
             print(f"   {r_mm} mm graph: {g['nodes']} nodes, largest SCC {g['largest_scc']} "
                   f"({g['largest_scc_share']:.2f}), next {g['next_scc']}")
+        print_replay(r["replay"])
         if "twin" in r and "direction" in r["twin"]:
             t, d = r["twin"], r["twin"]["direction"]["all"]
             print(f"   MuJoCo twin: direction x/y {d['x']}/{d['y']} over {t['n_windows']} "
                   f"windows; displacement error median {t['displacement_error_median_mm']} mm; "
                   f"caged at the end {t['caged_at_end_share']}")
     return 0
+
+
+def print_replay(scores: dict[str, object]) -> None:
+    """The replay table: per horizon, each predictor's median / p90 error (mm), its ratio to
+    persistence, the share of windows it beats persistence in, false drops, directions."""
+    for h, row in scores["horizons"].items():
+        rules = row["trivial_rules"]
+        print(f"   open-loop replay, {h} s ({row['n_windows']} windows; trivial rules' "
+              f"direction x / y {rules['x']:.2f} / {rules['y']:.2f}):")
+        for name in REPLAY_PREDICTORS:
+            if name not in row:
+                continue
+            p = row[name]
+            d = p["direction"]
+            print(f"     {name:18s} {p['median_mm']:6.2f} mm (p90 {p['p90_mm']:5.1f})  "
+                  f"×{p['ratio_to_persistence']:.2f}  beats persistence "
+                  f"{p['beats_persistence']:.2f}  false drops {p['false_drops']:.3f}  "
+                  f"direction {d['x']:.2f} / {d['y']:.2f}")
 
 
 def _cmd_plot_fidelity(args: argparse.Namespace) -> int:
@@ -196,6 +267,16 @@ def _cmd_plot_fidelity(args: argparse.Namespace) -> int:
     reference = None if args.hand == "parallel" else _hand("parallel")
     print(plot_fidelity(_hand(args.hand), train + held, out, radius=args.radius_mm * 1e-3,
                         reference=reference))
+    return 0
+
+
+def _cmd_plot_replay(args: argparse.Namespace) -> int:
+    from experiments.fidelity_figure import plot_replay
+
+    out = _writable(args.output, "-o/--output", image=True)
+    train, held = _recordings(args)
+    _, windows, predictions = replay_report(_hand(args.hand), train, held)
+    print(plot_replay(windows, predictions, out))
     return 0
 
 
@@ -215,7 +296,9 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
     p.add_argument("-o", "--output", default="out/identification.json",
                    help="where to write the report (JSON)")
     p.add_argument("--no-compliance", action="store_true",
-                   help="skip the (minutes-long) spring search: geometry and transmission only")
+                   help="skip the (minutes-long) spring search")
+    p.add_argument("--no-replay", action="store_true",
+                   help="skip the (minutes-long) servo-stiffness fit by open-loop replay")
     p.add_argument("--json", action="store_true", help="print the whole report")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_identify)
@@ -245,3 +328,10 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
                    help="object radius of the drawn workspace, mm (cyl35: 17.5)")
     p.add_argument("-o", "--output", default="out/fidelity.png")
     p.set_defaults(func=_cmd_plot_fidelity)
+
+    p = plot_sub.add_parser("replay", help="recorded vs open-loop replayed object tracks of the "
+                                           "held-out runs")
+    _data_options(p)
+    p.add_argument("--hand", choices=HANDS, default="t42")
+    p.add_argument("-o", "--output", default="out/replay.png")
+    p.set_defaults(func=_cmd_plot_replay)

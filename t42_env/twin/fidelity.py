@@ -30,6 +30,7 @@ from t42_env.fidelity import (
 )
 from t42_env.hand import HandParams
 from t42_env.recordings import ACTUATION_PER_STEP, RECORDER_RATE_HZ, Recording
+from t42_env.replay import Prediction, ReplayWindows
 from t42_env.twin.backend import TwinHand
 from t42_env.twin.model import DEFAULT_TWIN, TwinParams
 
@@ -85,4 +86,46 @@ def twin_motion_scores(
     }
 
 
-__all__ = ["twin_motion_scores"]
+
+class TwinReplay:
+    """The MuJoCo twin as a replay predictor (:mod:`t42_env.replay`): each window starts with
+    the object at the recorded position and the fingers at the energy model's equilibrium for
+    the calibrated actuation (as the backend's reset), the servos at that actuation; then the
+    servos follow the recorded commands, one recorder row (0.1 s) at a time. Held: the twin's
+    own fingers cage the object (:func:`t42_env.energy.caged`) after each row. A window whose
+    start the model cannot hold (the object overlaps an open finger) is dropped from the start.
+    """
+
+    def __init__(self, hand: HandParams, params: TwinParams = DEFAULT_TWIN) -> None:
+        self.hand = hand
+        self.params = params
+        self._twins: dict[float, TwinHand] = {}
+
+    def __call__(self, win: ReplayWindows) -> Prediction:
+        radius = win.recording.object_radius
+        if radius not in self._twins:
+            self._twins[radius] = TwinHand(self.hand, radius, self.params)
+        twin = self._twins[radius]
+        horizon = win.path.shape[1]
+        out = np.repeat(win.origin[:, None], horizon + 1, axis=1)
+        held = np.zeros(out.shape[:2], dtype=bool)
+        period = 1.0 / RECORDER_RATE_HZ
+        for k in range(win.n_windows):
+            p = win.origin[k]
+            eq = hand_equilibrium(self.hand, radius, p[None], win.actuation[k])
+            if not eq.feasible[0]:
+                continue
+            twin.set_state(eq.q_left[0], eq.q_right[0], win.actuation[k], p)
+            held[k, 0] = True
+            for row in range(int(win.length[k])):
+                twin.run(win.path[k, row], period)
+                out[k, row + 1] = twin.object_position
+                held[k, row + 1] = bool(caged(self.hand, radius, twin.object_position,
+                                              twin.q_left, twin.q_right))
+                if not held[k, row + 1]:
+                    out[k, row + 2 :] = out[k, row + 1]
+                    break
+        return out, held
+
+
+__all__ = ["TwinReplay", "twin_motion_scores"]
