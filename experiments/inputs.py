@@ -21,17 +21,6 @@ from numpy.typing import NDArray
 
 MM_PER_M = 1000.0
 
-BYTES_PER_MAP_CELL = 200
-"""Peak memory of a library build per map and grid cell, bytes, rounded up from measurements
-(peak RSS above a 5 mm build, 18 mm object: 152 B at 1 mm, 178 B at 0.5 mm; the stored arrays
-alone are 57 B: energy, γ, caged and two finger configurations)."""
-
-MEMORY_REFUSE_FRACTION = 0.5
-"""A library whose estimated build memory exceeds this fraction of physical memory is refused."""
-MEMORY_WARN_BYTES = 2 * 2**30
-"""Above this estimate a build is announced with its cost on stderr."""
-
-
 def error_text(exc: BaseException) -> str:
     """One line for an error: an ``OSError`` as "PATH: reason", anything else its message."""
     if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
@@ -153,36 +142,22 @@ def position_mm(library: object, xy_mm: Sequence[float], flag: str) -> NDArray[n
 
 
 # ---------------------------------------------------------------------------- memory
-def library_cells(radius_mm_: float, grid_mm_: float, n_maps: int = 100) -> int:
-    """Map cells (maps × grid nodes) of the T42 library for this radius and grid (mm)."""
-    from t42_env.hand import HandParams
-    from t42_env.maps import workspace_axes
-
-    xs, ys = workspace_axes(HandParams.t42(), radius_mm_ / MM_PER_M, grid_mm_ / MM_PER_M)
-    return n_maps * xs.size * ys.size
-
-
-def physical_memory() -> int:
-    """Physical memory of this machine, bytes."""
-    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-
-
 def check_library_size(radius_mm_: float, grid_mm_: float, *, flag: str = "--grid-mm",
-                       warn: Callable[[str], None] | None = None) -> int:
-    """Estimate a library build's peak memory (bytes); refuse (``ValueError`` naming ``flag``)
-    above half the physical memory, announce through ``warn`` (default: a line on stderr)
-    above 2 GB."""
-    need = library_cells(radius_mm_, grid_mm_) * BYTES_PER_MAP_CELL
-    have = physical_memory()
-    gb = need / 2**30
-    if need > MEMORY_REFUSE_FRACTION * have:
-        raise ValueError(f"{flag} {grid_mm_:g}: building this library needs ≈ {gb:.1f} GB of "
-                         f"memory, more than half of this machine's {have / 2**30:.1f} GB; use "
-                         "a coarser grid (memory grows with 1/grid²)")
-    if need > MEMORY_WARN_BYTES:
-        message = f"{flag} {grid_mm_:g}: building this library needs ≈ {gb:.1f} GB of memory"
-        (warn or (lambda m: print(m, file=sys.stderr)))(message)
-    return need
+                       hand: object = None, warn: Callable[[str], None] | None = None) -> int:
+    """The library's estimated peak memory (bytes), through the library's own guard
+    (:func:`t42_env.maps.check_library_memory`), in the flag's terms: refused (``ValueError``
+    naming ``flag`` and the estimate) above half the physical memory, announced through
+    ``warn`` (default: a line on stderr) above 2 GB."""
+    from t42_env.actions import DEFAULT_ACTUATION_VALUES
+    from t42_env.hand import HandParams
+    from t42_env.maps import check_library_memory
+
+    return check_library_memory(
+        hand if hand is not None else HandParams.t42(), radius_mm_ / MM_PER_M,
+        grid_mm_ / MM_PER_M, len(DEFAULT_ACTUATION_VALUES) ** 2,
+        what=f"{flag} {grid_mm_:g}: building this library",
+        advice="use a coarser grid (memory grows with 1/grid²)",
+        announce=warn or (lambda m: print(m, file=sys.stderr)))
 
 
 # ---------------------------------------------------------------------------- outputs

@@ -50,6 +50,7 @@ from typing import Any
 from experiments.inputs import MM_PER_M, error_text, float_range, grid_mm
 from experiments.parallel import ResultStore, parameter_key, run_tasks
 from t42_env.hand import HandParams
+from t42_env.memory import MemoryBudgetError
 
 SWEEP_VERSION = 2
 """Bump when what a point computes changes (then every stored row is recomputed)."""
@@ -232,11 +233,31 @@ def make_point(values: Mapping[str, Any], *, where: str, agents: tuple[str, ...]
     except (ValueError, TypeError) as exc:
         raise _fail(where, error_text(exc)) from None
     grid = knobs.get("grid_mm", 1.0)
+    radius = knobs.get("radius_mm", 18.0)
+    _check_point_memory(hand, radius, grid, where)
     return Point(
-        label=dict(values), hand=hand, object_radius=knobs.get("radius_mm", 18.0) / MM_PER_M,
+        label=dict(values), hand=hand, object_radius=radius / MM_PER_M,
         grid_spacing=grid / MM_PER_M, node_step=knobs.get("node_mm", max(2.0, grid)) / MM_PER_M,
         epsilon=math.radians(knobs.get("epsilon_deg", 22.5)), agents=agents,
         episodes=episodes, task_seed=task_seed, reachable=reachable, cache_dir=cache_dir)
+
+
+def _check_point_memory(hand: HandParams, radius_mm: float, grid_mm: float, where: str) -> None:
+    """The library guard (:func:`t42_env.maps.check_library_memory`) for one point, before the
+    sweep starts: a point whose library this machine cannot hold fails the spec, naming it. A
+    point whose object does not fit the hand is left to its row's ``error``."""
+    from t42_env.actions import DEFAULT_ACTUATION_VALUES
+    from t42_env.maps import check_library_memory
+
+    try:
+        check_library_memory(hand, radius_mm / MM_PER_M, grid_mm / MM_PER_M,
+                             len(DEFAULT_ACTUATION_VALUES) ** 2,
+                             what=f"{where}: grid_mm {grid_mm:g}: its library",
+                             advice="use a coarser grid_mm (memory grows with 1/grid²)")
+    except MemoryBudgetError:
+        raise
+    except ValueError:
+        pass  # the object does not fit this hand (workspace_axes): a row with an error
 
 
 def _values(where: str, name: str, values: Any) -> list[Any]:
@@ -391,7 +412,7 @@ def run_sweep(spec: Spec, out_dir: str | Path, *, workers: int | None = None,
     """Every point of ``spec`` not yet stored under ``out_dir/points``, then the table
     (``rows.csv``, ``rows.json``) and the heat map (``heatmap.png``) over all of them."""
     out = Path(out_dir)
-    store = ResultStore(out / "points")
+    store = ResultStore(out / "points", what="a sweep point")
     payloads = {p.key: p for p in spec.points}
     computed: list[str] = []
     rows = list(run_tasks(evaluate_point, payloads, store, workers=workers, address=address,

@@ -32,9 +32,16 @@ from t42_env.actions import (
     mirror_action,
     validate_actuation_values,
 )
-from t42_env.files import atomic_write, exclusive_lock, file_id, sweep_stale_temporaries
+from t42_env.files import (
+    array_checksum,
+    atomic_write,
+    exclusive_lock,
+    file_id,
+    sweep_stale_temporaries,
+)
 from t42_env.geometry import node_index
 from t42_env.hand import HandParams
+from t42_env.memory import check_memory
 from t42_env.objects import Disk
 
 MODEL_VERSION = "t42-energy-5"
@@ -45,6 +52,11 @@ torque-limited actuator's kink modelled in that solve, which changes its contact
 
 DEFAULT_GRID_SPACING = 0.001
 """Map grid spacing, m (1 mm: the issue's resolution target)."""
+
+BYTES_PER_MAP_CELL = 200
+"""Peak memory of a library build per map and grid cell, bytes, rounded up from measurements
+(peak RSS above a 5 mm build, 18 mm object: 152 B at 1 mm, 178 B at 0.5 mm; the stored arrays
+alone are 57 B: energy, γ, caged and two finger configurations)."""
 
 _ARRAYS = ("xs", "ys", "actuations", "energy", "gradient", "caged", "q_left", "q_right",
            "finger_contact")
@@ -82,6 +94,27 @@ def workspace_axes(
     ny = int(np.floor((hand.finger_length - y0) / grid_spacing + 1e-9)) + 1
     ys = y0 + np.arange(ny) * grid_spacing
     return xs, ys
+
+
+def library_memory(hand: HandParams, object_radius: float, grid_spacing: float,
+                   n_maps: int) -> int:
+    """Estimated peak memory (bytes) of building (or loading) the library of ``n_maps`` maps on
+    this grid (m): :data:`BYTES_PER_MAP_CELL` per map and node."""
+    xs, ys = workspace_axes(hand, object_radius, grid_spacing)
+    return n_maps * xs.size * ys.size * BYTES_PER_MAP_CELL
+
+
+def check_library_memory(hand: HandParams, object_radius: float, grid_spacing: float,
+                         n_maps: int, *, what: str | None = None, advice: str | None = None,
+                         announce: Callable[[str], None] | None = None) -> int:
+    """:func:`t42_env.memory.check_memory` for this library (:func:`library_memory`):
+    ``MemoryBudgetError`` before anything is allocated if the machine cannot afford it.
+    ``what``/``advice``: the request in the caller's terms (a CLI names its flag)."""
+    return check_memory(
+        library_memory(hand, object_radius, grid_spacing, n_maps),
+        what or f"an energy-map library on a {grid_spacing * 1e3:g} mm grid (grid_spacing "
+                f"{grid_spacing:g} m)",
+        advice=advice or "use a coarser grid (memory grows with 1/spacing²)", announce=announce)
 
 
 def validate_radius(hand: HandParams, object_radius: float) -> Disk:
@@ -176,6 +209,7 @@ class EnergyMapLibrary:
 
         object_radius, grid_spacing, values = normalize_inputs(object_radius, grid_spacing,
                                                                actuation_values)
+        check_library_memory(hand, object_radius, grid_spacing, len(values) ** 2)
         xs, ys = workspace_axes(hand, object_radius, grid_spacing)
         t0 = time.perf_counter()
         result = compute_maps(hand, object_radius, xs, ys, values, progress=progress)
@@ -221,6 +255,8 @@ class EnergyMapLibrary:
         object_radius, grid_spacing, values = normalize_inputs(object_radius, grid_spacing,
                                                                actuation_values)
         validate_radius(hand, object_radius)
+        # Refused before the cache is touched: no lock file, no load of a file this large.
+        check_library_memory(hand, object_radius, grid_spacing, len(values) ** 2)
         key = cache_key(hand, object_radius, grid_spacing, values)
         path = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         file = path / f"maps-{key[:16]}.npz"
@@ -238,8 +274,13 @@ class EnergyMapLibrary:
             try:
                 stack.enter_context(exclusive_lock(file.with_suffix(".lock"), on_wait=waiting))
             except OSError as exc:
-                raise OSError(f"energy-map cache directory {path} is not a writable directory "
-                              f"({exc.strerror or exc}); set T42_CACHE_DIR to one") from exc
+                # Named as the caller gave it: the argument, the variable, or the default.
+                fix = ("pass cache_dir= a writable one" if cache_dir is not None
+                       else "set T42_CACHE_DIR to a writable one")
+                given = ("cache_dir " if cache_dir is not None else "T42_CACHE_DIR "
+                         if os.environ.get("T42_CACHE_DIR") else "default ")
+                raise OSError(f"energy-map cache directory ({given.strip()}) {path} is not a "
+                              f"writable directory ({exc.strerror or exc}); {fix}") from exc
             if file_id(file) != seen:  # another process built it while we waited
                 lib = cls._load_cached(file, key)
                 if lib is not None:
@@ -328,10 +369,7 @@ class EnergyMapLibrary:
         return lib
 
     def _checksum(self) -> str:
-        h = hashlib.sha256()
-        for k in _ARRAYS:
-            h.update(np.ascontiguousarray(getattr(self, k)).tobytes())
-        return h.hexdigest()
+        return array_checksum(*(getattr(self, k) for k in _ARRAYS))
 
     # ------------------------------------------------------------------ queries
     @property

@@ -22,8 +22,13 @@ from t42_env.dynamics import FlowParams, FlowPlan, NormalStream, observe_positio
 from t42_env.env import EnvSetup, _SetupAttributes, as_positions, goal_observation_space
 from t42_env.hand import HandParams
 from t42_env.maps import EnergyMapLibrary
+from t42_env.memory import check_memory
 from t42_env.registration import DEFAULT_MAX_EPISODE_STEPS
 from t42_env.task import REWARD_TERMS, T42Task, goal_distance
+
+BYTES_PER_SUB_ENV = 3000
+"""Memory of one sub-env after its first reset and steps, bytes, rounded up from measurements
+(≈ 2.5 kB at 10⁵ and 3·10⁵ sub-envs: its random generator dominates); the library is shared."""
 
 
 class T42CagingVectorEnv(_SetupAttributes, VectorEnv):
@@ -69,6 +74,8 @@ class T42CagingVectorEnv(_SetupAttributes, VectorEnv):
                              "for other backends")
         if not (isinstance(num_envs, int | np.integer) and num_envs >= 1):
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        check_memory(int(num_envs) * BYTES_PER_SUB_ENV, f"num_envs={int(num_envs)} sub-envs",
+                     advice="use fewer sub-envs")
         if not (isinstance(max_episode_steps, int | np.integer) and max_episode_steps >= 1):
             raise ValueError(f"max_episode_steps must be a positive integer, got "
                              f"{max_episode_steps!r}")

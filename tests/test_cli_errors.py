@@ -14,9 +14,10 @@ from pathlib import Path
 
 import pytest
 
-import experiments.inputs
+import t42_env.memory
 from experiments.cli import main
 from t42_env import EnergyMapLibrary, HandParams
+from t42_env.maps import library_memory
 
 R_MAX_MM = HandParams.t42().max_object_radius() * 1e3
 """The largest object that fits the T42, mm (the radius flags' bound)."""
@@ -122,10 +123,11 @@ def test_bad_input_is_one_clear_line_and_status_2(argv, expect, tmp_path, capsys
 
 
 def test_too_fine_a_grid_is_refused_with_its_memory_cost(monkeypatch, capsys):
-    # A 16 GB machine: the 0.1 mm library (≈ 17 GB at its peak) must not even start.
-    need = experiments.inputs.library_cells(18.0, 0.1) * experiments.inputs.BYTES_PER_MAP_CELL
+    # A 16 GB machine: the 0.1 mm library must not even start (the library's own guard,
+    # in the flag's terms).
+    need = library_memory(HandParams.t42(), 0.018, 1e-4, 100)
     assert need > 8 * 2**30
-    monkeypatch.setattr(experiments.inputs, "physical_memory", lambda: 16 * 2**30)
+    monkeypatch.setattr(t42_env.memory, "physical_memory", lambda: 16 * 2**30)
     monkeypatch.setattr(EnergyMapLibrary, "build", _no_build)
     code, _, err = _run(["maps", "--grid-mm", "0.1"], capsys)
     assert code == 2
