@@ -24,6 +24,8 @@ import argparse
 import hashlib
 import json
 import sys
+import warnings
+import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -34,7 +36,7 @@ from numpy.typing import NDArray
 from agents.graph import DEFAULT_NODE_STEP, EnergyGradientGraph
 from t42_env import EnergyMapLibrary, HandParams
 from t42_env.dynamics import EnergyFlowDynamics, FlowParams
-from t42_env.files import atomic_write
+from t42_env.files import array_checksum, atomic_write
 from t42_env.maps import default_cache_dir
 
 WORLDS = ("sim", "mujoco-frictionless", "mujoco")
@@ -110,20 +112,29 @@ def _run(dyn: Any, maps: NDArray[np.int64], xy: NDArray[np.float64], store: Path
     for start in chunks:
         part = slice(start, start + CHUNK)
         path = None if store is None else store / f"{start}.npz"
+        # A chunk is keyed by the transitions it holds (its maps and starts) and checksummed.
+        key = array_checksum(maps[part], xy[part])
         if path is not None and path.exists():
             try:
-                saved = np.load(path)
-                landing[part], held[part] = saved["landing"], saved["held"]
+                with np.load(path, allow_pickle=False) as saved:
+                    got_l, got_h = saved["landing"], saved["held"]
+                    if str(saved["key"]) != key:
+                        raise ValueError("stored for other transitions")
+                    if str(saved["checksum"]) != array_checksum(got_l, got_h):
+                        raise ValueError("fails its checksum")
+                landing[part], held[part] = got_l, got_h
                 continue
-            except (OSError, ValueError, KeyError):
-                path.unlink(missing_ok=True)  # a torn chunk: run it again
+            except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
+                warnings.warn(f"rerunning twin transitions: cached chunk {path} unusable "
+                              f"({exc})", stacklevel=2)
         for k in range(*part.indices(len(xy))):
             obs = (dyn.reset(xy[k], rng), dyn.apply(int(maps[k])))[1]
             landing[k], held[k] = np.asarray(obs.position), bool(obs.caged)
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
             with atomic_write(path) as tmp, open(tmp, "wb") as f:
-                np.savez(f, landing=landing[part], held=held[part])
+                np.savez(f, landing=landing[part], held=held[part], key=np.array(key),
+                         checksum=np.array(array_checksum(landing[part], held[part])))
     dyn.close()
     return landing, held
 

@@ -1,7 +1,8 @@
 """Independent tasks, run serially or on Ray, with results keyed by their parameters.
 
 A task is a module-level function applied to one picklable payload; its result is a JSON-ready
-dict. :class:`ResultStore` keeps one file per finished task (``KEY.json``, written atomically),
+dict. :class:`ResultStore` keeps one file per finished task (``KEY.json``, written atomically,
+sealed with its key and checksum: a damaged or edited one is reported and recomputed),
 so a run that is interrupted — Ctrl-C, a crash, a lost cluster — resumes where it stopped:
 :func:`run_tasks` skips every key already stored and never recomputes it.
 
@@ -23,12 +24,13 @@ import json
 import os
 import socket
 import sys
+import warnings
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from t42_env.files import atomic_write, sweep_stale_temporaries
+from t42_env.files import atomic_write, seal, sweep_stale_temporaries, unseal
 
 MAX_RETRIES = 3
 """Ray re-runs a task whose worker process died this many times before giving up."""
@@ -61,10 +63,13 @@ def parameter_key(parameters: Mapping[str, Any]) -> str:
 
 
 class ResultStore:
-    """One JSON file per finished task in ``directory``: ``KEY.json`` holding the result."""
+    """One JSON file per finished task in ``directory``: ``KEY.json`` holding the result,
+    sealed with its key and checksum (:func:`t42_env.files.seal`). ``what`` names the results
+    in the warning about a damaged file."""
 
-    def __init__(self, directory: str | os.PathLike[str]) -> None:
+    def __init__(self, directory: str | os.PathLike[str], what: str = "a stored result") -> None:
         self.directory = Path(directory)
+        self.what = what
         self.directory.mkdir(parents=True, exist_ok=True)
         sweep_stale_temporaries(self.directory, "*.json")  # a killed driver's half-written file
 
@@ -72,16 +77,32 @@ class ResultStore:
         return self.directory / f"{key}.json"
 
     def get(self, key: str) -> dict[str, Any] | None:
-        """The stored result of ``key``; ``None`` if there is none or it is unreadable (then it
-        is recomputed: a file is only ever written whole, so this means someone damaged it)."""
+        """The stored result of ``key``; ``None`` if there is none, or — with a warning — if
+        its file is unreadable, not sealed for ``key`` or fails its checksum (a file is only
+        ever written whole, so someone damaged or edited it): it is then computed again."""
+        path = self.path(key)
         try:
-            return json.loads(self.path(key).read_text())
-        except (OSError, ValueError):
+            text = path.read_text()
+        except FileNotFoundError:
             return None
+        except OSError as exc:
+            return self._unusable(path, exc.strerror or str(exc))
+        try:
+            result = unseal(json.loads(text), key)
+        except ValueError as exc:  # JSONDecodeError included
+            return self._unusable(path, str(exc).splitlines()[0])
+        if not isinstance(result, dict):
+            return self._unusable(path, "not a result mapping")
+        return result
+
+    def _unusable(self, path: Path, reason: str) -> None:
+        warnings.warn(f"recomputing {self.what}: stored file {path} unusable ({reason})",
+                      stacklevel=3)
+        return None
 
     def put(self, key: str, result: Mapping[str, Any]) -> None:
         with atomic_write(self.path(key)) as tmp:
-            tmp.write_text(json.dumps(result, indent=1, allow_nan=True))
+            tmp.write_text(json.dumps(seal(key, dict(result)), indent=1, allow_nan=True))
 
 
 def ray_module() -> Any:

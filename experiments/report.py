@@ -144,7 +144,8 @@ def world_reachable_tasks(setup: RadiusSetup, episodes: int, *, seed: int = 0,
 
     Drawing a confirmed set takes minutes (an MDP build and a search per candidate), so with
     ``cache`` the set is stored as JSON in the energy-map cache directory (``tasks/``), keyed by
-    the maps, the env's dynamics and these arguments; an unreadable file is redrawn."""
+    the maps, the env's dynamics and these arguments and checksummed (:class:`experiments.
+    parallel.ResultStore`); an unreadable, edited or damaged file is reported and redrawn."""
     import warnings
 
     from agents.flow_search import FlowSearch
@@ -158,7 +159,8 @@ def world_reachable_tasks(setup: RadiusSetup, episodes: int, *, seed: int = 0,
               "dynamics": dataclasses.asdict(FlowParams()), "node_step": node_step,
               "episodes": int(episodes), "seed": int(seed), "confirm": bool(confirm)}
     key = f"world-reachable-{parameter_key(params)}"
-    store = ResultStore(default_cache_dir() / "tasks") if cache else None
+    store = (ResultStore(default_cache_dir() / "tasks", what="world-reachable tasks") if cache
+             else None)
     stored = store.get(key) if store is not None else None
     if stored is not None:
         try:
@@ -638,7 +640,7 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
     results: dict[str, Any] = {"config": dataclasses.asdict(config), "radii": {}, "tasks": {}}
     md = _setup_section(config)
     _train_rl(config, models, status, workers=workers, address=address, progress=progress_bar)
-    store = ResultStore(out / "tasks")
+    store = ResultStore(out / "tasks", what="a report task")
     evaluations = evaluation_runs(config, models)
     runs = {**evaluations, **sensitivity_runs(config), **_radius_runs(config),
             **figure_runs(config, out)}

@@ -35,8 +35,15 @@ def test_twin_transitions_resume_from_their_cache(lib18_coarse, monkeypatch, tmp
     assert [c.name for c in chunks] == ["0.npz", "2.npz", "4.npz"]
     assert held.any() and np.all(np.isfinite(first))
     chunks[1].write_bytes(b"not a chunk")
-    again, held2 = fg.world_flow(lib, "mujoco-frictionless", per_node=1, seed=0,
-                                 progress=False)[0](maps, xy)
+    saved = dict(np.load(chunks[2]))
+    saved["landing"] = saved["landing"] + 0.001  # edited: the checksum no longer matches
+    with open(chunks[2], "wb") as f:
+        np.savez(f, **saved)
+    with pytest.warns(UserWarning, match="rerunning twin transitions") as caught:
+        again, held2 = fg.world_flow(lib, "mujoco-frictionless", per_node=1, seed=0,
+                                     progress=False)[0](maps, xy)
+    reasons = {str(w.message).split(" unusable ")[0][-5:]: str(w.message) for w in caught}
+    assert sorted(reasons) == ["2.npz", "4.npz"] and "fails its checksum" in reasons["4.npz"]
     np.testing.assert_array_equal(again, first)
     np.testing.assert_array_equal(held2, held)
     assert np.load(chunks[1])["landing"].shape == (2, 2)  # rewritten

@@ -232,8 +232,11 @@ def test_unwritable_cache_dir_fails_before_building(tmp_path, hand: HandParams, 
         raise AssertionError("built although the result could not be cached")
 
     monkeypatch.setattr(EnergyMapLibrary, "build", no_build)
-    with pytest.raises(OSError, match=r"not a writable directory.*T42_CACHE_DIR"):
+    with pytest.raises(OSError, match=r"\(cache_dir\) .*not a writable directory.*cache_dir="):
         EnergyMapLibrary.cached(hand, 0.018, grid_spacing=0.004, cache_dir=not_a_dir)
+    monkeypatch.setenv("T42_CACHE_DIR", str(not_a_dir))  # named as the user gave it
+    with pytest.raises(OSError, match=r"\(T42_CACHE_DIR\) .*set T42_CACHE_DIR"):
+        EnergyMapLibrary.cached(hand, 0.018, grid_spacing=0.004)
 
 
 # ---------------------------------------------------------------------------- concurrent builds

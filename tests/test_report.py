@@ -142,7 +142,7 @@ def test_world_reachable_tasks_are_cached_and_a_damaged_cache_is_redrawn(tmp_pat
     for name in ("starts", "goals", "seeds"):
         np.testing.assert_array_equal(getattr(again, name), getattr(first, name))
     files[0].write_text('{"tasks": {"starts": [[0.0, 0.01]]}}')
-    with pytest.warns(UserWarning, match="redrawing world-reachable tasks"):
+    with pytest.warns(UserWarning, match="recomputing world-reachable tasks.*not a checksummed"):
         third = report.world_reachable_tasks(setup, 3, seed=4)
     assert draws == [1]
     np.testing.assert_array_equal(third.goals, first.goals)
