@@ -116,34 +116,59 @@ def ray_module() -> Any:
     return ray
 
 
+HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+"""An HTTP/2 client's connection preface and an empty SETTINGS frame: a gRPC server (Ray's GCS
+and its Ray Client server both are) answers with a SETTINGS frame of its own."""
+
+
 def cluster_address(address: str | None) -> str | None:
     """The Ray cluster to join: ``address`` (the ``--address`` flag), else ``$RAY_ADDRESS``,
     else ``None`` (start Ray locally). A concrete address, ``HOST:PORT`` (the head's GCS port,
     6379 by default) or ``ray://HOST:PORT`` (its Ray Client server, 10001), must accept a TCP
-    connection within :data:`CONNECT_TIMEOUT` s, else a ``ValueError`` naming it — checked
-    before Ray is asked to connect, so a typo costs seconds, not Ray's minutes of retries.
-    ``auto`` and ``local`` (:data:`RAY_OWN_ADDRESSES`) and other schemes (``NAME://…``) go to
-    Ray as they are."""
+    connection and answer as a gRPC server does within :data:`CONNECT_TIMEOUT` s, else a
+    ``ValueError`` naming it — checked before Ray is asked to connect, so a typo or another
+    service's port costs seconds, not Ray's minutes of retries. ``auto`` and ``local``
+    (:data:`RAY_OWN_ADDRESSES`) go to Ray as they are, and so does ``NAME://…`` where ``NAME``
+    is an installed Ray client module; ``http(s)://`` (a dashboard, for job submission, not
+    for joining) and other schemes are refused."""
+    import importlib.util
+
     source = "--address"
     if not address:
         address, source = os.environ.get("RAY_ADDRESS") or None, "$RAY_ADDRESS"
     if address is None or address in RAY_OWN_ADDRESSES:
         return address
+    forms = "expected HOST:PORT, ray://HOST:PORT, auto or local"
     scheme, sep, rest = address.rpartition("://")
     if sep and scheme != "ray":
+        if scheme in ("http", "https"):
+            raise ValueError(f"{source} {address}: an {scheme}:// address is a Ray dashboard's "
+                             f"(job submission), not a cluster to join; {forms}")
+        if not (scheme.isidentifier() and importlib.util.find_spec(scheme) is not None):
+            raise ValueError(f"{source} {address}: no Ray client module {scheme!r} is "
+                             f"installed; {forms}")
         return address  # another Ray client module's address: Ray knows its form
     host, port = _host_port(rest)
     if port is None:
-        raise ValueError(f"{source} {address}: expected HOST:PORT, ray://HOST:PORT, auto or "
-                         "local")
+        raise ValueError(f"{source} {address}: {forms}")
+    what = "Ray Client server" if sep else "Ray head (GCS)"
     try:
-        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT).close()
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT) as sock:
+            try:
+                sock.sendall(HTTP2_PREFACE)
+                reply = sock.recv(9)
+            except OSError:
+                reply = b""
     except OSError as exc:
         reason = ("unknown host" if isinstance(exc, socket.gaierror)
                   else f"no answer within {CONNECT_TIMEOUT:g} s" if isinstance(exc, TimeoutError)
                   else (exc.strerror or str(exc)).lower())
         raise ValueError(f"{source} {address}: no Ray cluster reachable at {host}:{port} "
                          f"({reason}); is its head running (`ray start --head`)?") from None
+    if not (len(reply) >= 4 and reply[3] == 4):  # 4: an HTTP/2 SETTINGS frame
+        raise ValueError(f"{source} {address}: {host}:{port} accepts connections but is not a "
+                         f"{what}: it does not answer as gRPC does (the head's GCS port is "
+                         "6379 by default, its Ray Client port 10001)")
     return address
 
 

@@ -166,14 +166,40 @@ def test_malformed_cluster_address_is_refused(bad, monkeypatch):
 def test_ray_own_addresses_and_no_address_pass_unchecked(monkeypatch):
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     assert parallel.cluster_address(None) is None
-    for address in ("auto", "local", "anyscale://cluster"):  # Ray's to interpret
+    for address in ("auto", "local"):  # Ray's to interpret
         assert parallel.cluster_address(address) == address
     monkeypatch.setenv("RAY_ADDRESS", "auto")
     assert parallel.cluster_address(None) == "auto"
     assert parallel.cluster_address("local") == "local"  # the flag wins over the environment
-    with socket.create_server(("127.0.0.1", 0)) as head:  # a port that accepts connections
-        address = f"ray://127.0.0.1:{head.getsockname()[1]}"
-        assert parallel.cluster_address(address) == address
+
+
+@pytest.mark.parametrize(("address", "says"), [
+    ("http://foo:8265", "an http:// address is a Ray dashboard's (job submission)"),
+    ("https://foo", "an https:// address is a Ray dashboard's"),
+    ("nosuchmodule://x", "no Ray client module 'nosuchmodule' is installed"),
+])
+def test_an_address_of_another_scheme_is_refused_naming_it(address, says, monkeypatch):
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    with pytest.raises(ValueError, match=re.escape(f"--address {address}: {says}")):
+        parallel.cluster_address(address)
+
+
+@pytest.mark.parametrize("scheme", ["", "ray://"])
+def test_a_port_that_accepts_but_is_not_ray_is_refused_at_once(scheme, monkeypatch):
+    """Something listens (it reads and holds the connection, as many services do) but does not
+    answer as a gRPC server: refused within the connect timeout, naming the address."""
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    with socket.create_server(("127.0.0.1", 0)) as other:
+        address = f"{scheme}127.0.0.1:{other.getsockname()[1]}"
+        with pytest.raises(ValueError, match=re.escape(
+                f"--address {address}: 127.0.0.1:{other.getsockname()[1]} accepts connections "
+                "but is not a Ray")):
+            parallel.cluster_address(address)
+
+
+def test_a_real_ray_head_passes_the_check(ray_local):
+    gcs = ray_local.get_runtime_context().gcs_address
+    assert parallel.cluster_address(gcs) == gcs
 
 
 def test_ray_gives_the_serial_rows(tmp_path, ray_local):

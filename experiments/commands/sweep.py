@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 from experiments.inputs import output_dir, positive_int
@@ -28,7 +29,12 @@ def checked_address(args: argparse.Namespace, workers: int | None) -> str | None
     cluster_address`); ``None`` when they run serially (``workers`` 1) or on a new local Ray."""
     from experiments.parallel import cluster_address
 
-    return None if workers == 1 else cluster_address(args.address)
+    if workers == 1:
+        if args.address:
+            raise ValueError(f"--address {args.address} joins a cluster, --workers 1 runs "
+                             "serially in this process: give one of them")
+        return None
+    return cluster_address(args.address)
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -43,6 +49,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     # deterministically wherever it is missing: same key, same maps).
     joins = address not in (None, "local")
     cache = args.cache_dir or (None if joins else str(default_cache_dir()))
+    if cache is not None and not (joins and args.cache_dir):  # a path of this machine
+        output_dir(cache, "--cache-dir" if args.cache_dir else
+                   "$T42_CACHE_DIR" if os.environ.get("T42_CACHE_DIR") else "the cache "
+                   "directory", create=False)
     spec = parse_spec(data, source=f"spec {spec_file}", cache_dir=cache)
     out = output_dir(args.output or Path("out") / f"sweep-{spec_file.stem}", "-o")
     (out / "spec.json").write_text(json.dumps(data, indent=1))
