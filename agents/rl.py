@@ -21,6 +21,7 @@ model back.
 from __future__ import annotations
 
 import copy
+import inspect
 import json
 import sys
 import time
@@ -144,9 +145,79 @@ def load_hyperparameters(path: str | Path = HYPERPARAMS_FILE) -> dict[str, dict[
                              f"{sorted(set(env) - set(_ENV_KEYS))}")
         if "policy" not in entry["model"]:
             raise ValueError(f"{p}: {algo}.model must name its 'policy'")
-        out[algo] = {"env": copy.deepcopy(env),
-                     "model": _resolve_classes(entry["model"], f"{p}: {algo}.model")}
+        model = _resolve_classes(entry["model"], f"{p}: {algo}.model")
+        check_model_settings(algo, model, env["n_envs"], f"{p}: {algo}")
+        out[algo] = {"env": copy.deepcopy(env), "model": model}
     return out
+
+
+REPLAY_BYTES_PER_TRANSITION = 200
+"""Memory of one replay-buffer transition, bytes: an upper estimate (observation and next
+observation dicts of ≤ 8 float32, action, reward, flags: ≈ 90 B; HER adds episode indices and a
+reference to the info dict)."""
+ROLLOUT_BYTES_PER_STEP = 100
+"""Memory of one PPO rollout-buffer entry (per step and sub-env), bytes: an upper estimate
+(observation dict, action, reward, value, log-probability, advantage, return: ≈ 55 B)."""
+
+
+def check_model_settings(algo: str, model: dict[str, Any], n_envs: int, where: str) -> None:
+    """The cheap checks of one algorithm's ``model`` keyword arguments, before any work: each
+    key is an argument of its SB3 constructor (else ``ValueError`` naming it and the closest
+    one), and its buffers fit this machine's memory (:func:`t42_env.memory.check_memory`)."""
+    import difflib
+
+    from t42_env.memory import check_memory
+
+    cls = _CLASSES[algo]
+    known = [n for n in inspect.signature(cls.__init__).parameters if n not in ("self", "env")]
+    for key in model:
+        if key not in known:
+            near = difflib.get_close_matches(key, known, n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise ValueError(f"{where}.model.{key}: not an argument of stable-baselines3's "
+                             f"{cls.__name__}{hint}")
+    if not (isinstance(n_envs, int) and not isinstance(n_envs, bool) and n_envs >= 1):
+        raise ValueError(f"{where}.env.n_envs must be a positive integer, got {n_envs!r}")
+    for key, per in (("buffer_size", REPLAY_BYTES_PER_TRANSITION),
+                     ("n_steps", ROLLOUT_BYTES_PER_STEP * n_envs)):
+        size = model.get(key)
+        if isinstance(size, int) and not isinstance(size, bool):
+            check_memory(size * per, f"{where}.model.{key} {size}: its buffer",
+                         advice=f"use a smaller {key}")
+
+
+def check_hyperparameters(algo: str, hyperparams: dict[str, dict[str, Any]],
+                          where: str = "hyperparameters") -> None:
+    """``hyperparams`` (``{"env", "model"}`` of ``algo``) checked against the SB3 constructor
+    itself, before any work or file: :func:`check_model_settings`, then the model built on a
+    small synthetic library's training env (its own checks run: a negative learning rate, a
+    bad ``policy_kwargs``). ``ValueError`` naming ``where`` and the constructor's reason."""
+    from agents.policies import GraphPlannerPolicy
+    from t42_env.testing import attractor_library
+
+    _check_algo(algo)
+    env, model = hyperparams["env"], dict(hyperparams["model"])
+    check_model_settings(algo, model, env.get("n_envs", 1), where)
+    library = attractor_library(spacing=0.004)
+    planner = GraphPlannerPolicy.from_library(library, node_step=0.004).planner
+    _build_model(algo, model, make_train_env(algo, library, planner, seed=0, settings=env),
+                 where, seed=0)
+
+
+def _build_model(algo: str, model_kwargs: dict[str, Any], venv: VecEnv, where: str, *,
+                 seed: int, verbose: int = 0) -> BaseAlgorithm:
+    """``algo``'s SB3 model on ``venv``; whatever its constructor refuses as a ``ValueError``
+    naming ``where`` (a file's settings reach SB3 and torch unchecked otherwise)."""
+    kwargs = dict(model_kwargs)
+    policy = kwargs.pop("policy")
+    try:
+        return ALGORITHMS[algo].cls(policy, venv, seed=seed, verbose=verbose, device="cpu",
+                                    **kwargs)
+    except Exception as exc:  # any refusal of the settings, whatever its type: name them
+        venv.close()
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise ValueError(f"{where}.model: stable-baselines3's {ALGORITHMS[algo].cls.__name__} "
+                         f"refuses these settings ({type(exc).__name__}: {text})") from exc
 
 
 def _resolve_classes(node: Any, where: str) -> Any:
@@ -296,10 +367,10 @@ def train(
     if not (isinstance(eval_points, int) and eval_points >= 1):
         raise ValueError(f"eval_points must be a positive integer, got {eval_points!r}")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     if torch_threads is not None:
         th.set_num_threads(int(torch_threads))
     hp = hyperparameters(algo) if hyperparams is None else copy.deepcopy(hyperparams)
+    check_model_settings(algo, hp["model"], hp["env"]["n_envs"], algo)
     venv = make_train_env(algo, library, planner, seed=seed, env_kwargs=env_kwargs,
                           settings=hp["env"])
     # Evaluate on the training episode length: an untrained policy times out, and 50 steps
@@ -308,19 +379,21 @@ def train(
                                  max_episode_steps=hp["env"]["max_episode_steps"],
                                  env_kwargs=env_kwargs)
     model_kwargs = dict(hp["model"])
-    if algo == "ppo":
+    defaults = {k: v.default for k, v in
+                inspect.signature(ALGORITHMS[algo].cls.__init__).parameters.items()}
+    setting = {k: model_kwargs.get(k, defaults.get(k))
+               for k in ("n_steps", "batch_size", "learning_starts")}
+    if algo == "ppo" and all(isinstance(setting[k], int) for k in ("n_steps", "batch_size")):
         # A rollout must fit the budget, or a smoke run would never update.
         # (a multiple of 8, so the rollout splits into whole mini-batches).
-        n_steps = max(8, min(model_kwargs["n_steps"], timesteps // venv.num_envs) // 8 * 8)
+        n_steps = max(8, min(setting["n_steps"], timesteps // venv.num_envs) // 8 * 8)
         model_kwargs["n_steps"] = n_steps
-        model_kwargs["batch_size"] = min(model_kwargs["batch_size"],
-                                         model_kwargs["n_steps"] * venv.num_envs)
-    else:
-        model_kwargs["learning_starts"] = min(model_kwargs["learning_starts"],
+        model_kwargs["batch_size"] = min(setting["batch_size"], n_steps * venv.num_envs)
+    elif algo != "ppo" and isinstance(setting["learning_starts"], int):
+        model_kwargs["learning_starts"] = min(setting["learning_starts"],
                                               max(timesteps // 4, 1))
-    policy = model_kwargs.pop("policy")
-    model = ALGORITHMS[algo].cls(policy, venv, seed=seed, verbose=verbose, device="cpu",
-                           **model_kwargs)
+    model = _build_model(algo, model_kwargs, venv, algo, seed=seed, verbose=verbose)
+    out.mkdir(parents=True, exist_ok=True)  # once the settings are known to be good
     # SB3's default logger makes an empty SB3-<date> directory in the system temp dir on every
     # learn(); this one writes only to stdout (verbose) or nowhere.
     model.set_logger(Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)]

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 import experiments.commands as _commands
-from experiments.inputs import error_text
+from experiments.inputs import CREATED_DIRS, error_text, remove_empty_created_dirs
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
@@ -68,13 +68,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     name = " ".join(["t42", *(w for w in (args.command, getattr(args, "figure", None)) if w)])
     try:
-        return int(func(args) or 0)
+        code = int(func(args) or 0)
     except KeyboardInterrupt:
         print(f"\n{name}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        code = EXIT_INTERRUPTED
     except (ValueError, OSError) as exc:  # bad input or an unusable path: one clear line
         print(f"{name}: error: {error_text(exc)}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        code = EXIT_BAD_INPUT
+    if code != 0:
+        remove_empty_created_dirs()  # a failed command leaves no empty output directory
+    CREATED_DIRS.clear()
+    return code
 
 
 

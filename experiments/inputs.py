@@ -9,6 +9,7 @@ command starts minutes of work whose result would then be lost.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import sys
@@ -167,12 +168,35 @@ def _probe(directory: Path) -> None:
         pass
 
 
-def output_dir(path: str | os.PathLike[str], flag: str) -> Path:
+CREATED_DIRS: list[Path] = []
+"""The directories :func:`output_dir` created in this process (innermost first): a command
+that then fails removes those still empty (:func:`remove_empty_created_dirs`)."""
+
+
+def remove_empty_created_dirs() -> None:
+    """Remove the directories :func:`output_dir` created that are still empty: a refused or
+    interrupted command leaves no empty directory behind."""
+    while CREATED_DIRS:
+        with contextlib.suppress(OSError):  # not empty (it holds a result), or gone
+            CREATED_DIRS.pop(0).rmdir()
+
+
+def output_dir(path: str | os.PathLike[str], flag: str, *, create: bool = True) -> Path:
     """The output directory ``path``, created if needed and proven writable; ``ValueError``
-    naming ``flag`` if it cannot be."""
+    naming ``flag`` if it cannot be. ``create=False``: only proven creatable (its nearest
+    existing ancestor is a writable directory), for a command that creates it once its other
+    inputs are checked, so a refused run leaves no empty directory."""
     p = Path(path)
     try:
+        if not create:
+            existing = next(a for a in (p, *p.parents) if a.exists() or a == Path(a.anchor))
+            if not existing.is_dir():
+                raise NotADirectoryError(20, "Not a directory", str(existing))
+            _probe(existing)
+            return p
+        missing = [a for a in (p, *p.parents) if not a.exists()]
         p.mkdir(parents=True, exist_ok=True)
+        CREATED_DIRS.extend(missing)  # innermost first
         _probe(p)
     except OSError as exc:
         raise ValueError(f"{flag} {path}: cannot write to this directory "

@@ -35,11 +35,18 @@ def _seeds(args: argparse.Namespace) -> list[int]:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from agents.rl import hyperparameters, load_hyperparameters, model_dir, train
+    from agents.rl import (
+        check_hyperparameters,
+        hyperparameters,
+        load_hyperparameters,
+        model_dir,
+        train,
+    )
     from experiments.report import setup_radius, train_seeds
 
     hyperparameters(args.algo)  # a clear error for an unknown algorithm before any work
-    # ... and for a bad hyperparameter file.
+    # ... and for a bad hyperparameter file: its layout, then its settings against SB3's
+    # constructor (on a small synthetic env: seconds, before the library and any file).
     hp = load_hyperparameters(args.hyperparams)[args.algo] if args.hyperparams else None
     if args.seeds > 1:
         if args.hyperparams:
@@ -56,8 +63,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
                            address=address, progress=not args.no_progress)
         print(json.dumps({"algo": args.algo, "seeds": _seeds(args), "trained": runs}))
         return 0
-    out = output_dir(args.output, "-o") if args.output else output_dir(
-        model_dir(args.models, args.algo, args.radius_mm, args.seed), "--models")
+    if hp is not None:
+        check_hyperparameters(args.algo, hp, where=f"{args.hyperparams}: {args.algo}")
+    # Created by train() once the model is built: a refused run leaves no empty directory.
+    out = output_dir(args.output, "-o", create=False) if args.output else output_dir(
+        model_dir(args.models, args.algo, args.radius_mm, args.seed), "--models", create=False)
     check_library_size(args.radius_mm, args.grid_mm)
     setup = setup_radius(args.radius_mm, 1, grid_mm=args.grid_mm,
                          progress=not args.no_progress)
@@ -84,7 +94,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     seeds = _seeds(args)
     parallel = not args.no_rl and len(seeds) > 1  # the seeds' training runs are tasks
-    address = checked_address(args, args.workers) if parallel else None
+    address = checked_address(args, args.workers) if parallel or args.address else None
     if not args.no_rl:
         output_dir(args.models, "--models")  # missing models are trained and saved there
     check_library_size(args.radius_mm, args.grid_mm)
