@@ -248,7 +248,9 @@ class T42CagingEnv(_SetupAttributes, gym.Env[dict[str, NDArray[np.float32]], np.
     Terminated with success when the observed object is within η of the goal
     (``info["is_success"]``), or as a failure when the object leaves the caged region of the
     applied map or the grid (``info["dropped"]``). Truncated after ``max_episode_steps``
-    (100 in the registration).
+    (100 in the registration). A ``step`` after termination (instead of ``reset``) warns once,
+    as Gymnasium's own envs do, and returns the last observation with reward 0 and
+    ``terminated`` True: nothing moves, and no drop penalty or success is paid twice.
 
     ## Arguments
     ``gym.make("T42Caging-v0", object_radius=0.018, ...)``, all keyword arguments:
@@ -325,6 +327,9 @@ class T42CagingEnv(_SetupAttributes, gym.Env[dict[str, NDArray[np.float32]], np.
         self._obs = np.zeros(2, dtype=np.float32)
         self._action = 0
         self._dropped = False
+        # The last (observation, info) of a terminated episode, until the next reset.
+        self._terminal: tuple[dict[str, NDArray[np.float32]], dict[str, Any]] | None = None
+        self._warned_terminal = False
 
     # ------------------------------------------------------------------ API
     def reset(
@@ -343,6 +348,8 @@ class T42CagingEnv(_SetupAttributes, gym.Env[dict[str, NDArray[np.float32]], np.
         obs = self.dynamics.reset(start, self.np_random)
         self._action = int(self.dynamics.action)
         self._dropped = False
+        self._terminal = None
+        self._warned_terminal = False
         return self._result(obs.position, obs.caged, obs.valid)[::2]  # (obs, info)
 
     def step(
@@ -359,13 +366,34 @@ class T42CagingEnv(_SetupAttributes, gym.Env[dict[str, NDArray[np.float32]], np.
             raise ValueError(f"action must be an integer in the action space "
                              f"Discrete({self.action_space.n}), i.e. 0…{self.action_space.n - 1}, "
                              f"got {action!r}")
+        if self._terminal is not None:
+            return self._after_termination()
         self._action = a
         obs = self.dynamics.apply(a)
         caged = obs.caged
         self._dropped = not caged
         o, reward, info = self._result(obs.position, caged, obs.valid)
         # bool(): a backend's caged flag may be a numpy bool, and is_success with it
-        return o, reward, bool(info["is_success"]) or not caged, False, info
+        terminated = bool(info["is_success"]) or not caged
+        if terminated:
+            self._terminal = (o, info)
+        return o, reward, terminated, False, info
+
+    def _after_termination(
+        self,
+    ) -> tuple[dict[str, NDArray[np.float32]], float, bool, bool, dict[str, Any]]:
+        """A step after ``terminated``: the episode is over (see Episode End). Warned once, as
+        Gymnasium's own envs do; nothing moves and nothing is paid again (no second drop
+        penalty, no second success)."""
+        if not self._warned_terminal:
+            gym.logger.warn("step() called after this episode terminated (the object was "
+                            "dropped or the goal reached); call reset(): the episode is over, "
+                            "so this and further steps return its last observation with "
+                            "reward 0")
+            self._warned_terminal = True
+        o, info = self._terminal  # type: ignore[misc]
+        info = {**info, "reward_goal": 0.0, "reward_drop": 0.0}
+        return ({k: v.copy() for k, v in o.items()}, 0.0, True, False, info)
 
     def render(self) -> NDArray[np.uint8] | None:
         """An HxWx3 uint8 frame (``render_mode="rgb_array"``), else ``None``."""

@@ -258,6 +258,8 @@ class EnergyMapLibrary:
         # Refused before the cache is touched: no lock file, no load of a file this large.
         check_library_memory(hand, object_radius, grid_spacing, len(values) ** 2)
         key = cache_key(hand, object_radius, grid_spacing, values)
+        if cache_dir is not None and not str(cache_dir).strip():
+            raise ValueError(f"cache_dir must name a directory, got {cache_dir!r}")
         path = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         file = path / f"maps-{key[:16]}.npz"
         sweep_stale_temporaries(path, "maps-*.npz")

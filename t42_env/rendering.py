@@ -9,6 +9,8 @@ two fingers touch but never overlap (finger–finger contact, :mod:`t42_env.cont
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -17,7 +19,7 @@ from t42_env.hand import LEFT, RIGHT, HandParams, finger_points
 from t42_env.maps import EnergyMapLibrary
 
 MARGIN = 0.015
-"""m of world shown around the hand's reach."""
+"""m of world shown around the hand's reach and the caged workspace."""
 N_CONTOURS = 10
 """Iso-energy levels drawn per map."""
 
@@ -35,11 +37,39 @@ COLORS: dict[str, tuple[int, int, int]] = {
 }
 
 
+_WINDOWS: weakref.WeakKeyDictionary[EnergyMapLibrary, tuple[float, float, float, float]] = (
+    weakref.WeakKeyDictionary())
+
+
 def view_window(library: EnergyMapLibrary) -> tuple[float, float, float, float]:
-    """(x_min, x_max, y_min, y_max) of the drawn world, m."""
-    hand = library.hand
-    half = hand.base_half_separation + hand.link_half_thickness + MARGIN
-    return -half, half, -MARGIN, hand.finger_length + MARGIN
+    """(x_min, x_max, y_min, y_max) of the drawn world, m, computed once per library: symmetric
+    in x, it holds the palm, the object's disk at every caged node (the caged workspace), both
+    fingers splayed to their outward limit, and every finger configuration the library stores
+    for a caged node (all that is drawn while the object is caged), plus :data:`MARGIN`."""
+    window = _WINDOWS.get(library)
+    if window is not None:
+        return window
+    hand, r, h = library.hand, library.object_radius, library.hand.link_half_thickness
+    caged = library.caged_any
+    if caged.any():
+        i, j = np.nonzero(caged)
+        disks = np.stack([library.xs[i], library.ys[j]], axis=-1)
+    else:
+        disks = np.array([[library.xs[0], library.ys[0]], [library.xs[-1], library.ys[-1]]])
+    lo, hi = [disks.min(axis=0) - r, [0.0, 0.0]], [disks.max(axis=0) + r, [0.0, 0.0]]
+    splayed = np.array([[hand.proximal_min_angle, q2] for q2 in
+                        (hand.distal_min_angle, hand.distal_rest_angle, hand.distal_max_angle)])
+    for side, q in ((LEFT, library.q_left), (RIGHT, library.q_right)):
+        held = q[library.caged]
+        configs = np.concatenate([splayed, held[np.isfinite(held).all(axis=-1)]])
+        for pts in finger_points(hand, side, configs[:, 0], configs[:, 1]):
+            lo.append(pts.min(axis=0) - h)
+            hi.append(pts.max(axis=0) + h)
+    low, high = np.min(lo, axis=0), np.max(hi, axis=0)
+    half = float(max(-low[0], high[0])) + MARGIN
+    window = (-half, half, float(low[1]) - MARGIN, float(high[1]) + MARGIN)
+    _WINDOWS[library] = window
+    return window
 
 
 def pixel_coordinates(library: EnergyMapLibrary, size: int) -> tuple[NDArray, NDArray]:

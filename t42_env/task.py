@@ -120,7 +120,10 @@ def sample_caged_position(library: EnergyMapLibrary, rng: np.random.Generator
 
 
 def _as_position(library: EnergyMapLibrary, value: ArrayLike, name: str) -> NDArray[np.float64]:
-    p = np.asarray(value, dtype=float)
+    try:
+        p = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):  # a name ("center"), a ragged list: not numbers
+        p = np.full(1, np.nan)
     if p.shape != (2,) or not np.all(np.isfinite(p)) or not bool(library.contains(p)):
         (x0, x1), (y0, y1) = library.bounds
         raise ValueError(f"{name} must be an (x, y) position in m inside x ∈ [{x0:.4f}, "
@@ -217,14 +220,26 @@ class T42Task:
             s = _as_position(library, start, "options['start']")
             start_action(library, s)  # raises ValueError if no map cages it
         if goal is not None:
-            if start is None:
-                s = self.start_sampler(library, rng)
             g = _as_position(library, goal, "options['goal']")
             try:
                 start_action(library, g)
             except ValueError:
                 raise ValueError(f"options['goal'] {g.tolist()} m is not caged under any map: "
                                  "no actuation can hold the object there") from None
+            if start is None:  # a start the goal is not already reached from
+                for _ in range(MAX_SAMPLE_TRIES):
+                    s = self.start_sampler(library, rng)
+                    if math.dist(s, g) > self.goal_tolerance:
+                        break
+                else:
+                    raise ValueError(f"no start drawn farther than η = "
+                                     f"{self.goal_tolerance * 1e3:g} mm from options['goal'] "
+                                     f"{g.tolist()} m in {MAX_SAMPLE_TRIES} draws")
+            elif math.dist(s, g) <= self.goal_tolerance:
+                raise ValueError(f"options['goal'] {g.tolist()} m lies within η = "
+                                 f"{self.goal_tolerance * 1e3:g} mm of options['start'] "
+                                 f"{s.tolist()} m: the episode would be won before its first "
+                                 "step")
             if reachable and self.reachable_goal_fn is not None and not self.reachable_goal_fn(
                     s, g):
                 raise ValueError(f"options['goal'] {g.tolist()} is not reachable from "
