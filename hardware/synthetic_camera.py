@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hardware.tracker import MarkerLayout, apply_homography, square_corners
+from t42_env.memory import check_memory
 
 SceneSource = Callable[[], tuple[NDArray[np.float64] | None, Sequence[NDArray[np.float64]]]]
 """Returns (object centre (2,) m or None if absent, finger polylines (k, 2) m) for a frame."""
@@ -57,6 +58,16 @@ class CameraPose:
         return to_pixels @ affine @ persp @ shift
 
 
+def blur_memory(sigma: float, width: int) -> float:
+    """Working memory of OpenCV's Gaussian blur of σ = ``sigma`` px on a float64 frame
+    ``width`` px wide, bytes: its kernel spans 8σ + 1 px and the separable filter buffers that
+    many rows of the border-padded frame."""
+    if sigma <= 0:
+        return 0.0
+    ksize = 8.0 * sigma + 1.0
+    return ksize * (width + ksize) * 8.0
+
+
 class SyntheticCamera:
     """Renders frames of the scene returned by ``source`` (see :data:`SceneSource`).
 
@@ -88,6 +99,8 @@ class SyntheticCamera:
         self.source = source
         self.layout = layout if layout is not None else MarkerLayout()
         self.pose = pose if pose is not None else CameraPose()
+        check_memory(blur_memory(blur_sigma, self.pose.width), f"blur_sigma {blur_sigma:g} px",
+                     advice="a blur of more than a few px erases the markers")
         self.object_radius = float(object_radius)
         self.noise_sigma = float(noise_sigma)
         self.blur_sigma = float(blur_sigma)

@@ -22,13 +22,16 @@ from experiments.inputs import (
     error_text,
     float_range,
     int_range,
-    nonnegative,
     output_file,
     positive_int,
     radius_mm,
     random_seed,
 )
 
+MAX_BLUR_PX = 20.0
+"""``--blur`` bound, px (ArUco loses every frame from ≈ 6 px on)."""
+MAX_JITTER_PX = 50.0
+"""``--jitter`` bound, px (the object marker's side is ≈ 44 px)."""
 EXIT_HARDWARE_FAULT = 1
 """``t42 hil``'s status when an episode ended in a servo or bus fault (the report is printed)."""
 
@@ -123,6 +126,10 @@ def _hil(args: argparse.Namespace) -> int:
         raise ValueError(f"--fault-at {args.fault_at[0]} {args.fault_at[1]}: EPISODE must be in "
                          f"[0, {args.episodes}) (--episodes {args.episodes}) and STEP in "
                          f"[0, {args.max_steps}) (--max-steps {args.max_steps})")
+    if args.synthetic and args.plant == "mujoco":
+        raise ValueError("--plant mujoco with --synthetic: the MuJoCo twin simulates the "
+                         "physical hand, which a synthetic library does not describe (every "
+                         "frame would be lost); use --plant flow, or drop --synthetic")
     lib = _library(args.radius_mm, not args.json, args.synthetic)
     try:
         report = run_hil(
@@ -142,6 +149,11 @@ def _hil(args: argparse.Namespace) -> int:
         print(json.dumps(_finite(report)))
     else:
         _print_hil(report)
+    if report["frames"] and report["frames_lost"] == report["frames"]:
+        # Nothing was tracked: the success rate above measures nothing (printed all the same).
+        raise ValueError(f"every one of the {report['frames']} camera frames was lost: the "
+                         f"tracker never saw the object (--noise {args.noise:g}, --blur "
+                         f"{args.blur:g}, --jitter {args.jitter:g} px)")
     if report["faults"]:
         print(f"t42 hil: hardware fault in {len(report['faults'])} episode(s): "
               f"{report['faults'][0]}", file=sys.stderr)
@@ -225,11 +237,14 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
                    help="chance a servo reply is lost, [0, 0.5)")
     h.add_argument("--corrupt-rate", type=rate, default=0.0,
                    help="chance a servo reply is corrupted, [0, 0.5)")
-    h.add_argument("--noise", type=nonnegative("grey levels"), default=2.0,
-                   help="camera pixel noise, grey levels")
-    h.add_argument("--blur", type=nonnegative("px"), default=0.6, help="camera blur σ, px")
-    h.add_argument("--jitter", type=nonnegative("px"), default=0.5,
-                   help="marker corner jitter σ, px")
+    # Bounded to what a camera can mean: a grey level is 0–255, and the markers are lost long
+    # before the blur or the jitter reaches the bound.
+    h.add_argument("--noise", type=float_range(0.0, 255.0, unit="grey levels", low_open=False),
+                   default=2.0, help="camera pixel noise σ, grey levels (0–255)")
+    h.add_argument("--blur", type=float_range(0.0, MAX_BLUR_PX, unit="px", low_open=False),
+                   default=0.6, help=f"camera blur σ, px (0–{MAX_BLUR_PX:g})")
+    h.add_argument("--jitter", type=float_range(0.0, MAX_JITTER_PX, unit="px", low_open=False),
+                   default=0.5, help=f"marker corner jitter σ, px (0–{MAX_JITTER_PX:g})")
     h.add_argument("--fault-at", type=int, nargs=2, metavar=("EPISODE", "STEP"),
                    help="inject a servo overload error at this episode and step (from 0)")
     h.add_argument("--object", choices=("marker", "circle"), default="marker",
@@ -239,6 +254,6 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
     h.add_argument("--plant", choices=("flow", "mujoco"), default=None,
                    help="object physics of the emulated hand: the MuJoCo twin (mujoco, the "
                         "default) or the energy flow the planner plans on (flow, the default "
-                        "with --synthetic)")
+                        "and the only one with --synthetic)")
     h.add_argument("--json", action="store_true", help="print one JSON object")
     h.set_defaults(func=_hil)
