@@ -26,6 +26,7 @@ import t42_env  # noqa: F401  (registers T42Caging-v0)
 from agents.episode import Agent, Episode, EpisodeTask, Status, run_episode
 from agents.planner import GraphPlanner
 from t42_env.maps import EnergyMapLibrary
+from t42_env.memory import check_memory
 from t42_env.registration import DEFAULT_MAX_EPISODE_STEPS, ENV_ID
 from t42_env.task import DEFAULT_GOAL_TOLERANCE, T42Task, sample_caged_position
 
@@ -33,6 +34,10 @@ WILSON_Z = 1.959963984540054
 """z of a two-sided 95 % interval."""
 MAX_START_DRAWS = 100
 """Starts drawn for one task before giving up on finding one with a reachable goal."""
+TASK_BYTES = 1000
+"""Memory of one task, bytes, for the memory guard: its entry in the set (start, goal, seed:
+40 B) and an agent's episode of it (positions, observations, actions and decision times per
+step, ≈ 0.2 kB for the few steps most episodes take, ≈ 5 kB at 100 steps)."""
 
 
 # ---------------------------------------------------------------------------- tasks
@@ -174,6 +179,8 @@ def make_task_set(
     if reachable and planner is None and goal_sampler is None:
         raise ValueError("a reachable task set needs the planner whose graph defines "
                          "reachability, or a goal_sampler")
+    check_memory(int(n_tasks) * TASK_BYTES, f"a set of {int(n_tasks)} tasks",
+                 advice="draw fewer tasks")
     rng = np.random.default_rng(seed)
     sampler = None  # (rng, start) -> goal | None
     if reachable and goal_sampler is not None:

@@ -459,6 +459,13 @@ CASES: list[Case] = [
                                "--episodes", "2"), mention=("argument --seed",)),
     Case("compare --episodes 0", ("compare", "--episodes", "0"),
          mention=("argument --episodes",)),
+    Case("compare --episodes 10**9", ("compare", "--episodes", "1000000000", "--no-rl",
+                                      "--grid-mm", "2"),
+         mention=("--episodes 1000000000 (two task sets", "GB"), limit_gb=4.0),
+    Case("make_task_set 10**9 tasks (API)", limit_gb=4.0,
+         code=ATTRACTOR + "from agents.evaluation import make_task_set\n"
+              "make_task_set(lib, 10**9, reachable=False)",
+         mention=("a set of 1000000000 tasks", "GB")),
     Case("compare --models /proc/nope", ("compare", "--models", "/proc/nope", "--grid-mm", "2"),
          mention=("--models /proc/nope",)),
     Case("train unknown algo", ("train", "sac", "--grid-mm", "2", "--models", "m"),

@@ -99,7 +99,8 @@ class SyntheticCamera:
         self.source = source
         self.layout = layout if layout is not None else MarkerLayout()
         self.pose = pose if pose is not None else CameraPose()
-        check_memory(blur_memory(blur_sigma, self.pose.width), f"blur_sigma {blur_sigma:g} px",
+        check_memory(blur_memory(blur_sigma, self.pose.width),
+                     f"blur_sigma {blur_sigma:g} px: its Gaussian filter",
                      advice="a blur of more than a few px erases the markers")
         self.object_radius = float(object_radius)
         self.noise_sigma = float(noise_sigma)

@@ -74,7 +74,8 @@ class T42CagingVectorEnv(_SetupAttributes, VectorEnv):
                              "for other backends")
         if not (isinstance(num_envs, int | np.integer) and num_envs >= 1):
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        check_memory(int(num_envs) * BYTES_PER_SUB_ENV, f"num_envs={int(num_envs)} sub-envs",
+        check_memory(int(num_envs) * BYTES_PER_SUB_ENV,
+                     f"a vector env of num_envs={int(num_envs)} sub-envs",
                      advice="use fewer sub-envs")
         if not (isinstance(max_episode_steps, int | np.integer) and max_episode_steps >= 1):
             raise ValueError(f"max_episode_steps must be a positive integer, got "

@@ -42,7 +42,7 @@ def test_vector_env_refuses_sub_envs_before_allocating(monkeypatch):
     # 1 MB of "memory": 1000 sub-envs (3 MB) must be refused, 100 (0.3 MB) allowed.
     monkeypatch.setattr(t42_env.memory, "physical_memory", lambda: 2**20)
     lib = attractor_library(spacing=0.004)
-    with pytest.raises(MemoryBudgetError, match="num_envs=1000 sub-envs needs"):
+    with pytest.raises(MemoryBudgetError, match="a vector env of num_envs=1000 sub-envs needs"):
         T42CagingVectorEnv(1000, library=lib)
     assert T42CagingVectorEnv(100, library=lib).num_envs == 100
     assert 100 * BYTES_PER_SUB_ENV < 2**19 < 1000 * BYTES_PER_SUB_ENV

@@ -17,6 +17,7 @@ from experiments.inputs import (
     random_seed,
 )
 from experiments.worlds import WORLDS, world_case
+from t42_env.memory import check_memory
 
 DEFAULT_MODELS = "models"
 
@@ -82,7 +83,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from agents.evaluation import evaluate, format_table
+    from agents.evaluation import TASK_BYTES, evaluate, format_table
     from experiments.report import (
         baseline_agents,
         rl_agents,
@@ -98,6 +99,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if not args.no_rl:
         output_dir(args.models, "--models")  # missing models are trained and saved there
     check_library_size(args.radius_mm, args.grid_mm)
+    check_memory(args.episodes * TASK_BYTES * 2,
+                 f"--episodes {args.episodes} (two task sets and their episodes)",
+                 advice="use fewer episodes")
     show = not (args.no_progress or args.json)
     setup = setup_radius(args.radius_mm, args.episodes, grid_mm=args.grid_mm,
                          task_seed=args.seed, progress=show)
