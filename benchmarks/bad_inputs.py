@@ -434,6 +434,11 @@ CASES: list[Case] = [
     Case("reset start == goal", code=ENV + "env.reset(seed=0, options={'start': [0.0, 0.06], "
                                            "'goal': [0.0, 0.06]})",
          mention=("within η = 3 mm", "won before its first step")),
+    Case("vector reset goal 'center'",
+         code="import gymnasium as gym, t42_env\n" + ATTRACTOR
+              + "v = gym.make_vec('T42Caging-v0', 2, library=lib)\n"
+                "v.reset(seed=0, options={'goal': 'center'})",
+         mention=("options['goal']", "'center'")),
     Case("vector reset start == goal",
          code="import gymnasium as gym, t42_env\n" + ATTRACTOR
               + "v = gym.make_vec('T42Caging-v0', 2, library=lib)\n"

@@ -455,7 +455,11 @@ def as_positions(values: ArrayLike | Sequence[ArrayLike], n: int, name: str) -> 
     """``None``, one (2,) position or an (n, 2) array → a list of n entries (None or (2,))."""
     if values is None:
         return [None] * n
-    arr = np.asarray(values, dtype=float)
+    try:
+        arr = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):  # a name ("center"), a ragged list: not numbers
+        raise ValueError(f"options['{name}'] must be (2,) or ({n}, 2) positions in m, got "
+                         f"{values!r}") from None
     if arr.shape == (2,):
         return [arr] * n
     if arr.shape == (n, 2):
