@@ -53,10 +53,10 @@ torque-limited actuator's kink modelled in that solve, which changes its contact
 DEFAULT_GRID_SPACING = 0.001
 """Map grid spacing, m (1 mm: the issue's resolution target)."""
 
+# Peak RSS above a 5 mm build, 18 mm object: 152 B per map and node at 1 mm, 178 B at 0.5 mm.
 BYTES_PER_MAP_CELL = 200
-"""Peak memory of a library build per map and grid cell, bytes, rounded up from measurements
-(peak RSS above a 5 mm build, 18 mm object: 152 B at 1 mm, 178 B at 0.5 mm; the stored arrays
-alone are 57 B: energy, γ, caged and two finger configurations)."""
+"""Peak memory of a library build per map and grid node, bytes, for the memory guard (the
+stored arrays alone are 57 B: energy, γ, caged and two finger configurations)."""
 
 _ARRAYS = ("xs", "ys", "actuations", "energy", "gradient", "caged", "q_left", "q_right",
            "finger_contact")

@@ -26,9 +26,10 @@ from t42_env.memory import check_memory
 from t42_env.registration import DEFAULT_MAX_EPISODE_STEPS
 from t42_env.task import REWARD_TERMS, T42Task, goal_distance
 
+# Peak RSS per sub-env after a reset and a few steps: ≈ 2.5 kB at 10⁵ and 3·10⁵ sub-envs.
 BYTES_PER_SUB_ENV = 3000
-"""Memory of one sub-env after its first reset and steps, bytes, rounded up from measurements
-(≈ 2.5 kB at 10⁵ and 3·10⁵ sub-envs: its random generator dominates); the library is shared."""
+"""Memory of one sub-env, bytes, for the memory guard (its random generator dominates; the
+library is shared)."""
 
 
 class T42CagingVectorEnv(_SetupAttributes, VectorEnv):

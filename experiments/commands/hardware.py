@@ -28,8 +28,8 @@ from experiments.inputs import (
     random_seed,
 )
 
-MAX_BLUR_PX = 20.0
-"""``--blur`` bound, px (ArUco loses every frame from ≈ 6 px on)."""
+MAX_BLUR_PX = 20.0  # ArUco already loses every frame of the synthetic camera at 6 px
+"""``--blur`` bound, px: well past the blur at which no marker is found."""
 MAX_JITTER_PX = 50.0
 """``--jitter`` bound, px (the object marker's side is ≈ 44 px)."""
 EXIT_HARDWARE_FAULT = 1
