@@ -149,14 +149,12 @@ def check_library_size(radius_mm_: float, grid_mm_: float, *, flag: str = "--gri
     (:func:`t42_env.maps.check_library_memory`), in the flag's terms: refused (``ValueError``
     naming ``flag`` and the estimate) above half the physical memory, announced through
     ``warn`` (default: a line on stderr) above 2 GB."""
-    from t42_env.actions import DEFAULT_ACTUATION_VALUES
     from t42_env.hand import HandParams
     from t42_env.maps import check_library_memory
 
     return check_library_memory(
         hand if hand is not None else HandParams.t42(), radius_mm_ / MM_PER_M,
-        grid_mm_ / MM_PER_M, len(DEFAULT_ACTUATION_VALUES) ** 2,
-        what=f"{flag} {grid_mm_:g}: building this library",
+        grid_mm_ / MM_PER_M, what=f"{flag} {grid_mm_:g}: building this library",
         advice="use a coarser grid (memory grows with 1/grid²)",
         announce=warn or (lambda m: print(m, file=sys.stderr)))
 

@@ -246,12 +246,10 @@ def _check_point_memory(hand: HandParams, radius_mm: float, grid_mm: float, wher
     """The library guard (:func:`t42_env.maps.check_library_memory`) for one point, before the
     sweep starts: a point whose library this machine cannot hold fails the spec, naming it. A
     point whose object does not fit the hand is left to its row's ``error``."""
-    from t42_env.actions import DEFAULT_ACTUATION_VALUES
     from t42_env.maps import check_library_memory
 
     try:
         check_library_memory(hand, radius_mm / MM_PER_M, grid_mm / MM_PER_M,
-                             len(DEFAULT_ACTUATION_VALUES) ** 2,
                              what=f"{where}: grid_mm {grid_mm:g}: its library",
                              advice="use a coarser grid_mm (memory grows with 1/grid²)")
     except MemoryBudgetError:

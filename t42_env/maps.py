@@ -105,11 +105,13 @@ def library_memory(hand: HandParams, object_radius: float, grid_spacing: float,
 
 
 def check_library_memory(hand: HandParams, object_radius: float, grid_spacing: float,
-                         n_maps: int, *, what: str | None = None, advice: str | None = None,
+                         n_maps: int = len(DEFAULT_ACTUATION_VALUES) ** 2, *,
+                         what: str | None = None, advice: str | None = None,
                          announce: Callable[[str], None] | None = None) -> int:
-    """:func:`t42_env.memory.check_memory` for this library (:func:`library_memory`):
-    ``MemoryBudgetError`` before anything is allocated if the machine cannot afford it.
-    ``what``/``advice``: the request in the caller's terms (a CLI names its flag)."""
+    """:func:`t42_env.memory.check_memory` for this library (:func:`library_memory`; default
+    the 100 maps of the default value set): ``MemoryBudgetError`` before anything is allocated
+    if the machine cannot afford it. ``what``/``advice``: the request in the caller's terms (a
+    CLI names its flag)."""
     return check_memory(
         library_memory(hand, object_radius, grid_spacing, n_maps),
         what or f"an energy-map library on a {grid_spacing * 1e3:g} mm grid (grid_spacing "
@@ -279,9 +281,9 @@ class EnergyMapLibrary:
                 # Named as the caller gave it: the argument, the variable, or the default.
                 fix = ("pass cache_dir= a writable one" if cache_dir is not None
                        else "set T42_CACHE_DIR to a writable one")
-                given = ("cache_dir " if cache_dir is not None else "T42_CACHE_DIR "
-                         if os.environ.get("T42_CACHE_DIR") else "default ")
-                raise OSError(f"energy-map cache directory ({given.strip()}) {path} is not a "
+                given = ("cache_dir" if cache_dir is not None else "T42_CACHE_DIR"
+                         if os.environ.get("T42_CACHE_DIR") else "default")
+                raise OSError(f"energy-map cache directory ({given}) {path} is not a "
                               f"writable directory ({exc.strerror or exc}); {fix}") from exc
             if file_id(file) != seen:  # another process built it while we waited
                 lib = cls._load_cached(file, key)
