@@ -166,7 +166,9 @@ def check_model_settings(algo: str, model: dict[str, Any], n_envs: int, where: s
     one), and its buffers fit this machine's memory (:func:`t42_env.memory.check_memory`)."""
     import difflib
 
+    from t42_env.env import BYTES_PER_ENV
     from t42_env.memory import check_memory
+    from t42_env.vector_env import BYTES_PER_SUB_ENV
 
     cls = _CLASSES[algo]
     known = [n for n in inspect.signature(cls.__init__).parameters if n not in ("self", "env")]
@@ -178,6 +180,10 @@ def check_model_settings(algo: str, model: dict[str, Any], n_envs: int, where: s
                              f"{cls.__name__}{hint}")
     if not (isinstance(n_envs, int) and not isinstance(n_envs, bool) and n_envs >= 1):
         raise ValueError(f"{where}.env.n_envs must be a positive integer, got {n_envs!r}")
+    # PPO steps the batched vector env, the others one full env each (make_train_env).
+    per_env = BYTES_PER_SUB_ENV if algo == "ppo" else BYTES_PER_ENV
+    check_memory(n_envs * per_env, f"{where}.env.n_envs {n_envs}",
+                 advice="use fewer envs")
     for key, per in (("buffer_size", REPLAY_BYTES_PER_TRANSITION),
                      ("n_steps", ROLLOUT_BYTES_PER_STEP * n_envs)):
         size = model.get(key)
@@ -437,11 +443,16 @@ def load_model(algo: str, path: str | Path) -> BaseAlgorithm:
     p = Path(path)
     if not p.exists():
         raise ValueError(f"no model file at {p}")
-    if algo == "dqn-her":
-        # HerReplayBuffer needs an env to rebuild; prediction does not use the buffer.
-        return DQN.load(p, device="cpu", custom_objects={"replay_buffer_class": None,
-                                                         "replay_buffer_kwargs": {}})
-    return ALGORITHMS[algo].cls.load(p, device="cpu")
+    try:
+        if algo == "dqn-her":
+            # HerReplayBuffer needs an env to rebuild; prediction does not use the buffer.
+            return DQN.load(p, device="cpu", custom_objects={"replay_buffer_class": None,
+                                                             "replay_buffer_kwargs": {}})
+        return ALGORITHMS[algo].cls.load(p, device="cpu")
+    except Exception as exc:  # a damaged or foreign file, whatever SB3 or zipfile raise
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise ValueError(f"{p}: not a {algo} model stable-baselines3 can load "
+                         f"({type(exc).__name__}: {text}); delete it to train it again") from exc
 
 
 def model_dir(root: str | Path, algo: str, radius_mm: float, seed: int) -> Path:

@@ -99,6 +99,9 @@ SPEC = json.dumps({"points": [{"radius_mm": 18}], "fixed": {"grid_mm": 3},
                    "agents": ["greedy"], "episodes": 1})
 """A sweep of one cheap point (3 mm grid, one episode)."""
 SWEEP = ("sweep", "s.json", "-o", "out", "--no-progress")
+COMPARE_MODELS = ("compare", "--grid-mm", "2", "--episodes", "2", "--timesteps", "64",
+                  "--models", "models", "--no-progress")
+"""``t42 compare`` loading the RL models of a 64-step budget from ``models/``."""
 
 
 def _hyperparams(old: str, new: str) -> tuple[tuple[str, str], ...]:
@@ -294,6 +297,10 @@ CASES: list[Case] = [
          ("train", "dqn", "--hyperparams", "hp.yml", "--grid-mm", "2", "--models", "m"),
          files=_hyperparams("buffer_size: 100000", "buffer_size: 100000000000"),
          mention=("hp.yml: dqn.model.buffer_size 100000000000", "GB")),
+    Case("hyperparameters dqn n_envs 10**7",
+         ("train", "dqn", "--hyperparams", "hp.yml", "--grid-mm", "2", "--models", "m"),
+         files=_hyperparams("n_envs: 1\n", "n_envs: 10000000\n"),
+         mention=("hp.yml: dqn.env.n_envs 10000000 needs", "GB")),
     # ------------------------------------------------------------ checked before writing
     Case("hyperparameters typo learning_rat",
          ("train", "dqn", "--hyperparams", "hp.yml", "--grid-mm", "2", "--models", "m"),
@@ -473,6 +480,13 @@ CASES: list[Case] = [
          mention=("a set of 1000000000 tasks", "GB")),
     Case("compare --models /proc/nope", ("compare", "--models", "/proc/nope", "--grid-mm", "2"),
          mention=("--models /proc/nope",)),
+    Case("compare with a damaged model.zip", COMPARE_MODELS,
+         files=(("models/r18mm/dqn/seed0/curve.json", '{"timesteps_budget": 64}'),
+                ("models/r18mm/dqn/seed0/model.zip", "not a zip\n")),
+         mention=("models/r18mm/dqn/seed0/model.zip: not a dqn model", "delete it")),
+    Case("compare with a damaged curve.json", COMPARE_MODELS,
+         files=(("models/r18mm/dqn/seed0/curve.json", '{"timesteps_bu'),),
+         mention=("models/r18mm/dqn/seed0/curve.json: not a learning curve", "delete it")),
     Case("train unknown algo", ("train", "sac", "--grid-mm", "2", "--models", "m"),
          mention=("'dqn', 'dqn-her', 'ppo'",)),
     Case("train --seeds with -o", ("train", "ppo", "--seeds", "2", "-o", "m"),
@@ -586,6 +600,7 @@ def run_case(case: Case, work: Path, warm_cache: Path, timeout: float) -> Result
     cwd.mkdir()
     tmp.mkdir()
     for name, text in case.files:
+        (cwd / name).parent.mkdir(parents=True, exist_ok=True)
         (cwd / name).write_text(text)
     given = {name for name, _ in case.files}
     if case.cache == "warm":

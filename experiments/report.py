@@ -202,7 +202,14 @@ def rl_agents(
     for algo in ALGOS:
         d = model_dir(models_root, algo, setup.radius_mm, seed)
         curve_file = d / "curve.json"
-        curve = json.loads(curve_file.read_text()) if curve_file.exists() else None
+        try:
+            curve = json.loads(curve_file.read_text()) if curve_file.exists() else None
+        except ValueError as exc:  # a damaged learning curve: say which, keep the model
+            raise ValueError(f"{curve_file}: not a learning curve ({exc}); delete it to train "
+                             f"{algo} again") from None
+        if curve is not None and not isinstance(curve, dict):
+            raise ValueError(f"{curve_file}: not a learning curve; delete it to train {algo} "
+                             "again")
         if curve is None or curve.get("timesteps_budget") != timesteps:
             if not train_missing:
                 continue

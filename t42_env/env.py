@@ -36,6 +36,9 @@ DEFAULT_OBJECT_RADIUS = 0.018
 """m: the paper's smallest object (18 mm)."""
 RESET_OPTIONS = ("start", "goal", "require_reachable_goal")
 """The keys ``reset(options=...)`` accepts."""
+# Peak RSS per Monitor-wrapped env after a reset and a step: ≈ 36 kB over 3000 envs.
+BYTES_PER_ENV = 40_000
+"""Memory of one ``T42Caging-v0`` env, bytes, for the memory guard (its library is shared)."""
 RADIUS_TOLERANCE = 1e-9
 """m: a passed library's object radius must match ``object_radius`` within this."""
 
