@@ -523,6 +523,8 @@ CASES: list[Case] = [
     Case("hil --blur 8 (every frame lost)", (*HIL, "--episodes", "1", "--max-steps", "5",
                                              "--blur", "8"),
          mention=("every one of the", "frames was lost", "--blur 8"), stdout_ok=True),
+    Case("hil --episodes 10**9", (*HIL, "--episodes", "1000000000"), limit_gb=4.0,
+         mention=("a run of 1000000000 episodes needs", "GB")),
     Case("hil --tolerance-mm -3", (*HIL, "--tolerance-mm", "-3"),
          mention=("argument --tolerance-mm", "(0, 100) mm", "got -3 mm")),
     Case("hil --max-steps 0", (*HIL, "--max-steps", "0"), mention=("argument --max-steps",)),

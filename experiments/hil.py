@@ -153,8 +153,11 @@ def sample_tasks(
 ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
     """``n`` (start, goal) pairs, m: starts caged, goals ≥ ``min_distance`` away and, with a
     planner, connected to the start in its graph."""
+    from agents.evaluation import TASK_BYTES
+    from t42_env.memory import check_memory
     from t42_env.task import sample_caged_position
 
+    check_memory(n * TASK_BYTES, f"a run of {n} episodes", advice="run fewer episodes")
     tasks = []
     for _ in range(1000 * max(n, 1)):
         if len(tasks) == n:
