@@ -286,19 +286,19 @@ CASES: list[Case] = [
     Case("hil --noise 1e9", (*HIL, "--noise", "1e9"),
          mention=("argument --noise", "grey levels")),
     Case("hil --jitter 1e9", (*HIL, "--jitter", "1e9"), mention=("argument --jitter", "px")),
-    Case("SyntheticCamera blur 1e6 (API)",
+    Case("SyntheticCamera blur 1e6 (API)", limit_gb=4.0,
          code="from hardware.synthetic_camera import SyntheticCamera\n"
               "SyntheticCamera(lambda: (None, ()), blur_sigma=1e6)",
          mention=("blur_sigma 1e+06 px", "GB")),
     Case("EmulatedHand blur 1e9 (API)", limit_gb=4.0,
          code=ATTRACTOR + "from hardware.emulated import EmulatedHand\n"
               "EmulatedHand(lib, blur_sigma=1e9)", mention=("blur_sigma 1e+09 px", "GB")),
-    Case("hyperparameters buffer_size 1e11",
-         ("train", "dqn", "--hyperparams", "hp.yml", "--grid-mm", "2", "--models", "m"),
+    Case("hyperparameters buffer_size 1e11", limit_gb=4.0, argv=(
+         "train", "dqn", "--hyperparams", "hp.yml", "--grid-mm", "2", "--models", "m"),
          files=_hyperparams("buffer_size: 100000", "buffer_size: 100000000000"),
          mention=("hp.yml: dqn.model.buffer_size 100000000000", "GB")),
-    Case("hyperparameters dqn n_envs 10**7",
-         ("train", "dqn", "--hyperparams", "hp.yml", "--grid-mm", "2", "--models", "m"),
+    Case("hyperparameters dqn n_envs 10**7", limit_gb=4.0, argv=(
+         "train", "dqn", "--hyperparams", "hp.yml", "--grid-mm", "2", "--models", "m"),
          files=_hyperparams("n_envs: 1\n", "n_envs: 10000000\n"),
          mention=("hp.yml: dqn.env.n_envs 10000000 needs", "GB")),
     # ------------------------------------------------------------ checked before writing
