@@ -1,7 +1,8 @@
 """Independent tasks, run serially or on Ray, with results keyed by their parameters.
 
 A task is a module-level function applied to one picklable payload; its result is a JSON-ready
-dict. :class:`ResultStore` keeps one file per finished task (``KEY.json``, written atomically),
+dict. :class:`ResultStore` keeps one file per finished task (``KEY.json``, written atomically,
+sealed with its key and checksum: a damaged or edited one is reported and recomputed),
 so a run that is interrupted — Ctrl-C, a crash, a lost cluster — resumes where it stopped:
 :func:`run_tasks` skips every key already stored and never recomputes it.
 
@@ -23,12 +24,13 @@ import json
 import os
 import socket
 import sys
+import warnings
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from t42_env.files import atomic_write, sweep_stale_temporaries
+from t42_env.files import atomic_write, seal, sweep_stale_temporaries, unseal
 
 MAX_RETRIES = 3
 """Ray re-runs a task whose worker process died this many times before giving up."""
@@ -61,10 +63,13 @@ def parameter_key(parameters: Mapping[str, Any]) -> str:
 
 
 class ResultStore:
-    """One JSON file per finished task in ``directory``: ``KEY.json`` holding the result."""
+    """One JSON file per finished task in ``directory``: ``KEY.json`` holding the result,
+    sealed with its key and checksum (:func:`t42_env.files.seal`). ``what`` names the results
+    in the warning about a damaged file."""
 
-    def __init__(self, directory: str | os.PathLike[str]) -> None:
+    def __init__(self, directory: str | os.PathLike[str], what: str = "a stored result") -> None:
         self.directory = Path(directory)
+        self.what = what
         self.directory.mkdir(parents=True, exist_ok=True)
         sweep_stale_temporaries(self.directory, "*.json")  # a killed driver's half-written file
 
@@ -72,16 +77,32 @@ class ResultStore:
         return self.directory / f"{key}.json"
 
     def get(self, key: str) -> dict[str, Any] | None:
-        """The stored result of ``key``; ``None`` if there is none or it is unreadable (then it
-        is recomputed: a file is only ever written whole, so this means someone damaged it)."""
+        """The stored result of ``key``; ``None`` if there is none, or — with a warning — if
+        its file is unreadable, not sealed for ``key`` or fails its checksum (a file is only
+        ever written whole, so someone damaged or edited it): it is then computed again."""
+        path = self.path(key)
         try:
-            return json.loads(self.path(key).read_text())
-        except (OSError, ValueError):
+            text = path.read_text()
+        except FileNotFoundError:
             return None
+        except OSError as exc:
+            return self._unusable(path, exc.strerror or str(exc))
+        try:
+            result = unseal(json.loads(text), key)
+        except ValueError as exc:  # JSONDecodeError included
+            return self._unusable(path, str(exc).splitlines()[0])
+        if not isinstance(result, dict):
+            return self._unusable(path, "not a result mapping")
+        return result
+
+    def _unusable(self, path: Path, reason: str) -> None:
+        warnings.warn(f"recomputing {self.what}: stored file {path} unusable ({reason})",
+                      stacklevel=3)
+        return None
 
     def put(self, key: str, result: Mapping[str, Any]) -> None:
         with atomic_write(self.path(key)) as tmp:
-            tmp.write_text(json.dumps(result, indent=1, allow_nan=True))
+            tmp.write_text(json.dumps(seal(key, dict(result)), indent=1, allow_nan=True))
 
 
 def ray_module() -> Any:
@@ -95,34 +116,59 @@ def ray_module() -> Any:
     return ray
 
 
+HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+"""An HTTP/2 client's connection preface and an empty SETTINGS frame: a gRPC server (Ray's GCS
+and its Ray Client server both are) answers with a SETTINGS frame of its own."""
+
+
 def cluster_address(address: str | None) -> str | None:
     """The Ray cluster to join: ``address`` (the ``--address`` flag), else ``$RAY_ADDRESS``,
     else ``None`` (start Ray locally). A concrete address, ``HOST:PORT`` (the head's GCS port,
     6379 by default) or ``ray://HOST:PORT`` (its Ray Client server, 10001), must accept a TCP
-    connection within :data:`CONNECT_TIMEOUT` s, else a ``ValueError`` naming it — checked
-    before Ray is asked to connect, so a typo costs seconds, not Ray's minutes of retries.
-    ``auto`` and ``local`` (:data:`RAY_OWN_ADDRESSES`) and other schemes (``NAME://…``) go to
-    Ray as they are."""
+    connection and answer as a gRPC server does within :data:`CONNECT_TIMEOUT` s, else a
+    ``ValueError`` naming it — checked before Ray is asked to connect, so a typo or another
+    service's port costs seconds, not Ray's minutes of retries. ``auto`` and ``local``
+    (:data:`RAY_OWN_ADDRESSES`) go to Ray as they are, and so does ``NAME://…`` where ``NAME``
+    is an installed Ray client module; ``http(s)://`` (a dashboard, for job submission, not
+    for joining) and other schemes are refused."""
+    import importlib.util
+
     source = "--address"
     if not address:
         address, source = os.environ.get("RAY_ADDRESS") or None, "$RAY_ADDRESS"
     if address is None or address in RAY_OWN_ADDRESSES:
         return address
+    forms = "expected HOST:PORT, ray://HOST:PORT, auto or local"
     scheme, sep, rest = address.rpartition("://")
     if sep and scheme != "ray":
+        if scheme in ("http", "https"):
+            raise ValueError(f"{source} {address}: an {scheme}:// address is a Ray dashboard's "
+                             f"(job submission), not a cluster to join; {forms}")
+        if not (scheme.isidentifier() and importlib.util.find_spec(scheme) is not None):
+            raise ValueError(f"{source} {address}: no Ray client module {scheme!r} is "
+                             f"installed; {forms}")
         return address  # another Ray client module's address: Ray knows its form
     host, port = _host_port(rest)
     if port is None:
-        raise ValueError(f"{source} {address}: expected HOST:PORT, ray://HOST:PORT, auto or "
-                         "local")
+        raise ValueError(f"{source} {address}: {forms}")
+    what = "Ray Client server" if sep else "Ray head (GCS)"
     try:
-        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT).close()
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT) as sock:
+            try:
+                sock.sendall(HTTP2_PREFACE)
+                reply = sock.recv(9)
+            except OSError:
+                reply = b""
     except OSError as exc:
         reason = ("unknown host" if isinstance(exc, socket.gaierror)
                   else f"no answer within {CONNECT_TIMEOUT:g} s" if isinstance(exc, TimeoutError)
                   else (exc.strerror or str(exc)).lower())
         raise ValueError(f"{source} {address}: no Ray cluster reachable at {host}:{port} "
                          f"({reason}); is its head running (`ray start --head`)?") from None
+    if not (len(reply) >= 4 and reply[3] == 4):  # 4: an HTTP/2 SETTINGS frame
+        raise ValueError(f"{source} {address}: {host}:{port} accepts connections but is not a "
+                         f"{what}: it does not answer as gRPC does (the head's GCS port is "
+                         "6379 by default, its Ray Client port 10001)")
     return address
 
 

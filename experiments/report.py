@@ -144,7 +144,8 @@ def world_reachable_tasks(setup: RadiusSetup, episodes: int, *, seed: int = 0,
 
     Drawing a confirmed set takes minutes (an MDP build and a search per candidate), so with
     ``cache`` the set is stored as JSON in the energy-map cache directory (``tasks/``), keyed by
-    the maps, the env's dynamics and these arguments; an unreadable file is redrawn."""
+    the maps, the env's dynamics and these arguments and checksummed (:class:`experiments.
+    parallel.ResultStore`); an unreadable, edited or damaged file is reported and redrawn."""
     import warnings
 
     from agents.flow_search import FlowSearch
@@ -158,7 +159,8 @@ def world_reachable_tasks(setup: RadiusSetup, episodes: int, *, seed: int = 0,
               "dynamics": dataclasses.asdict(FlowParams()), "node_step": node_step,
               "episodes": int(episodes), "seed": int(seed), "confirm": bool(confirm)}
     key = f"world-reachable-{parameter_key(params)}"
-    store = ResultStore(default_cache_dir() / "tasks") if cache else None
+    store = (ResultStore(default_cache_dir() / "tasks", what="world-reachable tasks") if cache
+             else None)
     stored = store.get(key) if store is not None else None
     if stored is not None:
         try:
@@ -200,7 +202,14 @@ def rl_agents(
     for algo in ALGOS:
         d = model_dir(models_root, algo, setup.radius_mm, seed)
         curve_file = d / "curve.json"
-        curve = json.loads(curve_file.read_text()) if curve_file.exists() else None
+        try:
+            curve = json.loads(curve_file.read_text()) if curve_file.exists() else None
+        except ValueError as exc:  # a damaged learning curve: say which, keep the model
+            raise ValueError(f"{curve_file}: not a learning curve ({exc}); delete it to train "
+                             f"{algo} again") from None
+        if curve is not None and not isinstance(curve, dict):
+            raise ValueError(f"{curve_file}: not a learning curve; delete it to train {algo} "
+                             "again")
         if curve is None or curve.get("timesteps_budget") != timesteps:
             if not train_missing:
                 continue
@@ -638,7 +647,7 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
     results: dict[str, Any] = {"config": dataclasses.asdict(config), "radii": {}, "tasks": {}}
     md = _setup_section(config)
     _train_rl(config, models, status, workers=workers, address=address, progress=progress_bar)
-    store = ResultStore(out / "tasks")
+    store = ResultStore(out / "tasks", what="a report task")
     evaluations = evaluation_runs(config, models)
     runs = {**evaluations, **sensitivity_runs(config), **_radius_runs(config),
             **figure_runs(config, out)}
