@@ -50,10 +50,12 @@ MODEL_VERSION = "t42-energy-6"
 DEFAULT_GRID_SPACING = 0.001
 """Map grid spacing, m (1 mm: the issue's resolution target)."""
 
-# Peak RSS above a 5 mm build, 18 mm object: 152 B per map and node at 1 mm, 178 B at 0.5 mm.
-BYTES_PER_MAP_CELL = 200
+# Peak RSS above a 5 mm build, 18 mm object, before the pads' carry joined the library: 152 B
+# per map and node at 1 mm, 178 B at 0.5 mm; the carry and gripped arrays add 33 B.
+BYTES_PER_MAP_CELL = 240
 """Peak memory of a library build per map and grid node, bytes, for the memory guard (the
-stored arrays alone are 57 B: energy, γ, caged and two finger configurations)."""
+stored arrays alone are 90 B: energy, γ, caged, two finger configurations, the carry and the
+gripped flag)."""
 
 _ARRAYS = ("xs", "ys", "actuations", "energy", "gradient", "caged", "q_left", "q_right",
            "finger_contact", "carry", "gripped")
