@@ -193,7 +193,7 @@ CASES: list[Case] = [
          mention=("--radius-mm", "got -3 mm")),
     Case("maps radius nan", ("maps", "--radius-mm", "nan"), mention=("--radius-mm", "finite")),
     Case("maps grid 0", ("maps", "--grid-mm", "0"), mention=("--grid-mm", "[0.1, 10] mm")),
-    Case("maps grid 0.1 (≈ 42 GB)", ("maps", "--grid-mm", "0.1"),
+    Case("maps grid 0.1 (≈ 51 GB)", ("maps", "--grid-mm", "0.1"),
          mention=("--grid-mm 0.1", "GB"), cache="fresh", limit_gb=4.0),
     Case("maps actuator model x", ("maps", "--actuator-model", "x"),
          mention=("--actuator-model", "torque_limited")),
@@ -237,7 +237,7 @@ CASES: list[Case] = [
     Case("API cached grid_spacing 1e-4", cache="fresh", limit_gb=4.0,
          code="from t42_env import EnergyMapLibrary, HandParams\n"
               "EnergyMapLibrary.cached(HandParams.t42(), 0.018, grid_spacing=1e-4)",
-         mention=("MemoryBudgetError", "0.1 mm grid", "≈ 42.3 GB")),
+         mention=("MemoryBudgetError", "0.1 mm grid", "≈ 50.7 GB")),
     Case("API build grid_spacing 1e-4", cache="fresh", limit_gb=4.0,
          code="from t42_env import EnergyMapLibrary, HandParams\n"
               "EnergyMapLibrary.build(HandParams.t42(), 0.018, grid_spacing=1e-4)",

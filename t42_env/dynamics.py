@@ -407,7 +407,11 @@ def _slide(caged, wall, values, m, al, ar, x, y, h, geo, phys, vx, vy):
  _CARRY_STEP) = range(10)
 N_PHYS = 10
 
-GRIP_SHARE = 0.0
+WEIGHT_EPS = 1e-9
+"""Interpolation weights at or below this count as zero in the kernels' yes/no decisions (a
+weight of 10⁻¹⁶ is a rounding error of a position on a node, not a neighbour), so that the
+decisions are mirror symmetric and reproducible."""
+GRIP_SHARE = WEIGHT_EPS
 """The pads hold the object where more than this share (by interpolation weight) of the caged
 grid corners around it are gripped (:attr:`EnergyMapLibrary.gripped`): anywhere a gripped
 corner is near, the carry is interpolated (0 at the corners that are not gripped, so it fades
@@ -500,10 +504,11 @@ def _held_at(caged, values, m, al, ar, x, y, geo, phys):
     n = values.shape[0]
     il, ir, tl, tr = _corner_maps(values, al, ar, phys)
     for dl in range(2):
-        if (tl if dl == 1 else 1.0 - tl) <= 0.0:
+        if (tl if dl == 1 else 1.0 - tl) <= WEIGHT_EPS:
             continue
         for dr in range(2):
-            if (tr if dr == 1 else 1.0 - tr) > 0.0 and caged[i, j, (il + dl) * n + ir + dr]:
+            if ((tr if dr == 1 else 1.0 - tr) > WEIGHT_EPS
+                    and caged[i, j, (il + dl) * n + ir + dr]):
                 return True
     return False
 
@@ -538,7 +543,7 @@ def _held_where_crossing(caged, values, al, ar, bl, br, x, y, geo, phys):
         frac = w - lo
         held = False
         for d in range(2):
-            if (frac if d == 1 else 1.0 - frac) <= 0.0 or lo + d > n - 1:
+            if (frac if d == 1 else 1.0 - frac) <= WEIGHT_EPS or lo + d > n - 1:
                 continue
             m = k * n + lo + d if f == 0 else (lo + d) * n + k
             if caged[i, j, m]:

@@ -233,7 +233,8 @@ def carry_maps(hand: HandParams, radius: float | ObjectShape, xs: Array, ys: Arr
                ) -> tuple[Array, NDArray[np.bool_]]:
     """:func:`pad_carry` at every caged cell of a library's grid: ``carry`` (L, nx, ny, 2, 2)
     m per unit actuation (0 where not gripped) and ``gripped`` (L, nx, ny), from the stored
-    equilibria ``q_left``/``q_right`` (L, nx, ny, 2) rad under pairs ``actuations`` (L, 2)."""
+    equilibria ``q_left``/``q_right`` (L, nx, ny, 2) rad under pairs ``actuations`` (L, 2).
+    Made exactly mirror symmetric (:func:`mirror_symmetric`) where the grid and the pairs are."""
     n_maps, nx, ny = caged.shape
     carry = np.zeros((n_maps, nx, ny, 2, 2))
     gripped = np.zeros((n_maps, nx, ny), dtype=bool)
@@ -244,4 +245,25 @@ def carry_maps(hand: HandParams, radius: float | ObjectShape, xs: Array, ys: Arr
         res = pad_carry(hand, radius, xy, q_left[l, i, j], q_right[l, i, j], actuations[l])
         carry[l, i, j] = res.carry
         gripped[l, i, j] = res.gripped
-    return carry, gripped
+    return mirror_symmetric(carry, gripped, xs, actuations)
+
+
+def mirror_symmetric(carry: Array, gripped: NDArray[np.bool_], xs: Array, actuations: Array
+                     ) -> tuple[Array, NDArray[np.bool_]]:
+    """The carry and grip of a hand whose right finger is its left one mirrored, made exactly
+    so: each cell's carry is the mean of its own and its mirror cell's mirrored (x negated, the
+    fingers' columns swapped), gripped where both are. They differ only where the coupled
+    fingers break the symmetry themselves — on the centre line under (a, a) the arch chooses
+    one of two mirror-image configurations, whose carries are mirror images: their mean is the
+    symmetric response. Unchanged where the grid or the pairs are not mirror symmetric."""
+    from t42_env.actions import actuation_pairs, mirror_action
+
+    values = np.unique(actuations[:, 0])
+    if not (np.allclose(xs, -xs[::-1], rtol=0.0, atol=1e-12)
+            and values.size ** 2 == actuations.shape[0]
+            and np.array_equal(actuations, actuation_pairs(values))):
+        return carry, gripped
+    m = mirror_action(np.arange(actuations.shape[0]), values)
+    flip = np.array([[-1.0], [1.0]])  # negate the x row of each carry matrix
+    mirrored = carry[m, ::-1][..., ::-1] * flip
+    return 0.5 * (carry + mirrored), gripped & gripped[m, ::-1]

@@ -87,7 +87,7 @@ class HandParams:
     setpoints"), E = ½·K·Δθ² saturating to the linear form once K·Δθ reaches τ. *Identified*:
     the recorded back-drive grows with the servo load (``t42 identify``), a compliant servo,
     not one rigid up to its torque limit."""
-    servo_stiffness: float = 2.2924
+    servo_stiffness: float = 2.2795
     """K, N·m/rad, used by ``"servo_spring"`` only. *Identified by open-loop replay*
     (``t42 identify``, :func:`t42_env.identification.fit_by_replay`): with sticking pads the
     object goes where the closed chain of fingers and object lets it, and how far the servos
@@ -96,7 +96,7 @@ class HandParams:
     load-based value — the transmission fit's back-drive of 7.79·10⁻⁴ rad per load count with
     the torque-per-count estimate :data:`t42_env.recordings.TORQUE_PER_LOAD_COUNT` — is 6.16;
     the replay's K with its back-drive per count (5.0·10⁻³ rad,
-    :data:`t42_env.recordings.BACKDRIVE_PER_LOAD_COUNT`) implies 1.15·10⁻² N·m per count, 2.4×
+    :data:`t42_env.recordings.BACKDRIVE_PER_LOAD_COUNT`) implies 1.14·10⁻² N·m per count, 2.4×
     that estimate. The first estimate, 19 (XM430-W350 default P gain), was stiffer."""
     finger_contact: bool = True
     """Resolve finger–finger contact (:mod:`t42_env.contact`): where the two fingers' own

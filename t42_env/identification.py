@@ -35,7 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from t42_env.fidelity import TARGETS, TAUT_LOAD, score
+from t42_env.actuation_calibration import TAUT_LOAD
+from t42_env.fidelity import TARGETS, score
 from t42_env.hand import HandParams
 from t42_env.recordings import (
     RECORDED_ACTUATOR_TRAVEL,

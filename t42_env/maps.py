@@ -44,7 +44,7 @@ from t42_env.hand import HandParams
 from t42_env.memory import check_memory
 from t42_env.objects import Disk
 
-MODEL_VERSION = "t42-energy-6"
+MODEL_VERSION = "t42-energy-7"
 """Bumped whenever the energy model changes its numbers, so old cache files are not reused."""
 
 DEFAULT_GRID_SPACING = 0.001
@@ -528,9 +528,9 @@ class EnergyMapLibrary:
         """Map index of each map's mirror image, (a, b) → (b, a), where the library is mirror
         symmetric — M_(a,b)(x, y) = M_(b,a)(−x, y) on the stored grid: x axis symmetric about 0,
         caged sets and walls equal under the mirror, gradients mirrored (γ_x negated) to 10⁻⁹
-        relative — else ``None``. Every library built from a :class:`HandParams` is (the right
-        finger is the left one mirrored); a synthetic one may not be. Consumers may then compute
-        half of a symmetric problem and mirror the rest."""
+        relative, the pads' carry mirrored too — else ``None``. Every library built from a
+        :class:`HandParams` is (the right finger is the left one mirrored); a synthetic one may
+        not be. Consumers may then compute half of a symmetric problem and mirror the rest."""
         if not np.allclose(self.xs, -self.xs[::-1], rtol=0.0, atol=1e-12):
             return None
         values = self.actuation_values
@@ -546,6 +546,11 @@ class EnergyMapLibrary:
         flipped = self.gradient[mirror, :, ::-1] * np.array([-1.0, 1.0])[None, :, None, None]
         scale = float(np.nanmax(np.abs(self.gradient), initial=0.0))
         if not np.allclose(self.gradient, flipped, rtol=1e-9, atol=1e-9 * scale, equal_nan=True):
+            return None
+        # The pads' carry: x negated, the fingers' columns swapped.
+        carried = self.carry[mirror, ::-1][..., ::-1] * np.array([[-1.0], [1.0]])
+        if not (np.array_equal(self.gripped, self.gripped[mirror, ::-1])
+                and np.allclose(self.carry, carried, rtol=1e-9, atol=1e-12)):
             return None
         return mirror
 

@@ -113,7 +113,7 @@ openhand ``read_load`` returns Present Current (2.69 mA per count, XM430 control
 XM430-W350 datasheet gives 4.1 N·m stall torque at 2.3 A (12 V); torque ∝ current, no-load
 current neglected."""
 
-BACKDRIVE_PER_LOAD_COUNT = 5.0207e-3
+BACKDRIVE_PER_LOAD_COUNT = 5.0162e-3
 """rad of spool per recorded load count: how far the commanded spool angle runs ahead of the
 one the finger's configuration takes up, per count of servo load (the servo's and the
 tendon's give together); the calibration of the recordings' absolute actuation

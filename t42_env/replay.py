@@ -3,10 +3,12 @@
 The judge of a simulator of the T42 is what it predicts over time, beside what trivial rules
 predict. From each recording, every :data:`REPLAY_EVERY` recorder rows (2 s), a *window* starts
 at the recorded object position with the hand at the calibrated actuation there
-(:func:`t42_env.fidelity.anchored_actuation`); the recorded commands are then replayed open
-loop, one recorder row (0.1 s) at a time, and the predicted position is compared with the
+(:func:`t42_env.actuation_calibration.anchored_actuation`); the recorded commands are then
+replayed open loop, one recorder row (0.1 s) at a time, and the predicted position is compared
+with the
 recorded one after each horizon of :data:`REPLAY_HORIZONS` (1, 3 and 10 s) that the window's
-clean rows reach.
+clean rows reach. Commands reach the rig's servos :data:`COMMAND_LATENCY` rows after they were
+recorded.
 
 Predictors (each maps windows to positions after every row, and whether the object is held):
 
@@ -36,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from t42_env.actuation_calibration import anchored_actuation, command_scale
 from t42_env.dynamics import FlowParams, flow_track
 from t42_env.hand import HandParams
 from t42_env.maps import EnergyMapLibrary
@@ -49,6 +52,12 @@ REPLAY_EVERY = 20
 """Recorder rows (2 s) between window starts."""
 VELOCITY_ROWS = 10
 """Rows (1 s) before a window whose mean velocity :func:`constant_velocity` continues."""
+COMMAND_LATENCY = 5
+"""Recorder rows (0.5 s) by which the rig's servos follow its recorded commands: its actor
+applies the current command every 4th row (2.5 Hz) of a sequence published independently of
+the recorder, and the servo loads respond 4–6 rows after a switch (data README,
+:data:`t42_env.fidelity.ACTION_LAG`). A replay applies each command that much later — a
+property of the recording rig, not of the hand."""
 REPLAY_ACTUATION_VALUES: tuple[float, ...] = tuple(round(0.1 * k, 1) for k in range(11))
 """Per-finger actuation values of a replayed world's library: the env's 0.1 … 1.0 and 0, since
 the recorded hands go below the env's loosest command (a finger at 0–0.1 is not the same as
@@ -66,9 +75,10 @@ class ReplayWindows:
     """Windows of one recording: start rows ``start`` (W,) into its kept rows, each with
     ``length`` (W,) clean rows after it (at most the longest horizon), the recorded positions
     ``real`` (W, H + 1, 2) m from the start on (NaN past the window's length), the calibrated
-    start actuation ``actuation`` (W, 2), the commanded pairs ``path`` (W, H, 2) after each row
-    (the start actuation plus the recorded increments, in the model's units, within [0, 1]),
-    the rig's ``actions`` (W, H, 2) per row and the servo ``loads`` (W, 2) at the start."""
+    start actuation ``actuation`` (W, 2), the servos' pairs ``path`` (W, H, 2) after each row
+    (the start actuation plus the recorded increments as they reach the servos, in the model's
+    units, within [0, 1]), the rig's ``actions`` (W, H, 2) as they reach the servos in each row
+    and the servo ``loads`` (W, 2) at the start."""
 
     recording: Recording
     start: NDArray[np.int64]
@@ -93,12 +103,13 @@ class ReplayWindows:
 def replay_windows(
     hand: HandParams, rec: Recording, *, horizon: int = max(REPLAY_HORIZONS),
     every: int = REPLAY_EVERY, backdrive: float = BACKDRIVE_PER_LOAD_COUNT,
+    latency: int = COMMAND_LATENCY,
 ) -> ReplayWindows:
     """The windows of ``rec`` (see the module docstring): a start every ``every`` file rows
     whose next row is clean, reaching up to ``horizon`` clean rows; the start actuation
-    calibrated with ``backdrive`` rad of spool per load count."""
-    from t42_env.fidelity import anchored_actuation, command_scale
-
+    calibrated with ``backdrive`` rad of spool per load count, the commands reaching the
+    servos ``latency`` rows after they were recorded (those still on their way at the start
+    arrive during the window)."""
     rows = rec.row_index
     n = rec.n_steps
     # Clean run length after each kept row: how many following kept rows are consecutive.
@@ -116,9 +127,11 @@ def replay_windows(
     real = np.where(inside[..., None], rec.object_xy[idx], np.nan)
     change = rec.actuation_change * scale
     a0 = act[start]
-    path = a0[:, None, :] + change[idx[:, 1:]] - change[start][:, None, :]
+    # The calibration sees where the servos are; the commands they follow are `latency` old.
+    lagged = np.clip(idx - latency, 0, None)
+    path = a0[:, None, :] + change[lagged[:, 1:]] - change[lagged[:, :1]]
     path = np.clip(path, 0.0, 1.0)
-    actions = np.where(inside[:, 1:, None], rec.actions[idx[:, :-1]], 0.0)
+    actions = np.where(inside[:, 1:, None], rec.actions[lagged[:, :-1]], 0.0)
     return ReplayWindows(rec, start, length, real, a0, path, actions, rec.loads[start])
 
 
@@ -153,18 +166,30 @@ def _classes(actions: Array) -> list[tuple[float, float]]:
     return [tuple(a) for a in np.unique(actions.reshape(-1, 2), axis=0).tolist()]
 
 
+def _lagged_transitions(rec: Recording, latency: int
+                        ) -> tuple[NDArray[np.int64], NDArray[np.int64], Array]:
+    """One-row transitions (i0, i1) of ``rec`` and the command that reaches the servos over
+    each: the one recorded ``latency`` rows before (rows with no such command are left out)."""
+    i0, i1 = rec.transitions(1)
+    known = i0 >= latency
+    i0, i1 = i0[known], i1[known]
+    return i0, i1, rec.actions[i0 - latency]
+
+
 class ActionDrift:
     """Each action class moves the object by its mean one-row displacement on the training
-    runs (``drift``: class (left, right) → (dx, dy) m per row; unknown classes do not move)."""
+    runs (``drift``: class (left, right) → (dx, dy) m per row; unknown classes do not move),
+    the class being the command that reaches the servos over the row (``latency``)."""
 
-    def __init__(self, training: Sequence[Recording]) -> None:
+    def __init__(self, training: Sequence[Recording], *,
+                 latency: int = COMMAND_LATENCY) -> None:
         sums: dict[tuple[float, float], Array] = {}
         counts: dict[tuple[float, float], int] = {}
         for rec in training:
-            i0, i1 = rec.transitions(1)
+            i0, i1, acts = _lagged_transitions(rec, latency)
             d = rec.object_xy[i1] - rec.object_xy[i0]
-            for c in _classes(rec.actions[i0]):
-                m = np.all(rec.actions[i0] == c, axis=1)
+            for c in _classes(acts):
+                m = np.all(acts == c, axis=1)
                 sums[c] = sums.get(c, 0.0) + d[m].sum(axis=0)
                 counts[c] = counts.get(c, 0) + int(m.sum())
         self.drift = {c: sums[c] / counts[c] for c in sums}
@@ -197,20 +222,19 @@ class NearestNeighbours:
     follows the commands, position and loads the model."""
 
     def __init__(self, hand: HandParams, training: Sequence[Recording], *,
-                 k: int = KNN_NEIGHBOURS, backdrive: float = BACKDRIVE_PER_LOAD_COUNT) -> None:
+                 k: int = KNN_NEIGHBOURS, backdrive: float = BACKDRIVE_PER_LOAD_COUNT,
+                 latency: int = COMMAND_LATENCY) -> None:
         from scipy.spatial import cKDTree
-
-        from t42_env.fidelity import anchored_actuation
 
         self.k = k
         feats, deltas, acts = [], [], []
         for rec in training:
             f = self._features(rec.object_xy, anchored_actuation(hand, rec, backdrive=backdrive),
                                rec.loads)
-            i0, i1 = rec.transitions(1)
+            i0, i1, a = _lagged_transitions(rec, latency)
             feats.append(f[i0])
             deltas.append(f[i1] - f[i0])
-            acts.append(rec.actions[i0])
+            acts.append(a)
         x, y, a = np.concatenate(feats), np.concatenate(deltas), np.concatenate(acts)
         self.trees = {}
         for c in _classes(a):
@@ -368,13 +392,13 @@ def replay_objective(scores: Mapping[str, object], name: str = "world") -> float
 def replay(
     hand: HandParams, recordings: Sequence[Recording], predictors: Mapping[str, Predictor],
     *, horizons: Sequence[int] = REPLAY_HORIZONS, every: int = REPLAY_EVERY,
-    backdrive: float = BACKDRIVE_PER_LOAD_COUNT,
+    backdrive: float = BACKDRIVE_PER_LOAD_COUNT, latency: int = COMMAND_LATENCY,
 ) -> tuple[list[ReplayWindows], dict[str, list[Prediction]], dict[str, object]]:
     """Windows of ``recordings`` (calibrated with ``backdrive``, :func:`replay_windows`),
     every predictor's output on them, and :func:`replay_scores` (persistence is always among
     the predictors: every ratio is to it)."""
-    windows = [replay_windows(hand, r, horizon=max(horizons), every=every, backdrive=backdrive)
-               for r in recordings]
+    windows = [replay_windows(hand, r, horizon=max(horizons), every=every, backdrive=backdrive,
+                              latency=latency) for r in recordings]
     windows = [w for w in windows if w.n_windows]
     predictors = {"persistence": persistence, **predictors}
     predictions = {name: [p(w) for w in windows] for name, p in predictors.items()}

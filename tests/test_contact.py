@@ -140,7 +140,10 @@ def test_library_contact_is_mirror_symmetric(lib18_coarse: EnergyMapLibrary):
 
 def test_contact_energy_at_least_the_separable_energy(lib18_coarse: EnergyMapLibrary):
     """Keeping the fingers apart can only cost energy: where they touch, the map's energy is at
-    least the sum of the two fingers' own minima; elsewhere it is exactly that sum."""
+    least the sum of the two fingers' own minima (up to the precision the finger solve finds
+    its minimum to: the coupled SQP undercuts it by up to 6·10⁻⁵ J in 14 of 36 802 contact
+    cells of the identified hand, far inside the 0.01 J the brute-force reference checks the
+    finger solve to); elsewhere it is exactly that sum."""
     lib = lib18_coarse
     X, Y = np.meshgrid(lib.xs, lib.ys, indexing="ij")
     p = np.stack([X.ravel(), Y.ravel()], axis=-1)
@@ -151,7 +154,8 @@ def test_contact_energy_at_least_the_separable_energy(lib18_coarse: EnergyMapLib
     caged = lib.caged
     touch = caged & lib.finger_contact
     assert touch.any()
-    assert np.all(lib.energy[touch] >= separable[touch] - 1e-9)
+    assert np.all(lib.energy[touch] >= separable[touch] - 1e-4)
+    assert np.mean(lib.energy[touch] >= separable[touch] - 1e-9) > 0.999
     assert np.mean(lib.energy[touch] > separable[touch] + 1e-3) > 0.5
     free = caged & ~lib.finger_contact
     np.testing.assert_allclose(lib.energy[free], separable[free], rtol=0, atol=1e-9)

@@ -22,6 +22,7 @@ from t42_env.dynamics import (
     NormalPairs,
     NormalStream,
     flow_step,
+    flow_track,
     make_dynamics,
     register_backend,
     start_action,
@@ -218,7 +219,10 @@ def test_touching_fingers_break_the_symmetry_of_a_symmetric_closing():
         # rest points, up to the flow's nearest-node look-ups (ties round to even).
         s = lib.grid_spacing
         right, left = rest[rest[:, 0] > 2 * s], rest[rest[:, 0] < -2 * s]
-        assert min(len(right), len(left)) > 0.3 * len(rest)  # off the centre line, both ways
+        # Off the centre line, both ways (the arch is shallowest at (0.4, 0.4), where its two
+        # rest points lie ≈ 2.5 mm to either side and a fifth of the objects end beyond 2 mm).
+        assert min(len(right), len(left)) > 0.15 * len(rest)
+        assert np.median(right[:, 0]) > 2 * s
         assert abs(len(right) - len(left)) < 0.05 * len(rest)
         np.testing.assert_allclose(np.median(right, axis=0) * [1, 1],
                                    np.median(left, axis=0) * [-1, 1], atol=s)
@@ -564,3 +568,91 @@ def test_samples_integrate_once_and_perturb_each(bowl):
         np.testing.assert_array_equal(out[:, s], ref)
         np.testing.assert_array_equal(held[:, s], ref_held)
     assert np.ptp(out[:, :, 0], axis=1).max() > 0  # the noise rows do differ
+
+
+# ---------------------------------------------------------------------------- sticking pads
+def _gripped_starts(lib: EnergyMapLibrary, l: int, n: int, seed: int) -> np.ndarray:
+    """``n`` grid nodes where map l grips the object with every neighbour gripped too."""
+    g = lib.gripped[l]
+    inner = g[1:-1, 1:-1] & g[:-2, 1:-1] & g[2:, 1:-1] & g[1:-1, :-2] & g[1:-1, 2:]
+    nodes = np.argwhere(inner) + 1
+    pick = nodes[np.random.default_rng(seed).choice(len(nodes), n, replace=False)]
+    return np.stack([lib.xs[pick[:, 0]], lib.ys[pick[:, 1]]], axis=-1)
+
+
+def test_sticking_pads_hold_still_between_commands():
+    """Rate independence: with the servos at the commanded pair the pads hold the object where
+    it is, for period after period; the frictionless flow moves the same objects."""
+    lib = real_library()
+    l = lib.map_index((0.5, 0.4))
+    p = _gripped_starts(lib, l, 40, seed=1)
+    act = np.full(len(p), l)
+    quiet = FlowParams(process_noise=0.0)
+    q = p
+    for _ in range(5):
+        q, held = flow_step(lib, q, act, quiet)
+        assert held.all()
+    np.testing.assert_array_equal(q, p)
+    slid, _ = flow_step(lib, p, act, FlowParams.frictionless(process_noise=0.0))
+    assert np.mean(np.linalg.norm(slid - p, axis=1) > 1e-3) > 0.5
+
+
+def test_sticking_pads_carry_the_object_by_the_stored_carry():
+    """A small actuation change moves a gripped object by the library's carry times the change
+    (the kernel integrates what the library stores), linearly in the change and in either
+    finger's direction."""
+    lib = real_library()
+    l = lib.map_index((0.5, 0.4))
+    p = _gripped_starts(lib, l, 30, seed=2)
+    i, j = lib.node_index(p)
+    carry = lib.carry[l, i, j]  # (N, 2, 2), at the nodes themselves
+    a0 = np.tile(lib.actuations[l], (len(p), 1))
+    params = FlowParams(control_period=0.1, process_noise=0.0)
+    for step in ([0.004, 0.0], [0.0, -0.004], [0.003, -0.003]):
+        da = np.array(step)
+        out, held = flow_track(lib, p, a0, (a0 + da)[:, None], params)
+        assert held.all()
+        moved = out[:, 0] - p
+        expect = carry @ da
+        assert np.median(np.linalg.norm(expect, axis=1)) > 2e-4  # a real carry, > 0.2 mm
+        np.testing.assert_allclose(moved, expect, atol=0.05 * np.abs(expect).max() + 1e-6)
+
+
+def test_flow_track_is_the_step_period_by_period():
+    """Commanding map pairs along a track is flow_step period after period, the servos carried
+    over from one period to the next."""
+    lib = real_library()
+    rng = np.random.default_rng(4)
+    p = _gripped_starts(lib, lib.map_index((0.4, 0.4)), 12, seed=4)
+    maps = rng.integers(0, 100, (12, 5))
+    a = np.tile([0.4, 0.4], (12, 1))
+    params = FlowParams(process_noise=0.0)
+    track, held = flow_track(lib, p, a, lib.actuations[maps], params)
+    q, alive = p.copy(), np.ones(12, dtype=bool)
+    for k in range(5):
+        q_next, h = flow_step(lib, q, maps[:, k], params, actuations=a)
+        a = dyn.ramp_actuations(lib, a, maps[:, k], params)
+        alive &= h
+        np.testing.assert_array_equal(held[:, k], alive)
+        np.testing.assert_allclose(track[alive, k], q_next[alive], atol=1e-12)
+        q = np.where(alive[:, None], q_next, q)
+
+
+def test_an_instant_switch_carries_the_whole_jump():
+    """Without the servo ramp the pads still carry the object through the commanded jump: at
+    once, the limit of servos a thousand times faster than the T42's."""
+    lib = real_library()
+    l0, l1 = lib.map_index((0.5, 0.4)), lib.map_index((0.6, 0.3))
+    p = _gripped_starts(lib, l0, 20, seed=5)
+    start = np.tile(lib.actuations[l0], (len(p), 1))
+    jump = dataclasses.replace(FlowParams(process_noise=0.0), actuation_ramp=False)
+    out, held = flow_step(lib, p, np.full(len(p), l1), jump, actuations=start)
+    fast_hand = lib.hand.replace(servo_speed=lib.hand.servo_speed * 1000)
+    fast = dataclasses.replace(lib, hand=fast_hand)
+    ramped, held_r = flow_step(fast, p, np.full(len(p), l1), FlowParams(process_noise=0.0),
+                               actuations=start)
+    # Where the pads hold the object all the way (gripped where it ends, under the new pair).
+    i, j = lib.node_index(out)
+    keep = held & held_r & lib.gripped[l1, i, j]
+    assert keep.mean() > 0.3 and np.median(np.linalg.norm(out - p, axis=1)[keep]) > 1e-3
+    np.testing.assert_allclose(out[keep], ramped[keep], atol=2e-4)

@@ -9,14 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from recording_fixtures import synthetic_recording
 
 from t42_env import HandParams
+from t42_env.actuation_calibration import CALIBRATION_ROWS, actuation_estimate, command_scale
 from t42_env.fidelity import (
     ACTION_LAG,
-    CALIBRATION_ROWS,
     MOTION_WINDOW,
-    actuation_estimate,
-    command_scale,
     couple_forces_where_touching,
     couple_where_touching,
     motion_windows,
@@ -29,8 +28,6 @@ from t42_env.identification import fit_geometry, fit_transmission, full_range_tr
 from t42_env.recordings import (
     ACTUATION_PER_STEP,
     BACKDRIVE_PER_LOAD_COUNT,
-    HandFrame,
-    Recording,
     load_recordings,
     split_recordings,
 )
@@ -38,26 +35,6 @@ from t42_env.recordings import (
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
-def _frame(b: float = 0.026) -> HandFrame:
-    return HandFrame(origin=np.zeros(2), x_axis=np.array([1.0, 0.0]), base_half_separation=b,
-                     marker_radius=np.array([0.058, 0.058]), residual_rms=np.zeros(2), n_rows=0)
-
-
-def _recording(name: str, xy, q_left, q_right, loads, actions, *, radius: float = 0.0175,
-               b: float = 0.026) -> Recording:
-    """A recording made from known quantities (hand frame = camera frame)."""
-    n = len(xy)
-    actions = np.asarray(actions, dtype=float)
-    change = np.zeros((n, 2))
-    change[1:] = ACTUATION_PER_STEP * np.cumsum(actions[:-1], axis=0)
-    return Recording(
-        name=name, path=Path(name + ".npz"), session="synthetic", object_name="cyl35",
-        object_radius=radius, kind="test path", meta={}, object_xy=np.asarray(xy, float),
-        object_angle=np.zeros(n), q_left=np.asarray(q_left, float),
-        q_right=np.asarray(q_right, float), loads=np.asarray(loads, float), actions=actions,
-        actuation_change=change, row_index=np.arange(n), markers=np.zeros((n, 4, 2)),
-        frame=_frame(b), n_file_rows=n,
-    )
 
 
 def test_transmission_fit_recovers_known_pulleys(rng):
@@ -77,8 +54,9 @@ def test_transmission_fit_recovers_known_pulleys(rng):
         theta = hand.actuator_travel * change + 0.3 * k
         q1 = (theta - c2 * q2 - c_load * loads) / c1
         q1[:20] += 0.5
-        recs.append(_recording(f"r{k}", np.zeros((n, 2)), np.stack([q1[:, 0], q2[:, 0]], 1),
-                               np.stack([q1[:, 1], q2[:, 1]], 1), loads, actions))
+        recs.append(synthetic_recording(f"r{k}", np.zeros((n, 2)),
+                                        np.stack([q1[:, 0], q2[:, 0]], 1),
+                                        np.stack([q1[:, 1], q2[:, 1]], 1), loads, actions))
     fit = fit_transmission(recs, hand)
     for side in ("left", "right"):
         assert fit[side]["proximal_pulley_over_spool"] == pytest.approx(c1, rel=1e-6)
@@ -105,7 +83,7 @@ def test_actuation_estimate_recovers_the_offset():
     take_up = take_up * hand.spool_radius
     q1 = (take_up - hand.distal_pulley_radius * (q2 - hand.distal_tendon_zero)) / (
         hand.proximal_pulley_radius) + hand.proximal_tendon_zero
-    rec = _recording("cal", np.zeros((n, 2)), np.stack([q1[:, 0], np.full(n, q2)], 1),
+    rec = synthetic_recording("cal", np.zeros((n, 2)), np.stack([q1[:, 0], np.full(n, q2)], 1),
                      np.stack([q1[:, 1], np.full(n, q2)], 1), loads, actions)
     assert BACKDRIVE_PER_LOAD_COUNT * 100 > 0.01  # the correction matters
     est = actuation_estimate(hand, rec)
@@ -118,7 +96,8 @@ def test_motion_windows_hold_one_action_after_the_lag():
     actions[10:100] = [1.0, -1.0]
     actions[100:200] = [-1.0, 1.0]
     xy = np.column_stack([np.linspace(0, 0.02, n), np.full(n, 0.07)])
-    rec = _recording("w", xy, np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)), actions)
+    rec = synthetic_recording("w", xy, np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)),
+                              actions)
     win = motion_windows(rec, np.zeros((n, 2)))
     assert win.i0.size > 0
     for s, act in zip(win.i0, win.action, strict=True):
@@ -128,7 +107,7 @@ def test_motion_windows_hold_one_action_after_the_lag():
                                xy[win.i0 + MOTION_WINDOW, 0] - xy[win.i0, 0])
     np.testing.assert_allclose(win.actuation_end - win.actuation_start,
                                MOTION_WINDOW * ACTUATION_PER_STEP * win.action)
-    idle = _recording("idle", xy, np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)),
+    idle = synthetic_recording("idle", xy, np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)),
                       np.zeros((n, 2)))
     none = motion_windows(idle, np.zeros((n, 2)))
     assert none.i0.size == 0 and none.displacement.shape == none.actuation_end.shape == (0, 2)
@@ -155,7 +134,8 @@ def test_model_made_recording_scores_perfectly():
     torque = hand.servo_stiffness * np.maximum(backdrive, 0.0)
     assert np.all(torque < hand.actuator_torque) and np.all(backdrive > 0.005)  # pressing
     # The loads such a rig reads: its back-drive per count turns them back into the back-drive.
-    rec = _recording("model", xy, q[0], q[1], backdrive / BACKDRIVE_PER_LOAD_COUNT, actions)
+    rec = synthetic_recording("model", xy, q[0], q[1], backdrive / BACKDRIVE_PER_LOAD_COUNT,
+                              actions)
     np.testing.assert_allclose(actuation_estimate(hand, rec), a, atol=2e-3)
     s = score(hand, [rec], fields={0.0175: ff})
     assert s.caged_share == pytest.approx(float(ff.is_caged(xy, a).mean()))

@@ -143,27 +143,32 @@ def test_pinned_object_feels_energy_gradient(hand: HandParams) -> None:
 
 
 def test_hand_force_is_the_library_gradient(lib18_coarse) -> None:
-    """The fine central difference the cross-checks use and the library's grid gradient agree
-    where the map is smooth over a grid cell (interior caged nodes)."""
+    """The central difference the cross-checks use is the library's grid gradient: at the
+    grid's own step they are the same numbers, and at the fine 0.1 mm step they agree where
+    the map is smooth over a grid cell (interior caged nodes) — in most cells within a few per
+    cent, since ∇M varies on the scale of a finger's contact point moving (a cell where a
+    contact or the servo's saturation switches is not smooth)."""
     lib = lib18_coarse
     rng = np.random.default_rng(2)
     l_idx, i_idx, j_idx = np.nonzero(lib.caged[:, 2:-2, 2:-2])
-    compared = 0
+    close, compared = 0, 0
     for k in rng.permutation(l_idx.size):
         l, i, j = int(l_idx[k]), int(i_idx[k]) + 2, int(j_idx[k]) + 2
         if not lib.caged[l, i - 2:i + 3, j - 2:j + 3].all():
             continue
         p = np.array([lib.xs[i], lib.ys[j]])
-        fine = hand_force(lib.hand, lib.object_radius, p, lib.actuations[l])
         coarse = lib.gradient[l, :, i, j]
-        # Central differences of step 2 mm and 0.1 mm; ∇M varies on the scale of a finger's
-        # contact point moving, so a few per cent of |γ| + 0.1 N apart is smooth.
+        same_step = hand_force(lib.hand, lib.object_radius, p, lib.actuations[l],
+                               step=lib.grid_spacing)
+        np.testing.assert_allclose(same_step, coarse, rtol=1e-9, atol=1e-9)
+        fine = hand_force(lib.hand, lib.object_radius, p, lib.actuations[l])
         if np.linalg.norm(fine) > 1.0:
-            assert np.linalg.norm(fine - coarse) < 0.1 * np.linalg.norm(fine) + 0.1
+            close += np.linalg.norm(fine - coarse) < 0.1 * np.linalg.norm(fine) + 0.1
             compared += 1
-        if compared == 10:
+        if compared == 20:
             break
-    assert compared == 10
+    assert compared == 20
+    assert close >= 17
 
 
 def test_finger_contact_is_a_measured_difference(hand: HandParams, lib18_coarse) -> None:
@@ -347,7 +352,8 @@ def test_twin_replays_recorded_motion_windows(hand: HandParams) -> None:
     """The twin replays real recorded windows (those of the energy model's direction scores):
     each starts from a placeable position, and its predicted displacement is finite and of the
     recorded order (mm to cm, not metres)."""
-    from t42_env.fidelity import actuation_estimate, command_scale, motion_windows
+    from t42_env.actuation_calibration import actuation_estimate, command_scale
+    from t42_env.fidelity import motion_windows
     from t42_env.recordings import DEFAULT_HELD_OUT, load_recordings, split_recordings
     from t42_env.twin.fidelity import twin_motion_scores
 

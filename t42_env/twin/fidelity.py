@@ -2,7 +2,8 @@
 
 The same windows as :func:`t42_env.fidelity.score`'s direction-of-motion scores
 (:func:`~t42_env.fidelity.motion_windows`: one action held over 3 s, the object clearly moving),
-with the same absolute-actuation calibration (:func:`~t42_env.fidelity.actuation_estimate`) and
+with the same absolute-actuation calibration
+(:func:`~t42_env.actuation_calibration.actuation_estimate`) and
 the same table (:func:`~t42_env.fidelity._direction_table`). Each window is *replayed* on the
 twin: the object at the recorded start position, the fingers at the energy model's equilibrium
 for the estimated actuation (as the backend's reset), then the servos follow the recorded
@@ -19,15 +20,9 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from t42_env.actuation_calibration import actuation_estimate, command_scale
 from t42_env.energy import caged, hand_equilibrium
-from t42_env.fidelity import (
-    CLEAR_MOTION,
-    MOTION_WINDOW,
-    _direction_table,
-    actuation_estimate,
-    command_scale,
-    motion_windows,
-)
+from t42_env.fidelity import CLEAR_MOTION, MOTION_WINDOW, _direction_table, motion_windows
 from t42_env.hand import HandParams
 from t42_env.recordings import ACTUATION_PER_STEP, RECORDER_RATE_HZ, Recording
 from t42_env.replay import Prediction, ReplayWindows
