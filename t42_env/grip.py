@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from t42_env.energy import map_chunks
 from t42_env.geometry import point_segment_distance
 from t42_env.hand import LEFT, RIGHT, HandParams, finger_points
 from t42_env.objects import ObjectShape, as_object
@@ -239,12 +240,15 @@ def carry_maps(hand: HandParams, radius: float | ObjectShape, xs: Array, ys: Arr
     carry = np.zeros((n_maps, nx, ny, 2, 2))
     gripped = np.zeros((n_maps, nx, ny), dtype=bool)
     cells = np.argwhere(caged)  # (K, 3): map, i, j
-    for k0 in range(0, cells.shape[0], CHUNK):
-        l, i, j = cells[k0 : k0 + CHUNK].T
+
+    def chunk(part: slice) -> None:  # numpy's batched solves release the GIL: one per core
+        l, i, j = cells[part].T
         xy = np.column_stack([xs[i], ys[j]])
         res = pad_carry(hand, radius, xy, q_left[l, i, j], q_right[l, i, j], actuations[l])
         carry[l, i, j] = res.carry
         gripped[l, i, j] = res.gripped
+
+    map_chunks(chunk, cells.shape[0], CHUNK)
     return mirror_symmetric(carry, gripped, xs, actuations)
 
 

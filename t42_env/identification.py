@@ -239,6 +239,49 @@ REPLAY_BACKDRIVE_BOUNDS = (0.5, 16.0)
 regression's (:data:`t42_env.recordings.BACKDRIVE_PER_LOAD_COUNT`'s lower bound)."""
 REPLAY_XTOL = 0.05
 """Tolerance of each search in log of the parameter (5 %)."""
+CAP_BISECTIONS = 5
+"""Bisections (in log of the back-drive per count) of :func:`backdrive_cap`: 3 % of a factor 16."""
+
+
+def static_targets_met(scores: dict[str, object]) -> bool:
+    """Whether fidelity scores (:meth:`t42_env.fidelity.FidelityScores.as_dict`) meet the
+    static targets: real positions caged and finger angles at their targets
+    (:data:`t42_env.fidelity.TARGETS`), and the action effect's x and y directions at or above
+    the trivial rules' on the same windows (none scored: not met)."""
+    motion = scores["motion"] if isinstance(scores["motion"], dict) else {}
+    effect, rules = motion.get("action_effect", {}).get("all", {}), \
+        motion.get("trivial_rules", {}).get("all", {})
+    directions = all(effect.get(ax) is not None and rules.get(ax) is not None
+                     and effect[ax] >= rules[ax] for ax in ("x", "y"))
+    return (float(scores["caged_share"]) >= TARGETS["caged_share"]
+            and float(scores["finger_angle_median_all_deg"]) <= TARGETS["finger_angle_median_deg"]
+            and directions)
+
+
+def backdrive_cap(recordings: Sequence[Recording], hand: HandParams, low: float, high: float,
+                  *, every: int = 5) -> float:
+    """The largest back-drive per load count in [``low``, ``high``] (rad per count) at which
+    ``hand`` still meets the static targets on ``recordings`` (:func:`static_targets_met`),
+    by bisection in its log: a larger one calibrates a tighter grip, which the replay favours
+    and the finger angles and the action effect's direction eventually do not. ``low`` if even
+    it fails (the cap then binds nothing the replay could use)."""
+    from t42_env.finger_fields import FingerField
+
+    fields: dict[float, FingerField] = {}
+
+    def met(c: float) -> bool:
+        return static_targets_met(score(hand, recordings, fields=fields, every=every,
+                                        backdrive=c).as_dict())
+
+    if met(high):
+        return high
+    if not met(low):
+        return low
+    lo, hi = math.log(low), math.log(high)
+    for _ in range(CAP_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if met(math.exp(mid)) else (lo, mid)
+    return math.exp(lo)
 
 
 def fit_by_replay(
@@ -246,20 +289,22 @@ def fit_by_replay(
     params: object = None, progress: Callable[[str], None] | None = None,
 ) -> dict[str, object]:
     """The servo stiffness K (N·m/rad) and the recordings' back-drive per load count (rad of
-    spool per count: how the absolute actuation is calibrated, :mod:`t42_env.fidelity`) whose
-    sticking-pad world best replays ``recordings`` open loop
-    (:func:`t42_env.replay.replay_objective`: the median error over persistence's, averaged
-    over 1, 3 and 10 s).
+    spool per count: how the absolute actuation is calibrated,
+    :mod:`t42_env.actuation_calibration`) whose sticking-pad world best replays ``recordings``
+    open loop (:func:`t42_env.replay.replay_objective`: the median error over persistence's,
+    averaged over 1, 3 and 10 s), the back-drive no larger than the static fidelity allows
+    (:func:`backdrive_cap`).
 
     Both are what the replay exposes: the pads carry the object as far as the servos' give lets
     the closed chain move (:mod:`t42_env.grip`), and the load-based K rests on a torque-per-
     count estimate; the back-drive per count sets how tightly the calibrated hand grips, and
     its regression on noisy loads (``backdrive``, the transmission fit's) is a lower bound.
     Profile search: for each K (bounded Brent in log K, :data:`REPLAY_STIFFNESS_BOUNDS` ×
-    ``hand``'s), the best back-drive (bounded Brent in its log,
-    :data:`REPLAY_BACKDRIVE_BOUNDS` × ``backdrive``) — a K costs a library per object, a
-    back-drive only a replay. ``params``: the world's :class:`~t42_env.dynamics.FlowParams`
-    (default: the sticking pads). Returns every evaluation and the best."""
+    ``hand``'s), the best back-drive (bounded Brent in its log, from
+    :data:`REPLAY_BACKDRIVE_BOUNDS`'s low end × ``backdrive`` to the cap at that K) — a K costs
+    a library per object, a back-drive only a replay. ``params``: the world's
+    :class:`~t42_env.dynamics.FlowParams` (default: the sticking pads). Returns every
+    evaluation (with each K's cap) and the best."""
     from scipy.optimize import minimize_scalar
 
     from t42_env.dynamics import FlowParams
@@ -283,11 +328,21 @@ def fit_by_replay(
                      f"replay objective {value:.4f}")
         return value
 
+    caps: dict[float, float] = {}
+
     def profile(log_k: float) -> float:
         h = hand.replace(servo_stiffness=k0 * math.exp(log_k))
         world = WorldReplay(h, flow)
+        low, high = (backdrive * b for b in REPLAY_BACKDRIVE_BOUNDS)
+        cap = backdrive_cap(recordings, h, low, high)
+        caps[h.servo_stiffness] = cap
+        if progress is not None:
+            progress(f"K = {h.servo_stiffness:.3f} N·m/rad: the static targets hold up to a "
+                     f"back-drive of {cap:.3g} rad/count")
+        if cap <= low * (1.0 + 1e-9):
+            return evaluate(h, world, math.log(low / backdrive))
         res = minimize_scalar(lambda lc: evaluate(h, world, lc),
-                              bounds=tuple(math.log(b) for b in REPLAY_BACKDRIVE_BOUNDS),
+                              bounds=(math.log(low / backdrive), math.log(cap / backdrive)),
                               method="bounded", options={"xatol": REPLAY_XTOL})
         return float(res.fun)
 
@@ -295,6 +350,8 @@ def fit_by_replay(
                     method="bounded", options={"xatol": REPLAY_XTOL})
     best = min(table, key=lambda r: r["objective"])
     return {"evaluations": table, "best": best, "load_based_servo_stiffness": k0,
+            "backdrive_caps": [{"servo_stiffness": k, "backdrive_rad_per_count": c}
+                               for k, c in sorted(caps.items())],
             "regressed_backdrive_rad_per_count": backdrive,
             "implied_torque_per_count_nm": best["servo_stiffness"]
             * best["backdrive_rad_per_count"]}

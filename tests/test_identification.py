@@ -12,7 +12,12 @@ import pytest
 from recording_fixtures import synthetic_recording
 
 from t42_env import HandParams
-from t42_env.actuation_calibration import CALIBRATION_ROWS, actuation_estimate, command_scale
+from t42_env.actuation_calibration import (
+    CALIBRATION_ROWS,
+    actuation_estimate,
+    anchored_actuation,
+    command_scale,
+)
 from t42_env.fidelity import (
     ACTION_LAG,
     MOTION_WINDOW,
@@ -221,7 +226,7 @@ def test_coupled_fingers_cage_where_the_separable_ones_pass_through(real_split):
     rec = next(r for r in held if "cyl20" in r.name)
     ff = FingerField.build(hand, rec.object_radius, grid_spacing=0.002)
     rows = np.arange(0, rec.n_steps, 20)
-    p, a = rec.object_xy[rows], actuation_estimate(hand, rec)[rows]
+    p, a = rec.object_xy[rows], anchored_actuation(hand, rec)[rows]  # as score calibrates
     q = ff.hand_configuration(p, a)
     hits = ff.is_caged(p, a, configuration=q)
     touching = ff.finger_contact(p, a, configuration=q)
@@ -291,3 +296,23 @@ def test_another_split_is_scored_whole(tmp_path):
     assert train == [] and sorted(r.name for r in held) == list(names)
     train, held = _recordings(argparse.Namespace(data=None, held_out=None))
     assert {r.name for r in held} <= set(DEFAULT_HELD_OUT) and len(train) > len(held)
+
+
+def test_static_targets_need_every_score_at_its_target():
+    """The cap on the calibration's back-drive holds where every static score meets its
+    target: caged share, finger angles, and the action effect's directions at or above the
+    trivial rules' (a tie passes); one failing score fails it."""
+    from t42_env.identification import static_targets_met
+
+    def scores(caged=0.99, angles=3.0, effect=(0.97, 0.9), rules=(0.96, 0.7)):
+        return {"caged_share": caged, "finger_angle_median_all_deg": angles,
+                "motion": {"action_effect": {"all": {"x": effect[0], "y": effect[1]}},
+                           "trivial_rules": {"all": {"x": rules[0], "y": rules[1]}}}}
+
+    assert static_targets_met(scores())
+    assert static_targets_met(scores(effect=(0.96, 0.7)))
+    assert not static_targets_met(scores(caged=0.94))
+    assert not static_targets_met(scores(angles=5.1))
+    assert not static_targets_met(scores(effect=(0.95, 0.9)))
+    assert not static_targets_met(scores(effect=(0.97, 0.6)))
+    assert not static_targets_met({**scores(), "motion": {}})

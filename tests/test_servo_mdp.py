@@ -416,3 +416,30 @@ def test_noise_margin_scales_the_planners_noise_only(bowl):
     assert p.control_period == base.control_period and p.mobility == base.mobility
     with pytest.raises(ValueError, match="noise_margin"):
         planning_params(base, 0.5)
+
+
+def test_components_are_the_state_graphs_sccs(servo_mdp):
+    """ServoMDP.components summarises the strongly connected components of the state graph
+    (s → t when a sample lands held in t): the same as networkx finds on the same edges, and
+    the band's share counts the nodes of the largest one."""
+    import networkx as nx
+
+    mdp = servo_mdp
+    summary = mdp.components(band=(0.03, 0.05))
+    g = nx.DiGraph()
+    g.add_nodes_from(range(mdp.n_states))
+    for r in range(mdp.n_rows):
+        s = int(mdp.row_state[r])
+        g.add_edges_from((s, int(t)) for t in mdp.landing_state[r] if t >= 0)
+    comps = sorted(nx.strongly_connected_components(g), key=len, reverse=True)
+    assert summary["states"] == mdp.n_states
+    assert summary["components"] == len(comps)
+    assert summary["top_sccs_states"] == [len(c) for c in comps[:5]]
+    big_nodes = set(mdp.state_node[sorted(comps[0])].tolist())
+    assert summary["largest_scc_nodes"] == len(big_nodes)
+    nodes = np.unique(mdp.state_node)
+    y = mdp.grid.positions[nodes, 1]
+    band = nodes[(y >= 0.03) & (y <= 0.05)]
+    assert summary["band_nodes"] == band.size > 0
+    assert summary["band_node_share_in_largest_scc"] == pytest.approx(
+        np.isin(band, list(big_nodes)).mean())

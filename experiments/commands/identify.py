@@ -149,6 +149,7 @@ def fidelity_report(args: argparse.Namespace) -> dict[str, object]:
         if getattr(args, "no_finger_contact", False):
             hand = dataclasses.replace(hand, finger_contact=False)
         s = score(hand, held, every=args.every).as_dict()
+        heights = _heights(hand, held)
         graphs = {}
         for r_mm in args.radii_mm:
             lib, _ = EnergyMapLibrary.cached(hand, r_mm * 1e-3, progress=False)
@@ -160,13 +161,32 @@ def fidelity_report(args: argparse.Namespace) -> dict[str, object]:
                 "largest_scc_share": sizes[0] / g.n_nodes if g.n_nodes else 0.0,
                 "next_scc": second, "ratio_to_next": sizes[0] / second if second else None,
                 "top_sccs": sizes[:5],
+                "world_state_graphs": world_state_graphs(lib, heights.get("recorded_y_m")),
             }
         replayed, _, _ = replay_report(hand, train, held, twin=getattr(args, "twin", False))
         report["hands"][name] = {"scores": s, "replay": replayed, "graphs": graphs,
-                                 "where_the_object_lives": _heights(hand, held)}
+                                 "where_the_object_lives": heights}
         if getattr(args, "twin", False):
             report["hands"][name]["twin"] = _twin_scores(hand, held)
     return report
+
+
+def world_state_graphs(library, band: Sequence[float] | None) -> dict[str, object]:
+    """What each world itself can connect: the strongly connected components of its state
+    graph over (node, servo pair) — every command within one period's reach, one noise-free
+    period each (:meth:`agents.servo_mdp.ServoMDP.components`) — in the identified world
+    (sticking pads) and the paper's frictionless flow, with the share of the nodes in ``band``
+    (y_min, y_max m: where the recorded object lives) that the largest one visits."""
+    from agents.servo_mdp import ServoMDP
+    from t42_env.dynamics import FlowParams
+
+    quiet = {"process_noise": 0.0, "observation_noise": 0.0}
+    out: dict[str, object] = {}
+    for name, params in (("sticking_pads", FlowParams(**quiet)),
+                         ("frictionless", FlowParams.frictionless(**quiet))):
+        mdp = ServoMDP.build(library, samples=1, params=params)
+        out[name] = mdp.components(band=tuple(band) if band else None)
+    return out
 
 
 def _twin_scores(hand: HandParams, held: Sequence[Recording]) -> dict[str, object]:
@@ -232,6 +252,12 @@ def _cmd_fidelity(args: argparse.Namespace) -> int:
         for r_mm, g in r["graphs"].items():
             print(f"   {r_mm} mm graph: {g['nodes']} nodes, largest SCC {g['largest_scc']} "
                   f"({g['largest_scc_share']:.2f}), next {g['next_scc']}")
+            for world, w in g["world_state_graphs"].items():
+                band = w.get("band_node_share_in_largest_scc")
+                print(f"     {world} state graph: largest SCC {w['largest_scc_states']} of "
+                      f"{w['states']} (node, pair) states, {w['largest_scc_node_share']:.2f} of "
+                      f"the nodes" + (f", {band:.2f} of the recorded band's" if band is not None
+                                      else ""))
         print_replay(r["replay"])
         if "twin" in r and "direction" in r["twin"]:
             t, d = r["twin"], r["twin"]["direction"]["all"]
