@@ -29,6 +29,7 @@ from agents.planner import DEFAULT_ETA, DEFAULT_M, GraphPlanner
 from agents.policies import GraphPlannerPolicy
 from agents.registry import BASELINES, make_agent
 from experiments.inputs import load_library
+from experiments.stamp import stamp, stamp_text
 from experiments.status import Status
 from experiments.worlds import world_case
 from t42_env.dynamics import DEFAULT_OBSERVATION_NOISE, DEFAULT_PROCESS_NOISE, FlowParams
@@ -673,7 +674,13 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
     md += _figures_section(figures)
     md += ["## How to read the numbers", "", *_reading(results), ""]
     results["seconds"] = time.perf_counter() - t_start
-    (out / "results.json").write_text(json.dumps(results, indent=1, default=_json_default))
+    results["stamp"] = stamp(seconds=round(results["seconds"], 1),
+                             computed=sum(t["computed"] for t in results["tasks"].values()))
+    n_tasks = sum(t["tasks"] for t in results["tasks"].values())
+    md[1:1] = ["", f"Run: {stamp_text(results['stamp'])}; {results['seconds'] / 60:.1f} min, "
+               f"{results['stamp']['computed']} of {n_tasks} tasks computed in this run (the "
+               "rest were stored by an earlier one)."]
+    (out / "results.json").write_text(json.dumps(results, indent=1, default=json_default))
     report = out / "report.md"
     report.write_text("\n".join(md) + "\n")
     return report
@@ -757,7 +764,8 @@ def _setup_section(config: ReportConfig) -> list[str]:
         f"For {config.radii_mm[0]:g} mm also {config.episodes} world-reachable (a goal the "
         "noise-free world itself reaches from the start), the set the robustness tables use.",
         f"- RL: DQN, DQN+HER, PPO at {config.rl_timesteps} env steps, seeds "
-        f"{list(config.rl_seeds)}, hyperparameters in `agents/rl.py` (ALGORITHMS).", "",
+        f"{list(config.rl_seeds)}, hyperparameters in `agents/hyperparams.yml` (read by "
+        "`agents.rl.ALGORITHMS`).", "",
     ]
 
 
@@ -938,7 +946,8 @@ def _reading(results: dict[str, Any]) -> list[str]:
     return lines
 
 
-def _json_default(obj: Any) -> Any:
+def json_default(obj: Any) -> Any:
+    """JSON for numpy scalars and arrays, sequences and anything else as its text."""
     if isinstance(obj, np.integer | np.floating | np.bool_):
         return obj.item()
     if isinstance(obj, np.ndarray):
@@ -946,3 +955,91 @@ def _json_default(obj: Any) -> Any:
     if isinstance(obj, Sequence):
         return list(obj)
     return str(obj)
+
+
+# ---------------------------------------------------------------------------- publishing
+def results_tables(results: dict[str, Any]) -> str:
+    """The reachable-goal comparison of every radius in a report's ``results.json``, as fixed
+    width text (what ``t42 report`` prints at the end)."""
+    parts = []
+    for r, res in results["radii"].items():
+        rows = res["comparison"]["reachable"]
+        parts.append(f"R = {r} mm, {rows[0]['episodes']} reachable goals:\n{format_table(rows)}")
+    return "\n\n".join(parts)
+
+
+SUMMARY_COLUMNS = (("reachable", "reachable goals"), ("world-reachable", "world-reachable"),
+                   ("noise-x2", "doubled noise"), ("mujoco", "MuJoCo twin"))
+"""The summary table's columns: a task set of the first radius's comparison or another world
+(:data:`ROBUSTNESS_TEXT`, the twin worlds) → its heading."""
+
+
+def summary_markdown(results: dict[str, Any]) -> str:
+    """The short results table (success per agent on the first radius's task sets and worlds)
+    with one line saying what it is and where it was run: ``docs/results/summary.md``, and the
+    README's results block. No links: the same text is read from both places."""
+    r, res = next(iter(results["radii"].items()))
+    tables = {**res["comparison"], **res.get("robustness", {}), **res.get("twin", {})}
+    columns = [(key, head) for key, head in SUMMARY_COLUMNS if key in tables]
+    agents = [row["agent"] for row in tables["reachable"]]
+    cell = {key: {row["agent"]: row for row in tables[key]} for key, _ in columns}
+
+    def rate(key: str, agent: str) -> str:
+        row = cell[key].get(agent)
+        return "–" if row is None else f"{row['success_rate']:.2f}"
+
+    episodes = {key: tables[key][0]["episodes"] for key, _ in columns}
+    lines = ["| agent | " + " | ".join(f"{head} ({episodes[key]})" for key, head in columns)
+             + " |", "|---|" + "---|" * len(columns)]
+    lines += [f"| {a} | " + " | ".join(rate(key, a) for key, _ in columns) + " |"
+              for a in agents]
+    s = results.get("stamp", {})
+    minutes = f", {s['seconds'] / 60:.0f} min" if s.get("seconds") else ""
+    return "\n".join([
+        f"Success rate, R = {r} mm, seeded tasks shared by every agent (their number in "
+        f"brackets). `t42 report`, {stamp_text(s)}{minutes}.", "", *lines])
+
+
+RESULTS_BEGIN = "<!-- results: written by `t42 report --publish` (docs/results/summary.md) -->"
+RESULTS_END = "<!-- /results -->"
+"""The markers around the README's results block, which :func:`update_readme` rewrites."""
+
+
+def publish(report_dir: str | Path, docs_dir: str | Path = "docs/results") -> Path:
+    """Copy a finished report (``report.md``, ``results.json``, its figures) into ``docs_dir``
+    (what was there before is replaced) and write ``summary.md``
+    (:func:`summary_markdown`); returns ``docs_dir``."""
+    import shutil
+
+    src, dst = Path(report_dir), Path(docs_dir)
+    results = json.loads((src / "results.json").read_text())
+    dst.mkdir(parents=True, exist_ok=True)
+    for old in (*dst.glob("*.png"), *(dst / n for n in ("report.md", "results.json",
+                                                         "summary.md"))):
+        old.unlink(missing_ok=True)
+    for f in (src / "report.md", src / "results.json", *sorted(src.glob("*.png"))):
+        shutil.copy2(f, dst / f.name)
+    (dst / "summary.md").write_text(summary_markdown(results) + "\n")
+    return dst
+
+
+def update_readme(readme: str | Path, summary: str | Path = "docs/results/summary.md") -> bool:
+    """Replace the block between :data:`RESULTS_BEGIN` and :data:`RESULTS_END` in ``readme``
+    with ``summary``'s text; ``False`` (nothing written) where the markers are missing."""
+    path = Path(readme)
+    text = path.read_text()
+    begin, end = text.find(RESULTS_BEGIN), text.find(RESULTS_END)
+    if begin < 0 or end < begin:
+        return False
+    body = Path(summary).read_text().strip()
+    path.write_text(text[:begin + len(RESULTS_BEGIN)] + "\n" + body + "\n" + text[end:])
+    return True
+
+
+def readme_block(readme: str | Path) -> str | None:
+    """The text between the README's results markers, or ``None`` without them."""
+    text = Path(readme).read_text()
+    begin, end = text.find(RESULTS_BEGIN), text.find(RESULTS_END)
+    if begin < 0 or end < begin:
+        return None
+    return text[begin + len(RESULTS_BEGIN):end].strip()

@@ -12,8 +12,18 @@ from env_fixtures import bowl_library, lattice_tasks
 
 from agents.registry import BASELINES
 from experiments.cli import main
-from experiments.commands.demo import results_tables
-from experiments.report import TINY, rl_agents, setup_radius, write_report
+from experiments.report import (
+    RESULTS_BEGIN,
+    RESULTS_END,
+    TINY,
+    publish,
+    readme_block,
+    results_tables,
+    rl_agents,
+    setup_radius,
+    update_readme,
+    write_report,
+)
 
 
 def test_tiny_report_has_every_table_and_figure(tmp_path):
@@ -82,7 +92,12 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
     assert {f: f.stat().st_mtime_ns for f in (tmp_path / "rep").glob("*.png")} == figures
     for key in ("comparison", "twin", "sensitivity", "plan_following", "graph"):
         assert again["radii"]["18"][key] == res[key], key
-    assert report.read_text() == text
+    # The same report, but for its run line (date, load, 0 tasks computed).
+    def body(t: str) -> list[str]:
+        return [line for line in t.splitlines() if not line.startswith("Run: commit")]
+
+    assert body(report.read_text()) == body(text)
+    assert again["stamp"]["computed"] == 0 and results["stamp"]["computed"] > 0
     # A figure whose file is gone is drawn again, alone.
     fig4 = tmp_path / "rep" / "fig4_r18.png"
     fig4.unlink()
@@ -90,6 +105,29 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
     third = json.loads((tmp_path / "rep" / "results.json").read_text())
     assert third["tasks"]["figure"] == {"tasks": 6, "computed": 1}
     assert sum(t["computed"] for t in third["tasks"].values()) == 1 and fig4.is_file()
+    # Publishing: the report, its results and figures into docs/results, a stamped summary
+    # table, and the README's block between the markers rewritten from it.
+    docs = publish(tmp_path / "rep", tmp_path / "docs" / "results")
+    (docs / "stale.png").write_bytes(b"x")
+    publish(tmp_path / "rep", docs)
+    assert not (docs / "stale.png").exists()
+    names = {f.name for f in (tmp_path / "rep").glob("*.png")}
+    assert {f.name for f in docs.glob("*.png")} == names
+    assert json.loads((docs / "results.json").read_text()) == third
+    summary = (docs / "summary.md").read_text()
+    stamp = third["stamp"]
+    assert stamp["date"] in summary and f"{stamp['machine']['cores']} ×" in summary
+    assert stamp["commit"] is None or stamp["commit"] in summary
+    for row in res["comparison"]["reachable"]:
+        assert f"| {row['agent']} | {row['success_rate']:.2f} |" in summary
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n\n{RESULTS_BEGIN}\nold table\n{RESULTS_END}\n\nrest\n")
+    assert update_readme(readme, docs / "summary.md")
+    assert readme_block(readme) == summary.strip()
+    assert readme.read_text().endswith(f"{RESULTS_END}\n\nrest\n")
+    plain = tmp_path / "PLAIN.md"
+    plain.write_text("no markers\n")
+    assert not update_readme(plain, docs / "summary.md") and readme_block(plain) is None
 
 
 def test_compare_world_reachable_and_robustness_worlds(capsys):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 from experiments.commands.sweep import add_parallel_arguments, checked_address
 from experiments.inputs import (
@@ -134,16 +135,26 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from experiments.report import BIG, QUICK, write_report
+    from experiments.report import BIG, QUICK, publish, results_tables, update_readme, write_report
 
     workers = args.workers or (None if args.big or args.address else 1)
     address = checked_address(args, workers)
     out = output_dir(args.output, "-o")
     if args.models is not None:
         output_dir(args.models, "--models")
+    docs = output_dir(args.publish, "--publish") if args.publish is not None else None
     report = write_report(out, BIG if args.big else QUICK, models_root=args.models,
                           progress_bar=not args.no_progress, workers=workers, address=address)
-    print(report)
+    results = json.loads((report.parent / "results.json").read_text())
+    print(results_tables(results))
+    print(f"\n{report} ({len(list(report.parent.glob('*.png')))} figures, results.json) "
+          f"in {results['seconds'] / 60:.1f} min")
+    if docs is not None:
+        publish(out, docs)
+        readme = Path("README.md")
+        updated = readme.is_file() and update_readme(readme, docs / "summary.md")
+        print(f"published into {docs}/" + ("; README.md's results block updated" if updated
+                                           else " (no README.md results block here)"))
     return 0
 
 
@@ -245,6 +256,9 @@ def register(subparsers: argparse._SubParsersAction, plot_subparsers: argparse._
     p.add_argument("--big", action="store_true",
                    help="500 tasks per set, 300k RL steps, 3 seeds, all radii (hours)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--publish", nargs="?", const="docs/results", default=None, metavar="DIR",
+                   help="also copy the report into DIR (docs/results), stamped with the commit, "
+                        "machine and date, and rewrite README.md's results block")
     add_parallel_arguments(p, default="serial; with --big local Ray with all cores")
     p.set_defaults(func=_cmd_report)
 

@@ -1,46 +1,37 @@
-"""``t42 demo``: the main job on its embedded default (simulation, no hardware).
-
-Builds (or loads) the energy-map libraries and writes the quick version of ``t42 report`` into
-``out/``: every figure of the paper (Figs. 1, 4, 5, 6, 7), the comparison of the graph planner
-with the baselines and the RL agents for 18, 22 and 27 mm, and the sensitivity tables — a few
-minutes on two cores (status lines and progress bars on stderr say where it is). It ends with
-the headline numbers: each radius's comparison on reachable goals. ``t42 report --big`` is the
-full-size run.
+"""``t42 demo``: the first result in minutes (:mod:`experiments.demo`): one object, its library,
+the paper's graph and its components, the deployable planner and the paper's planner on a
+handful of tasks, a table and the figures; it ends with where they are and what to run next.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 
 from experiments.inputs import output_dir
 
 
-def results_tables(results: dict) -> str:
-    """The reachable-goal comparison of every radius in a report's ``results.json``."""
-    from agents.evaluation import format_table
-
-    parts = []
-    for r, res in results["radii"].items():
-        rows = res["comparison"]["reachable"]
-        parts.append(f"R = {r} mm, {rows[0]['episodes']} reachable goals:\n{format_table(rows)}")
-    return "\n\n".join(parts)
-
-
 def _demo(args: argparse.Namespace) -> int:
-    from experiments.report import QUICK, write_report
+    from agents.evaluation import format_table
+    from experiments.demo import DEMO, NEXT_STEPS, run_demo
 
-    out = output_dir(args.output, "-o")  # before minutes of work
-    report = write_report(out, QUICK, progress_bar=not args.no_progress)
-    results = json.loads((report.parent / "results.json").read_text())
-    print(results_tables(results))
-    print(f"\n{report} ({len(list(report.parent.glob('*.png')))} figures, results.json) "
-          f"in {results['seconds'] / 60:.1f} min")
+    out = output_dir(args.output, "-o")  # before any work
+    result = run_demo(out, DEMO, progress=not args.no_progress)
+    c = result["config"]
+    print(f"R = {c['radius_mm']:g} mm, {c['tasks']} reachable tasks (seed {c['task_seed']}):")
+    print(format_table(result["rows"]))
+    print(f"\nFigures and tables in {out}/ ({result['seconds']:.0f} s):")
+    for path in (*result["figures"].values(), out / "demo.md", out / "demo.json"):
+        print(f"  {path}")
+    print("\nNext:")
+    width = max(len(cmd) for cmd, _ in NEXT_STEPS)
+    for cmd, what in NEXT_STEPS:
+        print(f"  {cmd.ljust(width)}  {what}")
     return 0
 
 
 def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="the main job: the quick report (all figures and tables)")
-    p.add_argument("-o", "--output", default="out", help="directory for the report and figures")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p = sub.add_parser("demo", help="the first result in minutes: one object, its graph, the "
+                                    "deployable and the paper's planner on a few tasks")
+    p.add_argument("-o", "--output", default="out/demo", help="directory (out/demo)")
+    p.add_argument("--no-progress", action="store_true", help="no status lines or bars")
     p.set_defaults(func=_demo)
