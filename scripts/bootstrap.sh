@@ -12,3 +12,6 @@ fi
 # torch is pinned to 2.13.0, the CPU wheel the project machines carry (a plain `torch` would pull
 # a multi-GB CUDA build); see pyproject.toml.
 .venv/bin/python -m pip install --quiet -e ".[all]"
+# Compile the numba kernels into their on-disk cache now (a minute or two of CPU on a fresh
+# clone, two processes in parallel) instead of in the first command that calls them.
+.venv/bin/python -m experiments.warmup
