@@ -11,6 +11,7 @@ default (minutes), :data:`BIG` the ``--big`` version, :data:`TINY` the test conf
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import json
 import math
@@ -93,7 +94,7 @@ BIG = ReportConfig(episodes=500, rl_timesteps=300_000, rl_seeds=(0, 1, 2),
 TINY = ReportConfig(radii_mm=(18.0,), episodes=4, rl_timesteps=256, sensitivity_episodes=3,
                     twin_worlds=("mujoco",), twin_episodes=2, robustness_episodes=2,
                     process_noise=(0.0, 0.1), observation_noise_mm=(0.5,), epsilon_deg=(22.5,),
-                    m=(4,), eta_mm=(3.0,), control_period_s=(0.2,), grid_mm=2.0,
+                    m=(4,), eta_mm=(3.0,), control_period_s=(0.2,), grid_mm=4.0,
                     eval_points=1, eval_episodes=2, example_search=4)
 
 
@@ -327,9 +328,15 @@ def radius_parameters(config: ReportConfig, r: float) -> dict[str, Any]:
 
 
 def task_setup(run: dict[str, Any]) -> RadiusSetup:
-    """The :class:`RadiusSetup` a task's :func:`radius_parameters` describe."""
-    return setup_radius(run["radius_mm"], run["episodes"], grid_mm=run["grid_mm"],
-                        task_seed=run["task_seed"])
+    """The :class:`RadiusSetup` a task's :func:`radius_parameters` describe; the last two are
+    kept in this process, since consecutive tasks mostly share one (a serial report runs
+    ≈ 10² tasks on three setups, and a setup costs its graph and task sets)."""
+    return _setup(run["radius_mm"], run["episodes"], run["grid_mm"], run["task_seed"])
+
+
+@functools.lru_cache(maxsize=2)
+def _setup(radius_mm: float, episodes: int, grid_mm: float, task_seed: int) -> RadiusSetup:
+    return setup_radius(radius_mm, episodes, grid_mm=grid_mm, task_seed=task_seed)
 
 
 def evaluation_runs(config: ReportConfig, models_root: str | Path) -> dict[str, dict[str, Any]]:

@@ -55,9 +55,9 @@ def uniform_library(
 
 @functools.lru_cache(maxsize=1)
 def real_library() -> EnergyMapLibrary:
-    """The physical 18 mm T42 library, built once per test process into the session's private
-    cache (``$T42_CACHE_DIR``, which conftest points into pytest's base temporary directory:
-    nothing is left in the system temp dir)."""
+    """The physical 18 mm T42 library on its default 1 mm grid, loaded once per test process
+    from the session cache (``$T42_CACHE_DIR``: conftest), where the first worker of the first
+    session built it."""
     lib, _ = EnergyMapLibrary.cached(HandParams.t42(), 0.018)
     return lib
 

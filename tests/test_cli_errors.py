@@ -172,6 +172,7 @@ def _cli(args: list[str], env: dict[str, str], **kwargs: object) -> subprocess.P
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kwargs)
 
 
+@pytest.mark.subprocess
 def test_ctrl_c_prints_one_line_and_leaves_no_temporary_file(tmp_path):
     env = {**os.environ, "T42_CACHE_DIR": str(tmp_path)}
     # A build of several seconds; Ctrl-C as soon as it reports progress. The child starts with
@@ -210,6 +211,7 @@ def _cli_run(args: list[str], tmp_path: Path, **env: str) -> subprocess.Complete
                           capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.subprocess
 @pytest.mark.parametrize("scheme", ["ray://", ""])
 def test_unreachable_cluster_address_fails_at_once_naming_it(scheme, tmp_path):
     (tmp_path / "spec.json").write_text(json.dumps(SPEC))
@@ -224,6 +226,7 @@ def test_unreachable_cluster_address_fails_at_once_naming_it(scheme, tmp_path):
     assert not out.exists() and proc.stdout == ""  # nothing written, not even spec.json
 
 
+@pytest.mark.subprocess
 def test_unreachable_ray_address_from_the_environment_is_named(tmp_path):
     address = f"127.0.0.1:{_closed_port()}"
     models = tmp_path / "models"
@@ -235,6 +238,7 @@ def test_unreachable_ray_address_from_the_environment_is_named(tmp_path):
     assert not models.exists()
 
 
+@pytest.mark.subprocess
 def test_negative_camera_index_is_refused_before_opencv_sees_it():
     # In a separate process: OpenCV 5.1's VideoCapture(-1) segfaults.
     proc = subprocess.run([sys.executable, "-c", "from hardware.backend import open_camera\n"

@@ -28,12 +28,6 @@ def hand() -> HandParams:
     return hand
 
 
-@pytest.fixture(scope="module")
-def lib18_coarse(hand: HandParams) -> EnergyMapLibrary:
-    """The 18 mm library with finger–finger contact on a 2 mm grid."""
-    return EnergyMapLibrary.build(hand, R18, grid_spacing=0.002)
-
-
 def test_contact_off_is_the_separable_model(lib18_coarse: EnergyMapLibrary):
     """With contact off the fingers touch only the object: no cell is a contact cell, and
     wherever the contact model finds none its maps are exactly the separable ones. The
@@ -91,6 +85,7 @@ def _contact_samples(hand: HandParams, rng: np.random.Generator, n: int):
     return out
 
 
+@pytest.mark.slow
 def test_coupled_solver_against_the_4d_bruteforce(hand: HandParams, rng):
     """Where the fingers touch each other, the solver's energy equals the least energy over the
     admissible 4-D configuration space (flood fill on a 2° grid, fingers clear of the object and

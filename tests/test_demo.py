@@ -6,6 +6,8 @@ import json
 import shlex
 from pathlib import Path
 
+import pytest
+
 import experiments.demo
 from agents.evaluation import make_task_set
 from agents.policies import GraphPlannerPolicy
@@ -16,6 +18,7 @@ from experiments.demo import NEXT_STEPS, DemoConfig, run_demo
 SMALL = DemoConfig(grid_mm=4.0, tasks=3)
 
 
+@pytest.mark.slow
 def test_demo_writes_its_figures_table_and_rows(tmp_path):
     result = run_demo(tmp_path, SMALL, progress=False)
     assert [row["agent"] for row in result["rows"]] == list(SMALL.agents)

@@ -172,6 +172,7 @@ def _flow_to_rest(lib: EnergyMapLibrary, l: int, steps: int = 60):
     return p[alive], alive.mean()
 
 
+@pytest.mark.slow
 def test_symmetric_closing_holds_the_object_on_the_centre_line():
     """Fingers that touch only the object (``finger_contact=False``): under a symmetric
     actuation (a, a) every kept object flows to one rest point on the centre line, above the
@@ -193,6 +194,7 @@ def test_symmetric_closing_holds_the_object_on_the_centre_line():
     assert heights[0] > heights[-1]
 
 
+@pytest.mark.slow
 def test_touching_fingers_break_the_symmetry_of_a_symmetric_closing():
     """With finger–finger contact (the default), closing fingers that meet over the object do
     not form a symmetric arch: one stops against the other's distal link, a choice between two

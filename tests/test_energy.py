@@ -141,6 +141,7 @@ def test_closed_form_branches_differ(hand: HandParams):
     assert theta_rest < hand.tendon_angle(*soft) < theta
 
 
+@pytest.mark.slow
 def test_no_admissible_configuration_beyond_the_object(hand: HandParams, rng):
     """The equilibrium lies in the component of free configuration space connected to the
     open finger (brute-force flood fill), never past the object — even where a configuration
@@ -163,6 +164,7 @@ def test_no_admissible_configuration_beyond_the_object(hand: HandParams, rng):
     assert trapped >= 5, "the sample should contain the trap the model must avoid"
 
 
+@pytest.mark.slow
 def test_caged_agrees_with_flood_fill(hand: HandParams, rng):
     """Fast caged test vs a raster flood fill of the object's free space, on random samples
     (samples whose finger gap is within two raster cells of the object's size are ambiguous on
@@ -221,6 +223,7 @@ def test_library_gradient_matches_fine_finite_differences(lib18_coarse: EnergyMa
     assert np.percentile(errors, 90) < 0.10
 
 
+@pytest.mark.slow
 def test_larger_object_smaller_caged_workspace(hand: HandParams):
     areas = []
     for radius in (0.018, 0.022, 0.027):

@@ -7,6 +7,8 @@ import pytest
 
 from experiments import friction_graph as fg
 
+pytestmark = pytest.mark.twin
+
 
 def test_sampled_pairs_are_per_node_seeded_and_world_independent(rng):
     xy = np.repeat(rng.uniform(0.0, 0.1, (6, 2)), [1, 3, 5, 2, 7, 4], axis=0)

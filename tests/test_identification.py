@@ -205,6 +205,7 @@ def test_defaults_are_what_identify_finds(real_split):
     assert hand.proximal_rest_angle == pytest.approx(math.radians(best["proximal_rest_deg"]))
 
 
+@pytest.mark.slow
 def test_identified_hand_beats_the_parallel_estimate_on_held_out_runs(real_split):
     """On the held-out recordings the identified hand cages far more real positions and
     predicts the finger angles far better than the pre-data parallel-finger estimate."""
@@ -215,6 +216,7 @@ def test_identified_hand_beats_the_parallel_estimate_on_held_out_runs(real_split
     assert t42.finger_angle_median_all_deg < 0.5 * parallel.finger_angle_median_all_deg
 
 
+@pytest.mark.slow
 def test_coupled_fingers_cage_where_the_separable_ones_pass_through(real_split):
     """In the held-out run where the model's separable fingers interpenetrate (the 20 mm test
     path), the coupled equilibrium (``HandParams.finger_contact``) keeps them apart there,
@@ -247,6 +249,7 @@ def test_coupled_fingers_cage_where_the_separable_ones_pass_through(real_split):
     assert with_contact.caged_share == pytest.approx(hits2.mean())
 
 
+@pytest.mark.slow
 def test_motion_forces_come_from_the_coupled_fingers_where_they_touch(real_split):
     """The direction-of-motion scores of a contact hand use the coupled equilibrium's γ in the
     windows where the separable fingers interpenetrate (start or end actuation), and the

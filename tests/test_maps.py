@@ -165,17 +165,15 @@ def test_one_radius_is_one_library_whichever_float_spells_it(tmp_path, hand: Han
     cli_radius = 18 * 1e-3
     assert cli_radius != 0.018
     kw = {"grid_spacing": 4 * 1e-3}
-    by_demo = EnergyMapLibrary.build(hand, cli_radius, **kw)
-    by_maps = EnergyMapLibrary.build(hand, 0.018, **kw)
-    assert by_demo.object_radius == 0.018
-    _assert_same_maps(by_demo, by_maps)
-    # Cache A built by the demo's float, cache B by the exact one: the same file contents.
+    # Cache A built by the demo's float, cache B by the exact one: the same maps, and the
+    # file A holds is the one the exact float loads.
     a, hit_a = EnergyMapLibrary.cached(hand, cli_radius, cache_dir=tmp_path / "A", **kw)
     b, hit_b = EnergyMapLibrary.cached(hand, 0.018, cache_dir=tmp_path / "B", **kw)
     again, hit_again = EnergyMapLibrary.cached(hand, 0.018, cache_dir=tmp_path / "A", **kw)
     assert (hit_a, hit_b, hit_again) == (False, False, True)
+    assert a.object_radius == 0.018
     _assert_same_maps(a, b)
-    _assert_same_maps(again, by_maps)
+    _assert_same_maps(again, b)
 
 
 def test_non_numbers_are_refused(hand: HandParams):
@@ -192,6 +190,7 @@ def _dead_pid() -> int:
     return int(proc.stdout)
 
 
+@pytest.mark.subprocess
 def test_stale_temporary_files_of_dead_writers_are_swept(tmp_path, hand: HandParams):
     dead = tmp_path / f"maps-0123456789abcdef.npz.tmp{_dead_pid()}"
     live = tmp_path / f"maps-fedcba9876543210.npz.tmp{os.getpid()}"
@@ -216,6 +215,7 @@ except OSError as exc:
 """
 
 
+@pytest.mark.subprocess
 def test_a_failed_save_leaves_no_temporary_file(tmp_path):
     target = tmp_path / "maps-x.npz"
     proc = subprocess.run([sys.executable, "-c", _FAILING_SAVE, str(target)],
@@ -265,6 +265,7 @@ def _lock_waiters(lock: Path) -> int:
     return sum("->" in ln and ln.split()[-3].endswith(f":{inode}") for ln in lines)
 
 
+@pytest.mark.subprocess
 def test_a_second_builder_waits_for_the_first_and_loads(tmp_path, hand: HandParams):
     """While one process holds the build lock, another asks for the same library: it must
     wait (seen blocked on the lock), then load what the first one saved instead of building."""
@@ -281,6 +282,8 @@ def test_a_second_builder_waits_for_the_first_and_loads(tmp_path, hand: HandPara
     assert _result(proc)["hit"] is True
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_two_processes_on_one_empty_cache_build_once(tmp_path):
     procs = [_cached_in_subprocess(tmp_path) for _ in range(2)]
     hits = sorted(_result(p)["hit"] for p in procs)

@@ -26,6 +26,9 @@ from experiments.report import (
 )
 
 
+@pytest.mark.slow
+@pytest.mark.rl
+@pytest.mark.twin
 def test_tiny_report_has_every_table_and_figure(tmp_path):
     report = write_report(tmp_path / "rep", TINY)
     text = report.read_text()
@@ -130,10 +133,11 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
     assert not update_readme(plain, docs / "summary.md") and readme_block(plain) is None
 
 
+@pytest.mark.slow
 def test_compare_world_reachable_and_robustness_worlds(capsys):
     """``--world-reachable`` draws the honest task set; ``--backend`` takes the robustness
     worlds, one row per agent and world, the radius worlds on the tasks their object cages."""
-    assert main(["compare", "--radius-mm", "18", "--grid-mm", "2", "--episodes", "2",
+    assert main(["compare", "--radius-mm", "18", "--grid-mm", "4", "--episodes", "2",
                  "--no-rl", "--json", "--world-reachable",
                  "--backend", "sim", "noise-x2", "radius-2mm"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -145,7 +149,7 @@ def test_compare_world_reachable_and_robustness_worlds(capsys):
 
 
 def test_compare_json(capsys):
-    assert main(["compare", "--radius-mm", "18", "--grid-mm", "2", "--episodes", "3",
+    assert main(["compare", "--radius-mm", "18", "--grid-mm", "4", "--episodes", "3",
                  "--no-rl", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["task_set"] == "reachable" and out["episodes"] == 3
@@ -167,7 +171,7 @@ def test_world_reachable_tasks_are_cached_and_a_damaged_cache_is_redrawn(tmp_pat
     monkeypatch.setenv("T42_CACHE_DIR", str(tmp_path))
     bowl = bowl_library()
     tasks = lattice_tasks(bowl)
-    setup = report.RadiusSetup(12.0, bowl, GraphPlannerPolicy.from_library(bowl, node_step=0.002),
+    setup = report.RadiusSetup(12.0, bowl, GraphPlannerPolicy.from_library(bowl, node_step=0.004),
                                tasks, tasks)
     first = report.world_reachable_tasks(setup, 3, seed=4)
     files = list((tmp_path / "tasks").glob("world-reachable-*.json"))

@@ -22,6 +22,8 @@ from agents.rl import (
     train,
 )
 
+pytestmark = pytest.mark.rl
+
 STEPS = 300
 
 

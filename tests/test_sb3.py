@@ -12,6 +12,8 @@ from stable_baselines3 import DQN, PPO, HerReplayBuffer
 
 from agents.sb3_vec_env import T42SB3VecEnv
 
+pytestmark = pytest.mark.rl
+
 
 @pytest.fixture(scope="module")
 def bowl():

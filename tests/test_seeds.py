@@ -12,6 +12,8 @@ from agents.rl import model_dir
 from experiments.cli import main
 from experiments.report import across_seeds, seed_rows, train_seeds
 
+pytestmark = pytest.mark.rl
+
 
 def _row(agent: str, success: float, steps: float | None = 5.0) -> dict:
     return {"agent": agent, "success_rate": success, "mean_steps": steps, "drop_rate": 0.1,
@@ -41,6 +43,7 @@ def test_seed_rows_groups_each_algorithm_in_place():
     assert "dqn (2 seeds)" in format_table(out)
 
 
+@pytest.mark.slow
 def test_train_seeds_trains_each_seed_once(tmp_path, capsys):
     kwargs = {"timesteps": 64, "grid_mm": 3.0, "eval_points": 1, "eval_episodes": 1,
               "workers": 1}

@@ -10,11 +10,13 @@ import numpy as np
 import pytest
 from env_fixtures import bowl_centres, bowl_library, lattice_tasks, real_library
 
+import agents.servo_mdp as servo_mdp_module
 from agents.evaluation import evaluate, make_task_set
 from agents.mdp import WorldGoalSampler
 from agents.servo_mdp import (
     CHUNK,
     DEFAULT_SERVO_NODE_STEP,
+    DEFAULT_SERVO_SAMPLES,
     ServoMDP,
     ServoMDPPolicy,
     _evaluate_policy,
@@ -36,6 +38,18 @@ def bowl():
 @pytest.fixture(scope="module")
 def servo_mdp(bowl):
     return ServoMDP.build(bowl, node_step=0.002, samples=3, seed=SEED)
+
+
+COARSE = 0.004
+"""Node step (m) of the builds whose tests are about the MDP's bookkeeping, not its fidelity:
+a quarter of the 2 mm states."""
+
+
+@pytest.fixture(scope="module")
+def coarse_mdps(bowl):
+    """Two builds of the same rows with independent noise draws (seeds SEED and SEED + 1)."""
+    return tuple(ServoMDP.build(bowl, node_step=COARSE, samples=3, seed=SEED + k)
+                 for k in (0, 1))
 
 
 def _predecessors(row_start, nxt):
@@ -230,18 +244,18 @@ def test_q_values_are_the_backup_of_the_solved_values(servo_mdp):
     assert sol.value.max() > 0.5
 
 
-def test_a_policy_is_scored_on_any_build_of_the_same_rows(bowl, servo_mdp):
+def test_a_policy_is_scored_on_any_build_of_the_same_rows(coarse_mdps):
     """greedy_rows + policy_values on the build a solution came from give back its V (the
     solve's V is its greedy policy's value); on an independent build of the same rows (other
     noise draws) the same policy is worth no more than that build's own optimum and differs
     from its own-sample value; rows that are not their states' are refused."""
+    servo_mdp, other = coarse_mdps
     goal = bowl_centres()[56]
     sol = servo_mdp.solve(goal, tolerance=1e-12)
     rows = servo_mdp.greedy_rows(sol)
     np.testing.assert_array_equal(rows >= 0, sol.value > 0)
     assert np.all(servo_mdp.row_state[rows[rows >= 0]] == np.flatnonzero(rows >= 0))
     np.testing.assert_allclose(servo_mdp.policy_values(goal, rows), sol.value, atol=1e-9)
-    other = ServoMDP.build(bowl, node_step=0.002, samples=3, seed=SEED + 1)
     np.testing.assert_array_equal(other.row_action, servo_mdp.row_action)
     fresh = other.policy_values(goal, rows)
     best = other.solve(goal, tolerance=1e-12).value
@@ -290,10 +304,10 @@ def test_transition_graphs_list_every_held_landing_once(servo_mdp):
     assert ref_fwd.nnz < (mdp.landing_state >= 0).sum()  # there were duplicates to merge
 
 
-def test_default_node_step_is_finer_than_the_graphs_but_not_the_maps(bowl):
+def test_default_node_step_is_finer_than_the_graphs_but_not_the_maps(bowl, monkeypatch):
     """2 mm nodes on a map grid that is finer; on a coarser grid, the grid's spacing (nodes
-    finer than the maps add nothing); the registry's mdp-servo agent builds its MDP on that
-    default, not on the graph's node spacing."""
+    finer than the maps add nothing); the registry's mdp-servo agent asks for its MDP on that
+    default and the default samples, not on the graph's node spacing."""
     from agents.policies import GraphPlannerPolicy
     from agents.registry import make_agent
     from t42_env import testing
@@ -307,11 +321,25 @@ def test_default_node_step_is_finer_than_the_graphs_but_not_the_maps(bowl):
     assert bowl.grid_spacing == pytest.approx(0.001)
     assert servo_node_step(bowl) == DEFAULT_SERVO_NODE_STEP == 0.002
     assert servo_node_step(grid_of(2.5)) == pytest.approx(0.0025)
+    asked = {}
+
+    class Built(Exception):
+        pass
+
+    def record(cls, library, **kwargs):  # what the registry asks for; nothing is built
+        asked.update(kwargs)
+        raise Built
+
+    monkeypatch.setattr(ServoMDP, "build", classmethod(record))
+    monkeypatch.setattr(servo_mdp_module, "_LAST_BUILT", [])
     graph_policy = GraphPlannerPolicy.from_library(bowl, node_step=0.004)
-    agent = make_agent("mdp-servo", graph_policy, seed=SEED)
-    assert agent.mdp.grid.step == DEFAULT_SERVO_NODE_STEP  # its own, not the graph's
+    with pytest.raises(Built):
+        make_agent("mdp-servo", graph_policy, seed=SEED)
+    assert asked["node_step"] == DEFAULT_SERVO_NODE_STEP  # its own, not the graph's
+    assert asked["samples"] == DEFAULT_SERVO_SAMPLES
 
 
+@pytest.mark.slow
 def test_mirror_symmetric_world_simulates_half_the_rows_and_mirrors_the_rest():
     """On the (mirror-symmetric) T42 maps each row is the exact mirror image of the row of the
     mirrored node, pairs and command (landings' x negated, landing states mirrored); and without
@@ -356,15 +384,16 @@ def _mirror_states(mdp: ServoMDP) -> np.ndarray:
     return mdp.state_index[node, mirror_action(mdp.state_pair)]
 
 
-def test_build_checks_and_determinism(bowl, servo_mdp):
+def test_build_checks_and_determinism(bowl, coarse_mdps):
     """Same seed, same MDP; the instant-switch world is refused (the node MDP is exact there);
     bad sample counts are refused."""
-    again = ServoMDP.build(bowl, node_step=0.002, samples=3, seed=SEED)
-    np.testing.assert_array_equal(again.landing, servo_mdp.landing)
+    again = ServoMDP.build(bowl, node_step=COARSE, samples=3, seed=SEED)
+    np.testing.assert_array_equal(again.landing, coarse_mdps[0].landing)
+    np.testing.assert_array_equal(again.landing_state, coarse_mdps[0].landing_state)
     with pytest.raises(ValueError, match="actuation_ramp"):
-        ServoMDP.build(bowl, node_step=0.002, params=FlowParams(actuation_ramp=False))
+        ServoMDP.build(bowl, node_step=COARSE, params=FlowParams(actuation_ramp=False))
     with pytest.raises(ValueError, match="samples"):
-        ServoMDP.build(bowl, node_step=0.002, samples=0)
+        ServoMDP.build(bowl, node_step=COARSE, samples=0)
 
 
 def test_policy_reaches_lattice_goals_in_closed_loop(bowl, servo_mdp):
@@ -396,9 +425,9 @@ def test_world_goal_sampler_on_servo_states(bowl, servo_mdp):
 def test_cached_reuses_the_last_build_only_for_the_same_inputs(bowl):
     """ServoMDP.cached returns the same object for the same maps and arguments, and a new
     build (with the asked-for seed) for any other."""
-    a = ServoMDP.cached(bowl, node_step=0.002, samples=2, seed=7)
-    assert ServoMDP.cached(bowl, node_step=0.002, samples=2, seed=7) is a
-    b = ServoMDP.cached(bowl, node_step=0.002, samples=2, seed=8)
+    a = ServoMDP.cached(bowl, node_step=2 * COARSE, samples=2, seed=7)
+    assert ServoMDP.cached(bowl, node_step=2 * COARSE, samples=2, seed=7) is a
+    b = ServoMDP.cached(bowl, node_step=2 * COARSE, samples=2, seed=8)
     assert b is not a and b.seed == 8
     assert not np.array_equal(a.landing, b.landing)
 
@@ -409,7 +438,7 @@ def test_noise_margin_scales_the_planners_noise_only(bowl):
     from agents.servo_mdp import planning_params
 
     base = FlowParams()
-    policy = ServoMDPPolicy.from_library(bowl, node_step=0.002, samples=2, noise_margin=2.5)
+    policy = ServoMDPPolicy.from_library(bowl, node_step=COARSE, samples=1, noise_margin=2.5)
     p = policy.mdp.params
     assert p.process_noise == pytest.approx(2.5 * base.process_noise)
     assert p.observation_noise == pytest.approx(2.5 * base.observation_noise)

@@ -119,6 +119,7 @@ def test_points_units_and_failed_physics_row(tmp_path):
 
 
 # ---------------------------------------------------------------------------- running
+@pytest.mark.slow
 def test_serial_sweep_resumes_and_recomputes_nothing(tmp_path):
     spec = _spec()
     first = run_sweep(spec, tmp_path, workers=1, progress=False)
@@ -176,6 +177,8 @@ def test_ray_own_addresses_and_no_address_pass_unchecked(monkeypatch):
         assert parallel.cluster_address(address) == address
 
 
+@pytest.mark.slow
+@pytest.mark.ray
 def test_ray_gives_the_serial_rows(tmp_path, ray_local):
     spec = _spec()
     serial = run_sweep(spec, tmp_path / "serial", workers=1, progress=False)
@@ -196,6 +199,7 @@ def _dies_once(payload: tuple[str, object]) -> dict:
     return evaluate_point(point)
 
 
+@pytest.mark.ray
 def test_killed_worker_task_is_retried(tmp_path, ray_local):
     point = _spec().points[0]
     marker = tmp_path / "attempts"

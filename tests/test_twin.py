@@ -26,6 +26,8 @@ from t42_env.twin.checks import (
 )
 from t42_env.twin.model import TwinParams, tendon_offset, twin_mjcf
 
+pytestmark = pytest.mark.twin
+
 RADIUS = 0.018
 """m: the paper's smallest object."""
 NO_FINGER_CONTACT = TwinParams(finger_contacts=False)
@@ -304,6 +306,7 @@ def test_the_envs_period_and_observation_noise_reach_the_twin(library) -> None:
         gym.make("T42Caging-v0", library=library, backend="mujoco", actuation_ramp=False)
 
 
+@pytest.mark.slow
 def test_compare_runs_agents_in_each_world(capsys) -> None:
     """``t42 compare --backend sim mujoco`` evaluates the same agents on the same tasks in both
     worlds, one row per agent and world."""
