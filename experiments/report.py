@@ -683,14 +683,33 @@ def write_report(out_dir: str | Path, config: ReportConfig = QUICK, *,
     results["seconds"] = time.perf_counter() - t_start
     results["stamp"] = stamp(seconds=round(results["seconds"], 1),
                              computed=sum(t["computed"] for t in results["tasks"].values()))
+    results["runs"] = [*_computing_runs(out / "results.json"), results["stamp"]]
     n_tasks = sum(t["tasks"] for t in results["tasks"].values())
     md[1:1] = ["", f"Run: {stamp_text(results['stamp'])}; {results['seconds'] / 60:.1f} min, "
-               f"{results['stamp']['computed']} of {n_tasks} tasks computed in this run (the "
-               "rest were stored by an earlier one)."]
+               f"{results['stamp']['computed']} of {n_tasks} tasks computed in this run"
+               + ("." if len(results["runs"]) == 1 else
+                  f"; {len(results['runs'])} runs took {run_minutes(results):.1f} min in all.")]
     (out / "results.json").write_text(json.dumps(results, indent=1, default=json_default))
     report = out / "report.md"
     report.write_text("\n".join(md) + "\n")
     return report
+
+
+def _computing_runs(previous: Path) -> list[dict[str, Any]]:
+    """The stamps of the earlier runs into this directory that computed something (from its
+    ``results.json``, if readable): a resumed report keeps the record of the runs its numbers
+    come from, and their time."""
+    try:
+        runs = json.loads(previous.read_text()).get("runs", [])
+    except (OSError, ValueError, AttributeError):
+        return []
+    return [r for r in runs if isinstance(r, dict) and r.get("computed")]
+
+
+def run_minutes(results: dict[str, Any]) -> float:
+    """The wall time of every run that made ``results``, min (the computing ones and the
+    last)."""
+    return sum(r.get("seconds", 0.0) for r in results.get("runs", [])) / 60
 
 
 def _draw_world_tasks(config: ReportConfig, runs: dict[str, dict[str, Any]],
@@ -1001,10 +1020,14 @@ def summary_markdown(results: dict[str, Any]) -> str:
     lines += [f"| {a} | " + " | ".join(rate(key, a) for key, _ in columns) + " |"
               for a in agents]
     s = results.get("stamp", {})
-    minutes = f", {s['seconds'] / 60:.0f} min" if s.get("seconds") else ""
+    runs = results.get("runs", [s])
+    first = runs[0] if runs else s
+    made = (f"{run_minutes(results):.0f} min" if len(runs) <= 1 else
+            f"{len(runs)} runs, {run_minutes(results):.0f} min in all, the first "
+            f"{stamp_text(first)}")
     return "\n".join([
         f"Success rate, R = {r} mm, seeded tasks shared by every agent (their number in "
-        f"brackets). `t42 report`, {stamp_text(s)}{minutes}.", "", *lines])
+        f"brackets). `t42 report`, {stamp_text(s)}; {made}.", "", *lines])
 
 
 RESULTS_BEGIN = "<!-- results: written by `t42 report --publish` (docs/results/summary.md) -->"

@@ -101,6 +101,8 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
 
     assert body(report.read_text()) == body(text)
     assert again["stamp"]["computed"] == 0 and results["stamp"]["computed"] > 0
+    # The record of the runs the numbers come from: the computing one, then this one.
+    assert [r["computed"] for r in again["runs"]] == [results["stamp"]["computed"], 0]
     # A figure whose file is gone is drawn again, alone.
     fig4 = tmp_path / "rep" / "fig4_r18.png"
     fig4.unlink()
@@ -108,6 +110,7 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
     third = json.loads((tmp_path / "rep" / "results.json").read_text())
     assert third["tasks"]["figure"] == {"tasks": 6, "computed": 1}
     assert sum(t["computed"] for t in third["tasks"].values()) == 1 and fig4.is_file()
+    assert [r["computed"] for r in third["runs"]] == [results["stamp"]["computed"], 1]
     # Publishing: the report, its results and figures into docs/results, a stamped summary
     # table, and the README's block between the markers rewritten from it.
     docs = publish(tmp_path / "rep", tmp_path / "docs" / "results")
