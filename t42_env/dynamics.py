@@ -8,7 +8,7 @@ interchangeable.
 The simulator's physics lives in one batched function, :func:`flow_step`: the single env, the
 vector env, the graph's flow edges and the hardware emulator all move objects with it.
 
-Physics of one control period (quasi-static, DESIGN §6). Commanding action l sets the servos'
+Physics of one control period (quasi-static). Commanding action l sets the servos'
 goal to its actuation pair; each servo ramps toward it at the hand's servo speed
 (:attr:`HandParams.actuation_rate`, normalized actuation per second), so a large jump may not
 finish within one period and the hand's actuation a = (a_left, a_right) is part of the state.
