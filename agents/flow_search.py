@@ -33,10 +33,8 @@ from t42_env.task import DEFAULT_GOAL_TOLERANCE
 
 DEFAULT_CELL = 0.001
 """m. Landings closer than this (same cell, same pair) merge into one state: the map grid's
-spacing, half the graph's node step. On the 100 world-reachable 18 mm tasks of seed 0, 1 mm and
-0.5 mm cells decide every goal alike (17 unreachable), and so does a search over all 100
-commands with the servos' actuation kept continuous (checked on 4 of the 17; README, "honest
-reachability"); 1 mm costs ≈ 4× less."""
+spacing, half the graph's node step. Finer cells decided the same goals alike at ≈ 4× the cost
+(``docs/design/planners.md``, "World-reachable goals")."""
 DEFAULT_MAX_DEPTH = 100
 """Control periods searched: the env's episode length."""
 DEFAULT_BATCH = 256

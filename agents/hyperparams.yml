@@ -6,8 +6,9 @@
 # defaults for small discrete goal-conditioned tasks, scaled to small budgets.
 #
 # Budget: `t42 train` runs 20 000 env steps by default (minutes on 2 shared cores; `--big`
-# 300 000). The learning curves at 100 000 steps, 3 seeds (README, "RL baselines: three seeds")
-# are flat for DQN and PPO from the first evaluation on and flatten for DQN+HER by ≈ 50 000.
+# 300 000). The learning curves at 100 000 steps, 3 seeds (docs/design/planners.md, "RL
+# baselines") are flat for DQN and PPO from the first evaluation on and flatten for DQN+HER
+# by ≈ 50 000.
 #
 # Classes are named, not imported: `replay_buffer_class` takes HerReplayBuffer and
 # `features_extractor_class` takes ScaledDictExtractor (agents.rl maps the names).

@@ -61,9 +61,9 @@ DEFAULT_DISCOUNT = 0.97
 """γ per control period: at equal success probability, a 10-step path beats a 20-step one by
 γ¹⁰ ≈ 0.74 — enough to prefer short paths, small enough not to trade much probability for speed."""
 DEFAULT_LOOKAHEAD = 8
-"""Actions (best by Q at the node) re-simulated from the observed position at each decision
-(6 instead of 8, with 6 rollouts: 0.71–0.72 instead of 0.75–0.78 on 100 reachable 18 mm
-tasks, two policy seeds each)."""
+"""Actions (best by Q at the node) re-simulated from the observed position at each decision:
+the node's Q ranks them from the node, the rollouts re-check the best from where the object
+is (fewer candidates lost success on the reachable 18 mm tasks: ``docs/log.md``)."""
 DEFAULT_ROLLOUTS = 8
 """Noisy runs per candidate action at each decision (8 candidates × 8 runs: one kernel call)."""
 DEFAULT_PATIENCE = 3
@@ -280,7 +280,7 @@ class WorldGoalSampler:
     of the goal). ``None`` when the start reaches nothing.
 
     The MDP chains snapped landings, which can promise goals no command sequence reaches from
-    where the object really is (17 of 100 such 18 mm goals; README, "honest reachability").
+    where the object really is (``docs/design/planners.md``, "World-reachable goals").
     With ``search`` (an :class:`agents.flow_search.FlowSearch` of the same world) a candidate
     counts only where the noise-free world itself reaches it from the start; up to
     ``max_tries`` candidates per start (then ``None``: the task set redraws the start)."""

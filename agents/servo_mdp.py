@@ -28,8 +28,9 @@ position and the tracked (or observed) actuation.
 On a mirror-symmetric library (:attr:`t42_env.maps.EnergyMapLibrary.mirror_maps`: every hand
 library) the build simulates one row of each mirror pair — (x, y), pairs (a, b) → (−x, y),
 (b, a) — and stores the other as its mirror image: half the flow integration, an MDP that is
-exactly symmetric (without noise, the directly simulated rows agree with it on all but 21 of
-10⁶ rows at 4 mm nodes: flows along the palm that stop on a map cell's edge).
+exactly symmetric (without noise, rows simulated directly agree with it but for a few flows
+along the palm that stop on a map cell's edge on one side only: a test holds them below 10⁻⁴
+of the rows).
 """
 
 from __future__ import annotations
@@ -53,29 +54,24 @@ DEFAULT_SERVO_NODE_STEP = 0.002
 """Node spacing of the servo MDP, m, on maps no coarser (:func:`servo_node_step`). The last
 step must land within η = 3 mm of the goal, and the MDP plans it from the node, up to half a
 diagonal away from the object (1.4 mm at 2 mm nodes): where the node's landing hits and the
-object's misses, the planner circles the goal until it times out. Finer nodes cost more and,
-measured with the exact solve and 4 samples per row, do not help enough to see (confirmed 100
-18 mm tasks, version 2, README, "The solve"): 2 mm 0.938 over ten policy seeds, 4.1 M rows,
-built in 5.7 s, ≈ 0.5 s per goal; 1.5 mm 0.913 over three, 7.3 M rows; 1 mm 0.943 over three,
-16.4 M rows, built in 27 s, 1.5–3.2 s per goal, 2.2 GB to build. More samples per row helped
-where finer nodes did not (:data:`DEFAULT_SERVO_SAMPLES`)."""
+object's misses, the planner circles the goal until it times out. Finer nodes cut that, but
+their rows grow with 1/step² (4.1 M rows at 2 mm, 16.4 M at 1 mm for 18 mm) and so do the build
+and every solve; measured, they did not raise the success enough to pay for it
+(``docs/design/planners.md``, "Node spacing"), while more samples per row did
+(:data:`DEFAULT_SERVO_SAMPLES`)."""
 DEFAULT_SERVO_SAMPLES = 8
 """Noisy runs per (state, command). A goal's V is the best command's mean over these samples,
-so with few of them it is optimistic where the best command's samples were lucky — near the
-goal most of all, where one lucky sample is a hit. With 4, a policy solved on one set of
-samples is worth 0.90 at the confirmed 18 mm tasks' starts by its own values and 0.77 on an
-independent set (0.79 against 0.03 near task 37's goal; ``experiments.sample_optimism``;
-README, "Eight samples per row"). 8 halve the variance of every mean (0.88 against 0.81):
-962 of 1000 confirmed episodes against 944 with 4 (the same tasks and policy seeds, 34
-episodes saved and 16 lost), at 2× the build, memory and solve; 16 gave 0.96 over four
-seeds."""
+so with few of them it is optimistic where the best command's samples were lucky (the
+optimizer's curse) — near the goal most of all, where one lucky sample is a hit. Doubling the
+samples halves the variance of every mean at twice the build, memory and solve; 8 is where
+the confirmed 18 mm tasks stopped gaining (``docs/design/planners.md``, "Samples per row";
+``experiments.sample_optimism`` measures the optimism)."""
 DEFAULT_NOISE_MARGIN = 2.0
 """The noise the planner plans for, as a multiple of the world's: its MDP samples and its
 rollouts draw process and observation noise ``DEFAULT_NOISE_MARGIN`` × the env's. The env's
 noise levels are estimates (``t42_env.dynamics``), and a planner that expects more scatter than
-it meets keeps clear of the states where a little more would drop the object (README, "a
-margin on the noise": 1×, 2× and 3× measured, 2× the best balance of the default world and
-doubled noise)."""
+it meets keeps clear of the states where a little more would drop the object; 2× balanced the
+default world against doubled noise best (``docs/design/planners.md``, "Noise margin")."""
 CHUNK = 65_536
 """Flow simulations per batch while building (progress and memory)."""
 

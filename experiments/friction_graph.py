@@ -4,10 +4,11 @@
     .venv/bin/python -m experiments.friction_graph --actions-per-node 2  # ≈ 5 min
     .venv/bin/python -m experiments.friction_graph --worlds sim mujoco-frictionless mujoco
 
-The energy model's flow graph is one-way where the real object lives (README, "What the model
-predicts"). Its maps are frictionless: a conservative energy of position cannot hold a sticking
-contact. This experiment builds the flow graph (:meth:`EnergyGradientGraph.from_flow`: from each
-node, one control period under an action, an edge to the node it lands nearest) of the same
+The energy model's flow graph is one-way where the real object lives
+(``docs/design/paper.md``). Its maps are frictionless: a conservative energy of position
+cannot hold a sticking contact. This experiment builds the flow graph
+(:meth:`EnergyGradientGraph.from_flow`: from each node, one control period under an action, an
+edge to the node it lands nearest) of the same
 library in each world — the energy flow the env simulates, the MuJoCo twin with no friction at
 all, the twin with its sourced friction (finger pads μ = 1.16) — on the *same* (node, action)
 pairs: a seeded draw of ``--actions-per-node`` of each node's caging actions (all of them would

@@ -142,7 +142,7 @@ def world_reachable_tasks(setup: RadiusSetup, episodes: int, *, seed: int = 0,
     plans on), confirmed by a search of the noise-free world itself from the true start (the
     MDP's snapped chains alone promise goals no command sequence reaches:
     :class:`agents.flow_search.FlowSearch`). ``confirm=False``: the MDP's candidates alone (the
-    set the README's earlier variants were measured on).
+    set the earlier variants in ``docs/log.md`` were measured on).
 
     Drawing a confirmed set takes minutes (an MDP build and a search per candidate), so with
     ``cache`` the set is stored as JSON in the energy-map cache directory (``tasks/``), keyed by

@@ -1,7 +1,7 @@
 """How optimistic the servo MDP's values are: each goal's V by the samples its policy was chosen
-on, against the same policy's exact value on independent samples (README, "Eight samples per
-row"). With few samples per row the best of ≈ 30 commands is often the one whose samples were
-lucky, near the goal most of all, where one lucky sample is a hit.
+on, against the same policy's exact value on independent samples (``docs/design/planners.md``,
+"Samples per row"). With few samples per row the best of ≈ 30 commands is often the one whose
+samples were lucky, near the goal most of all, where one lucky sample is a hit.
 
     .venv/bin/python -m experiments.sample_optimism                 # 18 mm, 100 tasks, JSON
     .venv/bin/python -m experiments.sample_optimism --samples 4 --tasks 20

@@ -1,12 +1,12 @@
 """Object tracking in the hand frame from an overhead camera with ArUco markers (OpenCV 5).
 
-Markers fixed to the hand base, at known positions in the hand frame (DESIGN §3: origin midway
-between the base joints, +y along the fingers), give a planar homography image → hand plane
-each frame; the object's marker (on top of the cylinder) is mapped through it. With camera
-intrinsics the detected corners are undistorted first; without them the homography alone
-(exact for a distortion-free camera looking at a plane) is used. The object marker must lie in
-the plane of the base markers (or the homography maps it with a parallax error proportional to
-its height: mount the base markers at the height of the object's top face).
+Markers fixed to the hand base, at known positions in the hand frame (:mod:`t42_env.hand`:
+origin midway between the base joints, +y along the fingers), give a planar homography image → hand
+plane each frame; the object's marker (on top of the cylinder) is mapped through it. With camera
+intrinsics the detected corners are undistorted first; without them the homography alone (exact for
+a distortion-free camera looking at a plane) is used. The object marker must lie in the plane of the
+base markers (or the homography maps it with a parallax error proportional to its height: mount the
+base markers at the height of the object's top face).
 
 A frame in which too few base markers or no object marker is found gives an invalid result
 (position NaN, quality saying why): a lost marker is reported, never guessed.

@@ -1,6 +1,6 @@
 """The discrete action set: action index l ↔ actuation pair a = (a_left, a_right).
 
-DESIGN §3: with the value set v (default {0.1, 0.2, …, 1.0}), action ``l = n·i + j`` commands
+With the value set v (default {0.1, 0.2, …, 1.0}), action ``l = n·i + j`` commands
 ``a = (v[i], v[j])`` where ``n = len(v)``. The value set is a parameter everywhere.
 """
 

@@ -42,22 +42,14 @@ each finger gets there around the object is checked, not that the pair gets ther
 passing through each other). Each start is solved to 10⁻⁸ J (:data:`COARSE_TOLERANCE`; one
 whose descent reaches a minimum an earlier start found, or whose model says it cannot beat the
 best so far, stops), the least energy wins and is solved on to 10⁻¹³ J. The global starts
-matter where the fingers meet curled over the object: on the parallel-finger preset the local
-starts alone missed the brute-force minimum by up to 0.9 J (with the compass search this
-replaced). They do not make the search global: it can still miss a minimum the coarse grid
-does not see. The 4-D flood fill of
+matter where the fingers meet curled over the object, where the local starts alone can miss
+the brute-force minimum by far. They do not make the search global: it can still miss a
+minimum the coarse grid does not see. The 4-D flood fill of
 :func:`t42_env.reference.hand_energy_bruteforce` is the definition it is tested against.
-
-Converged (``benchmarks/contact_sensitivity.py``, 18 mm library on a 2 mm grid, identified
-T42): solving every start to 10⁻¹⁵ J moves no caged contact cell's energy by more than
-3·10⁻¹⁰ J (median 4·10⁻¹⁵ J), steps of 2° instead of 8° by at most 4 µJ, a global start on a
-grid twice as fine by at most 1.6 µJ, and the gradient graph's largest SCC is 269 nodes under
-all four. What it finds is still the minimum its starts lead to, not the global one: on the
-parallel-finger preset (torque-limited servos), where the fingers curl over the object, a finer
-grid finds lower minima in 2.3 % of the cells (by more than 1 µJ; up to 72 mJ), 2° steps other
-ones in 2.6 % (up to 16 mJ), and the graph's largest SCC is 9 nodes (12 with 2° steps). Before
-the actuator's kink was modelled the solve stalled on it there: 10 % (up to 92 mJ), 21 % (up
-to 0.14 J) and an SCC of 240 nodes that went to 153 / 377.
+Whether the solve has converged on a given hand — tighter tolerances, shorter steps, a finer
+global start — is what ``benchmarks/contact_sensitivity.py`` measures
+(``docs/design/contact.md`` has its results: converged on the identified hand, not on the
+parallel-finger preset, which therefore keeps the contact off).
 
 A library refines only the cells whose object is caged at the first contact; elsewhere the map
 is undefined, and the first contact — non-penetrating, its energy an upper bound of the coupled

@@ -1,7 +1,8 @@
 """Energy model of the Model T42 caging a disk: equilibrium configuration, energy, caged test.
 
 For an object (disk of radius R) at p and an actuation pair a, each finger settles in the
-configuration q of least energy among the configurations it can actually reach (DESIGN §4.2):
+configuration q of least energy among the configurations it can actually reach
+(``docs/design/physics.md``):
 
     E_finger(q) = ½k1(q1 − q1_rest)² + ½k2(q2 − q2_rest)²  +  U(θ_A − θ(q)),
     θ(q) = (r1·(q1 − q1_t0) + r2·(q2 − q2_t0))/r_s

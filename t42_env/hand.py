@@ -1,6 +1,6 @@
 """The Yale OpenHand Model T42: parameters and planar finger kinematics.
 
-Planar model seen from above (DESIGN §3, §4.1). Hand frame: origin midway between the two
+Planar model seen from above (``docs/design/physics.md``). Hand frame: origin midway between the two
 proximal (base) joints, +x toward the right finger's base, +y out of the palm along the fingers.
 Each finger has a proximal link (length ``L1``) and a distal link (``L2``), both modelled as
 capsules of half-thickness ``h``. Joint angles per finger are ``q1`` (proximal, measured from +y)
@@ -8,8 +8,10 @@ and ``q2`` (distal, relative to the proximal link); positive angles close the fi
 hand's centre line. The left finger (``side=-1``) sits at ``(-b, 0)`` and closes toward +x, the
 right finger (``side=+1``) mirrors it.
 
-Every default below carries its unit and its source; values marked *estimate* are not measured
-on a real hand and are the first candidates for identification against recorded data.
+Every default below carries its unit and its source: *identified* (fitted to the real
+recordings by ``t42 identify``, ``docs/design/identification.md``), *defined* (a convention),
+or *estimate* (not measured on a real hand: the first candidates for identification).
+:meth:`HandParams.t42_parallel_estimate` keeps the first, pre-data estimate of every field.
 """
 
 from __future__ import annotations
@@ -50,18 +52,16 @@ class HandParams:
     proximal_pulley_radius: float = 0.007634
     """r1, m. *Identified* (``t42 identify``): the tendon take-up per rad of q1, from regressing
     the commanded spool rotation on the left finger's joint angles over taut-tendon rows
-    (r1/r_s = 0.727; rms residual 0.035 rad of spool over 13574 rows). The
-    first estimate (GRAB Model O code) was 6.35 mm."""
+    (r1/r_s = 0.727; rms residual 0.035 rad of spool over 13574 rows)."""
     distal_pulley_radius: float = 0.007169
-    """r2, m. *Identified* with r1 (r2/r_s = 0.683). The first estimate was 8 mm. The right
-    finger's noisy distal marker biases its own fit (r1/r_s 1.03, r2/r_s 0.55)."""
+    """r2, m. *Identified* with r1 (r2/r_s = 0.683), on the left finger: the right finger's
+    noisy distal marker biases its own fit (r1/r_s 1.03, r2/r_s 0.55)."""
     proximal_spring: float = 0.178
     """k1, N·m/rad. *Estimate*: GRAB Model O code value (units not stated there)."""
     distal_spring: float = 1.068
     """k2, N·m/rad. *Identified ratio* k2/k1 = 6 (``t42 identify``: the compliance candidate
     whose energy model best predicts the training runs' caged positions, finger angles and
-    directions of motion); the absolute scale follows the k1 estimate. The first estimate was
-    0.49 (1 : 2.75, GRAB Model O code)."""
+    directions of motion); the absolute scale follows the k1 estimate."""
     spool_radius: float = 0.0105
     """r_s, m. T42 tendon spool CAD."""
     actuator_torque: float = 1.64
@@ -73,8 +73,7 @@ class HandParams:
     closed (``hardware.servos`` calibrates a = 1 at closed too, but its a = 0 where the tendon
     goes taut at rest: see ``hardware/README.md``). The recording rig's own mapping (0.95 rev
     per unit, its openhand Model_T42) only converts its increments
-    (:data:`t42_env.recordings.RECORDED_ACTUATOR_TRAVEL`). The first estimate was 0.75 rev
-    (grablab openhand_node)."""
+    (:data:`t42_env.recordings.RECORDED_ACTUATOR_TRAVEL`)."""
     servo_speed: float = 4.8
     """ω_max, rad/s of spool: how fast a commanded actuation change is carried out (the servo
     ramps each actuator toward its new command at this speed; ``t42_env.dynamics``). *Estimate*:
@@ -90,22 +89,17 @@ class HandParams:
     servo_stiffness: float = 6.1589
     """K, N·m/rad, used by ``"servo_spring"`` only. *Identified*: the transmission fit's back-drive
     of 7.79·10⁻⁴ rad of spool per load count with the load-to-torque estimate
-    :data:`t42_env.recordings.TORQUE_PER_LOAD_COUNT` (it includes the tendon's stretch). The
-    first estimate, 19 (XM430-W350 default P gain), was stiffer."""
+    :data:`t42_env.recordings.TORQUE_PER_LOAD_COUNT` (it includes the tendon's stretch)."""
     finger_contact: bool = True
     """Resolve finger–finger contact (:mod:`t42_env.contact`): where the two fingers' own
-    equilibria would interpenetrate (28 % of the caged 18 mm cells), solve their coupled
-    equilibrium with the links at least 2h apart (touching fingertips form an arch that cages).
-    On by default since the real fingers do stop against each other (with it, 0.991 of the
-    held-out real positions are caged, 0.944 without: ``t42 fidelity``). The coupled solve (a
-    local SQP from five starts) has converged on the identified hand — a 10⁻¹⁵ J tolerance,
-    shorter steps or a twice finer global start move no caged 18 mm contact cell by more than
-    4 µJ (``benchmarks/contact_sensitivity.py``) — but it finds the minimum its starts lead to:
-    on the parallel preset, whose fingers curl over the object, a finer global start still moves
-    2.3 % of the contact cells, by up to 72 mJ, so that preset keeps it off. The cold 18 mm
-    build takes ≈ 16.5 s with it (≈ 3.5 s without, 2 idle cores). ``False``: the fingers touch
-    only the object and may pass through each other (the separable maps: each finger's energy
-    on its own)."""
+    equilibria would interpenetrate, solve their coupled equilibrium with the links at least 2h
+    apart (touching fingertips form an arch that cages). On for the identified hand because the
+    real fingers stop against each other, and the model with it predicts the held-out
+    recordings better (``docs/design/contact.md``). The coupled solve is local (from five
+    starts): it has converged on the identified hand, but on the parallel preset, whose fingers
+    curl over the object, it misses lower minima, so that preset keeps it off. It makes the
+    cold library build several times slower. ``False``: the fingers touch only the object and
+    may pass through each other (the separable maps: each finger's energy on its own)."""
     joint_springs: bool = True
     """Include ½k1Δq1² + ½k2q2². ``False`` gives the pure Eq. 3 form, where the finger's
     configuration on the contact frontier is not unique."""

@@ -177,7 +177,7 @@ def test_symmetric_closing_holds_the_object_on_the_centre_line():
     """Fingers that touch only the object (``finger_contact=False``): under a symmetric
     actuation (a, a) every kept object flows to one rest point on the centre line, above the
     palm (the fingers lean outward under it and push it up), and closing harder holds it no
-    farther from the palm (DESIGN §4.3)."""
+    farther from the palm."""
     lib, _ = EnergyMapLibrary.cached(HandParams.t42().replace(finger_contact=False), 0.018)
     heights = []
     # (0.4, 0.4), (0.5, 0.5), (0.6, 0.6), (1, 1): below ≈ 0.3 the T42's tendons are slack

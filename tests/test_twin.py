@@ -1,8 +1,8 @@
 """The MuJoCo twin (t42_env.twin) against the energy model it must agree with where both apply.
 
 The cross-checks (issue 12, item 4) run the twin without finger–finger contact where they
-compare with the energy model, which has none (the twin's fingers do meet: measured in the
-README, not hidden here).
+compare with the energy model's separable maps, which have none (the twin's fingers do meet:
+measured in ``docs/design/twin.md``, not hidden here).
 """
 
 from __future__ import annotations
@@ -171,7 +171,7 @@ def test_hand_force_is_the_library_gradient(lib18_coarse) -> None:
 def test_finger_contact_is_a_measured_difference(hand: HandParams, lib18_coarse) -> None:
     """With finger–finger contact on (the default twin), wherever the twin's fingers do not
     touch, the force is the energy model's; the energy model's equilibria that overlap the
-    fingers exist and are counted (the README reports the share)."""
+    fingers exist and are counted (``docs/design/twin.md`` reports the share)."""
     rng = np.random.default_rng(4)
     params = TwinParams().frictionless()
     for _ in range(4):

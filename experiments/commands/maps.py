@@ -35,7 +35,8 @@ def add_library_arguments(parser: argparse.ArgumentParser) -> None:
         "--actuator-model",
         choices=tuple(ACTUATOR_MODELS),
         default=HandParams.actuator_model,
-        help="back-driven actuator energy (default: the paper's Eq. 1–3)",
+        help=f"back-driven actuator energy (default: {HandParams.actuator_model}, the "
+             "identified compliant servo; torque_limited: the paper's Eq. 1–3)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 

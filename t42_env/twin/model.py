@@ -5,9 +5,9 @@ from the same ``HandParams`` the energy model uses; what only the physics engine
 friction, damping, contact softness, time step) is in :class:`TwinParams`, each with its unit and
 its source or the word *estimate*.
 
-World frame = the hand frame (DESIGN §3) with z up, out of the table: origin midway between the
-base joints, +x toward the right finger's base, +y away from the palm. What is planar and what
-is not:
+World frame = the hand frame (:mod:`t42_env.hand`) with z up, out of the table: origin midway
+between the base joints, +x toward the right finger's base, +y away from the palm. What is planar
+and what is not:
 
 * **Fingers**: hinge joints about z (the left finger's axis is −z so that a positive angle
   closes it toward +x, the right one's +z), so MuJoCo's joint angles *are* the model's
