@@ -84,7 +84,7 @@ CASES: list[Case] = [
     Case("maps radius negative", ("maps", "--radius-mm", "-3"), mention=("--radius-mm",)),
     Case("maps radius nan", ("maps", "--radius-mm", "nan"), mention=("--radius-mm",)),
     Case("maps grid 0", ("maps", "--grid-mm", "0"), mention=("--grid-mm", "mm")),
-    Case("maps grid 0.1 (≈17 GB)", ("maps", "--grid-mm", "0.1"), mention=("--grid-mm", "GB"),
+    Case("maps grid 0.1 (too big)", ("maps", "--grid-mm", "0.1"), mention=("--grid-mm", "GB"),
          cache="fresh", limit_gb=4.0),
     Case("maps cache dir is a file", ("maps", "--grid-mm", "2", "--no-progress"),
          mention=("T42_CACHE_DIR",), cache="file"),
