@@ -51,7 +51,11 @@ def run(name: str) -> dict[str, Any]:
     done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise RuntimeError(f"{name} failed ({done.returncode}):\n{done.stderr[-3000:]}")
-    result = json.loads(done.stdout.strip().splitlines()[-1])
+    out = done.stdout.strip()
+    try:  # the whole output is one JSON object (some print it indented) …
+        result = json.loads(out)
+    except json.JSONDecodeError:  # … or its last line is, after other output
+        result = json.loads(out.splitlines()[-1])
     return {"benchmark": name, "command": " ".join(["python", f"benchmarks/{name}.py",
                                                      *BENCHMARKS[name]]),
             "stamp": {**before, "seconds": round(time.perf_counter() - t0, 1),
