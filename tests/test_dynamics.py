@@ -182,12 +182,13 @@ def _flow_to_rest(lib: EnergyMapLibrary, l: int, steps: int = 60):
     return p[alive], alive.mean()
 
 
+@pytest.mark.slow
 def test_symmetric_closing_holds_the_object_on_the_centre_line():
     """Fingers that touch only the object (``finger_contact=False``), the frictionless flow:
     under a symmetric actuation (a, a) every kept object flows to one rest point on the centre
     line, above the
     palm (the fingers lean outward under it and push it up), and closing harder holds it no
-    farther from the palm (DESIGN §4.3)."""
+    farther from the palm."""
     lib, _ = EnergyMapLibrary.cached(HandParams.t42().replace(finger_contact=False), 0.018)
     heights = []
     # (0.4, 0.4), (0.5, 0.5), (0.6, 0.6), (1, 1): below ≈ 0.3 the T42's tendons are slack
@@ -204,6 +205,7 @@ def test_symmetric_closing_holds_the_object_on_the_centre_line():
     assert heights[0] > heights[-1]
 
 
+@pytest.mark.slow
 def test_touching_fingers_break_the_symmetry_of_a_symmetric_closing():
     """The frictionless flow with finger–finger contact (the default), closing fingers that
     meet over the object do

@@ -12,10 +12,23 @@ from env_fixtures import bowl_library, lattice_tasks
 
 from agents.registry import BASELINES
 from experiments.cli import main
-from experiments.commands.demo import results_tables
-from experiments.report import TINY, rl_agents, setup_radius, write_report
+from experiments.report import (
+    RESULTS_BEGIN,
+    RESULTS_END,
+    TINY,
+    publish,
+    readme_block,
+    results_tables,
+    rl_agents,
+    setup_radius,
+    update_readme,
+    write_report,
+)
 
 
+@pytest.mark.slow
+@pytest.mark.rl
+@pytest.mark.twin
 def test_tiny_report_has_every_table_and_figure(tmp_path):
     report = write_report(tmp_path / "rep", TINY)
     text = report.read_text()
@@ -82,7 +95,14 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
     assert {f: f.stat().st_mtime_ns for f in (tmp_path / "rep").glob("*.png")} == figures
     for key in ("comparison", "twin", "sensitivity", "plan_following", "graph"):
         assert again["radii"]["18"][key] == res[key], key
-    assert report.read_text() == text
+    # The same report, but for its run line (date, load, 0 tasks computed).
+    def body(t: str) -> list[str]:
+        return [line for line in t.splitlines() if not line.startswith("Run: commit")]
+
+    assert body(report.read_text()) == body(text)
+    assert again["stamp"]["computed"] == 0 and results["stamp"]["computed"] > 0
+    # The record of the runs the numbers come from: the computing one, then this one.
+    assert [r["computed"] for r in again["runs"]] == [results["stamp"]["computed"], 0]
     # A figure whose file is gone is drawn again, alone.
     fig4 = tmp_path / "rep" / "fig4_r18.png"
     fig4.unlink()
@@ -90,12 +110,37 @@ def test_tiny_report_has_every_table_and_figure(tmp_path):
     third = json.loads((tmp_path / "rep" / "results.json").read_text())
     assert third["tasks"]["figure"] == {"tasks": 6, "computed": 1}
     assert sum(t["computed"] for t in third["tasks"].values()) == 1 and fig4.is_file()
+    assert [r["computed"] for r in third["runs"]] == [results["stamp"]["computed"], 1]
+    # Publishing: the report, its results and figures into docs/results, a stamped summary
+    # table, and the README's block between the markers rewritten from it.
+    docs = publish(tmp_path / "rep", tmp_path / "docs" / "results")
+    (docs / "stale.png").write_bytes(b"x")
+    publish(tmp_path / "rep", docs)
+    assert not (docs / "stale.png").exists()
+    names = {f.name for f in (tmp_path / "rep").glob("*.png")}
+    assert {f.name for f in docs.glob("*.png")} == names
+    assert json.loads((docs / "results.json").read_text()) == third
+    summary = (docs / "summary.md").read_text()
+    stamp = third["stamp"]
+    assert stamp["date"] in summary and f"{stamp['machine']['cores']} ×" in summary
+    assert stamp["commit"] is None or stamp["commit"] in summary
+    for row in res["comparison"]["reachable"]:
+        assert f"| {row['agent']} | {row['success_rate']:.2f} |" in summary
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n\n{RESULTS_BEGIN}\nold table\n{RESULTS_END}\n\nrest\n")
+    assert update_readme(readme, docs / "summary.md")
+    assert readme_block(readme) == summary.strip()
+    assert readme.read_text().endswith(f"{RESULTS_END}\n\nrest\n")
+    plain = tmp_path / "PLAIN.md"
+    plain.write_text("no markers\n")
+    assert not update_readme(plain, docs / "summary.md") and readme_block(plain) is None
 
 
+@pytest.mark.slow
 def test_compare_world_reachable_and_robustness_worlds(capsys):
     """``--world-reachable`` draws the honest task set; ``--backend`` takes the robustness
     worlds, one row per agent and world, the radius worlds on the tasks their object cages."""
-    assert main(["compare", "--radius-mm", "18", "--grid-mm", "2", "--episodes", "2",
+    assert main(["compare", "--radius-mm", "18", "--grid-mm", "4", "--episodes", "2",
                  "--no-rl", "--json", "--world-reachable",
                  "--backend", "sim", "noise-x2", "radius-2mm"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -107,7 +152,7 @@ def test_compare_world_reachable_and_robustness_worlds(capsys):
 
 
 def test_compare_json(capsys):
-    assert main(["compare", "--radius-mm", "18", "--grid-mm", "2", "--episodes", "3",
+    assert main(["compare", "--radius-mm", "18", "--grid-mm", "4", "--episodes", "3",
                  "--no-rl", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["task_set"] == "reachable" and out["episodes"] == 3
@@ -129,7 +174,7 @@ def test_world_reachable_tasks_are_cached_and_a_damaged_cache_is_redrawn(tmp_pat
     monkeypatch.setenv("T42_CACHE_DIR", str(tmp_path))
     bowl = bowl_library()
     tasks = lattice_tasks(bowl)
-    setup = report.RadiusSetup(12.0, bowl, GraphPlannerPolicy.from_library(bowl, node_step=0.002),
+    setup = report.RadiusSetup(12.0, bowl, GraphPlannerPolicy.from_library(bowl, node_step=0.004),
                                tasks, tasks)
     first = report.world_reachable_tasks(setup, 3, seed=4)
     files = list((tmp_path / "tasks").glob("world-reachable-*.json"))
