@@ -13,6 +13,9 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+from conftest import session_cache_dir
+
+pytestmark = [pytest.mark.subprocess, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 JOBS = 2
@@ -39,7 +42,7 @@ def run(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
     """``run(case)`` → its ``Result``. The first call submits every selected case of this module
     to a pool of :data:`JOBS` processes at a time; the warm cases share the session's private
     cache (the one ``conftest`` gives every test), warmed once."""
-    cache = tmp_path_factory.getbasetemp() / "t42-cache"
+    cache = session_cache_dir()
     work = tmp_path_factory.mktemp("bad-inputs")
     table.warm(cache)
     if os.environ.get("PYTEST_XDIST_WORKER"):

@@ -11,6 +11,8 @@ from t42_env.energy import hand_equilibrium
 from t42_env.grip import DISTAL, NOT_TOUCHING, pad_carry, touching_links
 from t42_env.reference import StuckChain
 
+pytestmark = pytest.mark.slow  # constrained minima of the stuck chain
+
 R = 0.0175  # m: the recordings' cyl35
 HAND = HandParams.t42()
 

@@ -26,6 +26,8 @@ from t42_env.replay import (
     trivial_direction,
 )
 
+pytestmark = pytest.mark.slow  # the real library, replays over hundreds of rows
+
 HAND = HandParams.t42()
 CLASSES = {(1.0, -1.0): (6e-5, -1e-5), (-1.0, 1.0): (-7e-5, 0.0), (1.0, 1.0): (0.0, -2e-5),
            (0.0, 0.0): (0.0, 0.0)}
