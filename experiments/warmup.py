@@ -41,7 +41,7 @@ def _flow() -> None:
     from agents.registry import make_agent
     from t42_env import EnergyMapLibrary, HandParams
     from t42_env.contact import free_fingers
-    from t42_env.dynamics import _ramp
+    from t42_env.dynamics import _ramp, flow_track
 
     lib = EnergyMapLibrary.build(HandParams.t42().replace(finger_contact=False), 0.018,
                                  grid_spacing=0.004)
@@ -59,6 +59,8 @@ def _flow() -> None:
         venv.step(venv.action_space.sample())
     venv.close()
     FlowSearch(lib, max_states=2000).search(tasks.starts[0], tasks.goals[0])
+    # The replay judge (t42 fidelity, t42 identify): recorded command paths through the world.
+    flow_track(lib, tasks.starts[:1], lib.actuations[:1], np.repeat(lib.actuations[None, :3], 1, 0))
     # Called from Python only on rarer paths: the servos ramping on after a drop, and the free
     # fingers of a closed hand meeting each other (drawing a frame without a library's angles).
     _ramp(0.1, 0.5, 0.3)

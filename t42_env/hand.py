@@ -86,7 +86,7 @@ class HandParams:
     setpoints"), E = ½·K·Δθ² saturating to the linear form once K·Δθ reaches τ. *Identified*:
     the recorded back-drive grows with the servo load (``t42 identify``), a compliant servo,
     not one rigid up to its torque limit."""
-    servo_stiffness: float = 2.2795
+    servo_stiffness: float = 2.7667
     """K, N·m/rad, used by ``"servo_spring"`` only. *Identified by open-loop replay*
     (``t42 identify``, :func:`t42_env.identification.fit_by_replay`): with sticking pads the
     object goes where the closed chain of fingers and object lets it, and how far the servos

@@ -239,8 +239,11 @@ REPLAY_BACKDRIVE_BOUNDS = (0.5, 16.0)
 regression's (:data:`t42_env.recordings.BACKDRIVE_PER_LOAD_COUNT`'s lower bound)."""
 REPLAY_XTOL = 0.05
 """Tolerance of each search in log of the parameter (5 %)."""
-CAP_BISECTIONS = 5
-"""Bisections (in log of the back-drive per count) of :func:`backdrive_cap`: 3 % of a factor 16."""
+CAP_SCAN = 7
+"""Back-drives per load count :func:`backdrive_range` scans, log-spaced over
+:data:`REPLAY_BACKDRIVE_BOUNDS` (a factor 1.6 apart)."""
+CAP_BISECTIONS = 4
+"""Bisections of the largest one that holds, in its log: to 3 %."""
 
 
 def static_targets_met(scores: dict[str, object]) -> bool:
@@ -258,13 +261,15 @@ def static_targets_met(scores: dict[str, object]) -> bool:
             and directions)
 
 
-def backdrive_cap(recordings: Sequence[Recording], hand: HandParams, low: float, high: float,
-                  *, every: int = 5) -> float:
-    """The largest back-drive per load count in [``low``, ``high``] (rad per count) at which
-    ``hand`` still meets the static targets on ``recordings`` (:func:`static_targets_met`),
-    by bisection in its log: a larger one calibrates a tighter grip, which the replay favours
-    and the finger angles and the action effect's direction eventually do not. ``low`` if even
-    it fails (the cap then binds nothing the replay could use)."""
+def backdrive_range(recordings: Sequence[Recording], hand: HandParams, low: float, high: float,
+                    *, every: int = 5) -> tuple[float, float] | None:
+    """The back-drives per load count in [``low``, ``high``] (rad per count) at which ``hand``
+    meets the static targets on ``recordings`` (:func:`static_targets_met`): ``(smallest,
+    largest)`` of a log-spaced scan of :data:`CAP_SCAN` values, the largest refined by
+    bisection up to the next one that fails; ``None`` where none does. Too small a back-drive
+    calibrates too loose a grip (the model then cages too few real positions), too large a
+    one too tight (the finger angles and the action effect's direction go wrong); the replay
+    favours the largest that still holds."""
     from t42_env.finger_fields import FingerField
 
     fields: dict[float, FingerField] = {}
@@ -273,15 +278,19 @@ def backdrive_cap(recordings: Sequence[Recording], hand: HandParams, low: float,
         return static_targets_met(score(hand, recordings, fields=fields, every=every,
                                         backdrive=c).as_dict())
 
-    if met(high):
-        return high
-    if not met(low):
-        return low
-    lo, hi = math.log(low), math.log(high)
+    scan = np.geomspace(low, high, CAP_SCAN)
+    ok = [bool(met(float(c))) for c in scan]
+    if not any(ok):
+        return None
+    first = ok.index(True)
+    last = len(ok) - 1 - ok[::-1].index(True)
+    if last == len(ok) - 1:
+        return float(scan[first]), float(scan[last])
+    lo, hi = math.log(scan[last]), math.log(scan[last + 1])
     for _ in range(CAP_BISECTIONS):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if met(math.exp(mid)) else (lo, mid)
-    return math.exp(lo)
+    return float(scan[first]), math.exp(lo)
 
 
 def fit_by_replay(
@@ -292,8 +301,8 @@ def fit_by_replay(
     spool per count: how the absolute actuation is calibrated,
     :mod:`t42_env.actuation_calibration`) whose sticking-pad world best replays ``recordings``
     open loop (:func:`t42_env.replay.replay_objective`: the median error over persistence's,
-    averaged over 1, 3 and 10 s), the back-drive no larger than the static fidelity allows
-    (:func:`backdrive_cap`).
+    averaged over 1, 3 and 10 s), among the back-drives at which the static fidelity holds
+    (:func:`backdrive_range`).
 
     Both are what the replay exposes: the pads carry the object as far as the servos' give lets
     the closed chain move (:mod:`t42_env.grip`), and the load-based K rests on a torque-per-
@@ -301,10 +310,10 @@ def fit_by_replay(
     its regression on noisy loads (``backdrive``, the transmission fit's) is a lower bound.
     Profile search: for each K (bounded Brent in log K, :data:`REPLAY_STIFFNESS_BOUNDS` ×
     ``hand``'s), the best back-drive (bounded Brent in its log, from
-    :data:`REPLAY_BACKDRIVE_BOUNDS`'s low end × ``backdrive`` to the cap at that K) — a K costs
-    a library per object, a back-drive only a replay. ``params``: the world's
+    the range that K's static fidelity allows; a K that allows none is out) — a K costs a
+    library per object, a back-drive only a replay. ``params``: the world's
     :class:`~t42_env.dynamics.FlowParams` (default: the sticking pads). Returns every
-    evaluation (with each K's cap) and the best."""
+    evaluation (with each K's range) and the best."""
     from scipy.optimize import minimize_scalar
 
     from t42_env.dynamics import FlowParams
@@ -328,30 +337,36 @@ def fit_by_replay(
                      f"replay objective {value:.4f}")
         return value
 
-    caps: dict[float, float] = {}
+    ranges: dict[float, tuple[float, float] | None] = {}
 
     def profile(log_k: float) -> float:
         h = hand.replace(servo_stiffness=k0 * math.exp(log_k))
         world = WorldReplay(h, flow)
         low, high = (backdrive * b for b in REPLAY_BACKDRIVE_BOUNDS)
-        cap = backdrive_cap(recordings, h, low, high)
-        caps[h.servo_stiffness] = cap
+        allowed = backdrive_range(recordings, h, low, high)
+        ranges[h.servo_stiffness] = allowed
         if progress is not None:
-            progress(f"K = {h.servo_stiffness:.3f} N·m/rad: the static targets hold up to a "
-                     f"back-drive of {cap:.3g} rad/count")
-        if cap <= low * (1.0 + 1e-9):
-            return evaluate(h, world, math.log(low / backdrive))
-        res = minimize_scalar(lambda lc: evaluate(h, world, lc),
-                              bounds=(math.log(low / backdrive), math.log(cap / backdrive)),
+            progress(f"K = {h.servo_stiffness:.3f} N·m/rad: the static targets hold at "
+                     + (f"back-drives {allowed[0]:.3g} … {allowed[1]:.3g} rad/count" if allowed
+                        else "no back-drive"))
+        if allowed is None:
+            return math.inf  # no calibration keeps this K's static fidelity: out
+        lo, hi = (math.log(c / backdrive) for c in allowed)
+        if hi - lo < REPLAY_XTOL:
+            return evaluate(h, world, hi)
+        res = minimize_scalar(lambda lc: evaluate(h, world, lc), bounds=(lo, hi),
                               method="bounded", options={"xatol": REPLAY_XTOL})
         return float(res.fun)
 
     minimize_scalar(profile, bounds=tuple(math.log(b) for b in REPLAY_STIFFNESS_BOUNDS),
                     method="bounded", options={"xatol": REPLAY_XTOL})
+    if not table:
+        raise ValueError("no servo stiffness searched keeps the static fidelity targets at any "
+                         "back-drive per load count: nothing to fit by replay")
     best = min(table, key=lambda r: r["objective"])
     return {"evaluations": table, "best": best, "load_based_servo_stiffness": k0,
-            "backdrive_caps": [{"servo_stiffness": k, "backdrive_rad_per_count": c}
-                               for k, c in sorted(caps.items())],
+            "backdrive_ranges": [{"servo_stiffness": k, "backdrive_rad_per_count": r}
+                                 for k, r in sorted(ranges.items())],
             "regressed_backdrive_rad_per_count": backdrive,
             "implied_torque_per_count_nm": best["servo_stiffness"]
             * best["backdrive_rad_per_count"]}

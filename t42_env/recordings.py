@@ -113,13 +113,14 @@ openhand ``read_load`` returns Present Current (2.69 mA per count, XM430 control
 XM430-W350 datasheet gives 4.1 N·m stall torque at 2.3 A (12 V); torque ∝ current, no-load
 current neglected."""
 
-BACKDRIVE_PER_LOAD_COUNT = 5.0162e-3
+BACKDRIVE_PER_LOAD_COUNT = 2.7843e-3
 """rad of spool per recorded load count: how far the commanded spool angle runs ahead of the
 one the finger's configuration takes up, per count of servo load (the servo's and the
 tendon's give together); the calibration of the recordings' absolute actuation
-(:mod:`t42_env.fidelity`) rests on it. *Identified by open-loop replay* with the servo
-stiffness (``t42 identify``, :func:`t42_env.identification.fit_by_replay`): the value whose
-calibrated starts the sticking-pad world best replays from. The transmission fit's regression
+(:mod:`t42_env.actuation_calibration`) rests on it. *Identified by open-loop replay* with the
+servo stiffness (``t42 identify``, :func:`t42_env.identification.fit_by_replay`): the value whose
+calibrated starts the sticking-pad world best replays from, among those whose static fidelity
+still meets its targets (:func:`t42_env.identification.backdrive_range`). The transmission fit's regression
 of the same quantity on the loads gives 7.79·10⁻⁴ (13 574 taut rows of the clean left finger):
 a lower bound, since the servo's current reading is noisy and noise in a regressor shrinks its
 slope."""
