@@ -120,10 +120,10 @@ tendon's give together); the calibration of the recordings' absolute actuation
 (:mod:`t42_env.actuation_calibration`) rests on it. *Identified by open-loop replay* with the
 servo stiffness (``t42 identify``, :func:`t42_env.identification.fit_by_replay`): the value whose
 calibrated starts the sticking-pad world best replays from, among those whose static fidelity
-still meets its targets (:func:`t42_env.identification.backdrive_range`). The transmission fit's regression
-of the same quantity on the loads gives 7.79·10⁻⁴ (13 574 taut rows of the clean left finger):
-a lower bound, since the servo's current reading is noisy and noise in a regressor shrinks its
-slope."""
+still meets its targets (:func:`t42_env.identification.backdrive_range`). The transmission
+fit's regression of the same quantity on the loads gives 7.79·10⁻⁴ (13 574 taut rows of the
+clean left finger): a lower bound, since the servo's current reading is noisy and noise in a
+regressor shrinks its slope."""
 
 DEFAULT_JOINT_DISTANCE = 0.0625
 """m: distance from the base joint to the distal joint along the proximal link (a pooled
