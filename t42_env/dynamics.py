@@ -503,13 +503,10 @@ def _held_at(caged, values, m, al, ar, x, y, geo, phys):
         return caged[i, j, m]
     n = values.shape[0]
     il, ir, tl, tr = _corner_maps(values, al, ar, phys)
-    for dl in range(2):
-        if (tl if dl == 1 else 1.0 - tl) <= WEIGHT_EPS:
-            continue
-        for dr in range(2):
-            if ((tr if dr == 1 else 1.0 - tr) > WEIGHT_EPS
-                    and caged[i, j, (il + dl) * n + ir + dr]):
-                return True
+    for k in range(4):
+        mk, wl, wr = _corner(il, ir, tl, tr, n, k)
+        if wl > WEIGHT_EPS and wr > WEIGHT_EPS and caged[i, j, mk]:
+            return True
     return False
 
 
@@ -575,6 +572,17 @@ def _corner_maps(values, al, ar, phys):
     return il, ir, ul - il, ur - ir
 
 
+@_flow_leaf
+def _corner(il, ir, tl, tr, n, k):
+    """Corner k (0 … 3: left finger's step k // 2, right's k % 2) of the four maps around an
+    actuation (:func:`_corner_maps`' il, ir, tl, tr on a value grid of n values): its map index
+    and its bilinear weights along the left and the right finger's values (their product is the
+    map's weight in the blend)."""
+    dl = k // 2
+    dr = k - 2 * dl
+    return (il + dl) * n + ir + dr, (tl if dl == 1 else 1.0 - tl), (tr if dr == 1 else 1.0 - tr)
+
+
 @_flow_jit
 def _velocity(grad, caged, values, m, al, ar, x, y, geo, phys, blend):
     """Object velocity (m/s) at (x, y): γ of map m — or, with ``blend``, of actuation (al, ar)
@@ -590,18 +598,15 @@ def _velocity(grad, caged, values, m, al, ar, x, y, geo, phys, blend):
         sx = 0.0
         sy = 0.0
         ws = 0.0
-        for dl in range(2):
-            wl = tl if dl == 1 else 1.0 - tl
-            if wl == 0.0:
+        for k in range(4):
+            mk, wl, wr = _corner(il, ir, tl, tr, n, k)
+            w = wl * wr
+            if w == 0.0:
                 continue
-            for dr in range(2):
-                w = wl * (tr if dr == 1 else 1.0 - tr)
-                if w == 0.0:
-                    continue
-                fx, fy, fw = _map_force(grad, caged, (il + dl) * n + ir + dr, i0, j0, tx, ty)
-                sx += w * fx
-                sy += w * fy
-                ws += w * fw
+            fx, fy, fw = _map_force(grad, caged, mk, i0, j0, tx, ty)
+            sx += w * fx
+            sy += w * fy
+            ws += w * fw
     if ws <= 1e-12:
         return 0.0, 0.0
     sx /= ws
@@ -633,22 +638,18 @@ def _carry(carry, caged, gripped, values, m, al, ar, x, y, geo, phys, blend):
         c11 = 0.0
         wg = 0.0
         ws = 0.0
-        for dl in range(2):
-            wl = tl if dl == 1 else 1.0 - tl
-            if wl == 0.0:
+        for k in range(4):
+            mk, wl, wr = _corner(il, ir, tl, tr, n, k)
+            w = wl * wr
+            if w == 0.0:
                 continue
-            for dr in range(2):
-                w = wl * (tr if dr == 1 else 1.0 - tr)
-                if w == 0.0:
-                    continue
-                a, b, c, d, g, s = _map_carry(carry, caged, gripped, (il + dl) * n + ir + dr,
-                                              i0, j0, tx, ty)
-                c00 += w * a
-                c01 += w * b
-                c10 += w * c
-                c11 += w * d
-                wg += w * g
-                ws += w * s
+            a, b, c, d, g, s = _map_carry(carry, caged, gripped, mk, i0, j0, tx, ty)
+            c00 += w * a
+            c01 += w * b
+            c10 += w * c
+            c11 += w * d
+            wg += w * g
+            ws += w * s
     if ws <= 1e-12:
         return 0.0, 0.0, 0.0, 0.0, 0.0
     inv = 1.0 / ws
