@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import matplotlib
 
@@ -67,3 +68,10 @@ def save(fig: plt.Figure, path: str | os.PathLike[str], *, dpi: float | str = 13
     fig.savefig(out, dpi=dpi, bbox_inches=bbox_inches)
     plt.close(fig)
     return str(out)
+
+
+def save_laid_out(fig: plt.Figure, path: str | os.PathLike[str]) -> Path:
+    """Lay out (``tight_layout``), save at the figure's own dpi, unclipped, and close a figure
+    whose panels fill its canvas; returns the path written (as :func:`save`)."""
+    fig.tight_layout()
+    return Path(save(fig, path, dpi="figure", bbox_inches=None))

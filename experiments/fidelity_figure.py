@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from agents.graph import EnergyGradientGraph
+from experiments.drawing import save_laid_out
 from t42_env import EnergyMapLibrary, HandParams
 from t42_env.recordings import Recording
 from t42_env.replay import Prediction, ReplayWindows
@@ -64,12 +65,8 @@ def plot_fidelity(
                      f"{np.degrees(h.proximal_min_angle):.0f}°, R = {radius * 1e3:g} mm",
                      fontsize=9)
         ax.legend(fontsize=7, loc="lower right", markerscale=3)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    return save_laid_out(fig, out)
 
 
 def plot_replay(
@@ -110,9 +107,5 @@ def plot_replay(
         ax.axis("off")
     fig.suptitle("Open-loop replay of the held-out runs: 10 s windows from the recorded start "
                  "(o: still held, x: dropped)", fontsize=10)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    return save_laid_out(fig, out)

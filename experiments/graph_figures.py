@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike
 
 from agents.graph import EnergyGradientGraph
 from agents.planner import GraphPlanner
-from experiments.drawing import save
+from experiments.drawing import save_laid_out
 from t42_env.maps import EnergyMapLibrary
 
 _CMAPS = ("Blues", "Oranges", "Greens")
@@ -38,11 +38,6 @@ def _axes(library: EnergyMapLibrary, title: str):  # -> (fig, ax)
     return fig, ax
 
 
-def _save(fig, out: str | Path) -> Path:
-    fig.tight_layout()
-    return Path(save(fig, out, dpi="figure", bbox_inches=None))
-
-
 def plot_components(
     graph: EnergyGradientGraph, library: EnergyMapLibrary, out: str | Path, *, n: int = 3
 ) -> Path:
@@ -60,7 +55,7 @@ def plot_components(
                    vmax=vmax, edgecolors="k", linewidths=0.2,
                    label=f"SCC {k + 1}: {comp.size} nodes")
     ax.legend(fontsize=7, loc="upper right")
-    return _save(fig, out)
+    return save_laid_out(fig, out)
 
 
 def plot_path_lengths(
@@ -75,7 +70,7 @@ def plot_path_lengths(
     p = graph.positions * 1e3
     sc = ax.scatter(p[:, 0], p[:, 1], s=10, c=norm, cmap="viridis", vmin=0, vmax=1, lw=0)
     fig.colorbar(sc, ax=ax, shrink=0.7, label="normalized sum")
-    return _save(fig, out)
+    return save_laid_out(fig, out)
 
 
 def plot_path(
@@ -106,4 +101,4 @@ def plot_path(
     ax.annotate("", xy=(s[0] + gam[0], s[1] + gam[1]), xytext=(s[0], s[1]),
                 arrowprops={"arrowstyle": "->", "color": "tab:blue", "lw": 1.5})
     ax.legend(fontsize=7, loc="upper right")
-    return _save(fig, out)
+    return save_laid_out(fig, out)
