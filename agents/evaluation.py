@@ -62,9 +62,18 @@ class TaskSet:
 
     def head(self, n: int) -> TaskSet:
         """The first ``n`` tasks (same starts, goals and episode seeds)."""
-        return TaskSet(object_radius=self.object_radius, starts=self.starts[:n],
-                       goals=self.goals[:n], seeds=self.seeds[:n], reachable=self.reachable,
-                       seed=self.seed)
+        return self._take(slice(None, n))
+
+    def farther_than(self, distance: float) -> TaskSet:
+        """The tasks whose goal lies more than ``distance`` (m) from their start, in order: the
+        episodes that exist at a goal tolerance η = ``distance`` (one within η is won before
+        its first step, and the env refuses it)."""
+        return self._take(self.straight_line() > distance)
+
+    def _take(self, index: slice | NDArray[np.bool_]) -> TaskSet:
+        return TaskSet(object_radius=self.object_radius, starts=self.starts[index],
+                       goals=self.goals[index], seeds=self.seeds[index],
+                       reachable=self.reachable, seed=self.seed)
 
     def straight_line(self) -> NDArray[np.float64]:
         """Start-to-goal distance per task, m."""

@@ -455,6 +455,8 @@ def sensitivity_task(run: dict[str, Any]) -> dict[str, Any]:
     else:
         raise ValueError(f"unknown sensitivity knob {knob!r}; knobs are {SENSITIVITY_KNOBS}")
     tasks = setup.reachable.head(run["sensitivity_episodes"])
+    if knob == "eta_mm":  # a wider η has no episode where the start already reaches the goal
+        tasks = tasks.farther_than(v * 1e-3)
     m, _ = evaluate(policy, tasks, lib, name="graph", env_kwargs=env_kwargs)
     return {"value": v, **{k: x for k, x in m.row().items() if k != "agent"}}
 

@@ -3,6 +3,7 @@ metrics."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -74,6 +75,29 @@ def test_task_sets_are_seeded_and_reachable(lib, policy):
         make_task_set(lib, 3, reachable=True)
     with pytest.raises(ValueError, match="n_tasks"):
         make_task_set(lib, 0, reachable=False)
+
+
+def test_tasks_farther_than_eta_are_the_episodes_a_wider_eta_can_run(lib, policy):
+    """A goal tolerance wider than the sampler's leaves some starts already within η of their
+    goal; ``farther_than`` keeps exactly the others, each with its own goal and seed, and the
+    env runs every one of them at that η (it refuses a start within η)."""
+    tasks = make_task_set(lib, 40, seed=2, reachable=False)
+    d = tasks.straight_line()
+    eta = float(np.quantile(d, 0.3))
+    kept = tasks.farther_than(eta)
+    keep = d > eta
+    assert 0 < len(kept) < len(tasks)
+    np.testing.assert_array_equal(kept.starts, tasks.starts[keep])
+    np.testing.assert_array_equal(kept.goals, tasks.goals[keep])
+    np.testing.assert_array_equal(kept.seeds, tasks.seeds[keep])
+    assert kept.reachable == tasks.reachable and kept.seed == tasks.seed
+    metrics, _ = evaluate(policy, kept.head(3), lib, max_episode_steps=2,
+                          env_kwargs={"goal_tolerance": eta})
+    assert metrics.episodes == 3
+    close = dataclasses.replace(tasks, starts=tasks.starts[~keep][:1],
+                                goals=tasks.goals[~keep][:1], seeds=tasks.seeds[~keep][:1])
+    with pytest.raises(ValueError, match="won before its first step"):
+        evaluate(policy, close, lib, max_episode_steps=2, env_kwargs={"goal_tolerance": eta})
 
 
 def test_reachable_goal_sampler_respects_the_graph():
