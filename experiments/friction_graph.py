@@ -4,24 +4,25 @@
     .venv/bin/python -m experiments.friction_graph --actions-per-node 2  # ≈ 5 min
     .venv/bin/python -m experiments.friction_graph --worlds sim mujoco-frictionless mujoco
 
-The energy model's flow graph is one-way where the real object lives
-(``docs/design/paper.md``). Its maps are frictionless: a conservative energy of position
-cannot hold a sticking contact. This experiment builds the flow graph
-(:meth:`EnergyGradientGraph.from_flow`: from each node, one control period under an action, an
-edge to the node it lands nearest) of the same
-library in each world — the energy flow the env simulates, the MuJoCo twin with no friction at
-all, the twin with its sourced friction (finger pads μ = 1.16) — on the *same* (node, action)
-pairs: a seeded draw of ``--actions-per-node`` of each node's caging actions (all of them would
-take the twin ≈ 1 h at 18 mm), each started as the env starts an episode (the servos at the
-node's loosest caging pair, the object at rest). It reports each graph's component structure
-and how often a transition from the recorded region (y 60–91 mm) moves the object away from the
-palm. The twin's transitions are cached (``$T42_CACHE_DIR``) chunk by chunk, so an interrupted
-run resumes where it stopped.
+The energy model's flow graph is one-way where the real object lives (``docs/design/paper.md``).
+Its maps are frictionless: a conservative energy of position cannot hold a sticking contact.
+This experiment builds the flow graph (:meth:`EnergyGradientGraph.from_flow`: from each node,
+one control period under an action, an edge to the node it lands nearest) of the same library in
+each world — the energy flow the env simulates, the MuJoCo twin with no friction at all, the
+twin with its default friction (identified by replay: pads μ = 2, a 50 g object;
+``docs/friction_graph.json`` was measured with the sourced μ = 1.16 / 0.3) — on the *same*
+(node, action) pairs: a seeded draw of ``--actions-per-node`` of each node's caging actions (all
+of them would take the twin ≈ 1 h at 18 mm), each started as the env starts an episode (the
+servos at the node's loosest caging pair, the object at rest). It reports each graph's component
+structure and how often a transition from the recorded region (y 60–91 mm) moves the object away
+from the palm. The twin's transitions are cached (``$T42_CACHE_DIR``) chunk by chunk, so an
+interrupted run resumes where it stopped.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import sys
@@ -42,7 +43,7 @@ from t42_env.maps import default_cache_dir
 
 WORLDS = ("sim", "mujoco-frictionless", "mujoco")
 """The worlds, by ``t42 compare --backend`` name: the energy flow without noise, the MuJoCo twin
-with all friction off, the twin with its sourced friction."""
+with all friction off, the twin with its default (identified) friction."""
 RECORDED_Y = (0.060, 0.091)
 """m: the recorded 18 mm … 35 mm objects' heights, 1st–99th percentile (``t42 fidelity``,
 ``where_the_object_lives``)."""
@@ -88,10 +89,13 @@ def world_flow(library: EnergyMapLibrary, world: str, *, per_node: int, seed: in
         run = np.flatnonzero(keep)
         out = np.array(xy, dtype=float)
         held = np.zeros(l_idx.size, dtype=bool)
-        key = hashlib.sha256(json.dumps([library.key, world, per_node, seed]).encode())
+        dyn = dynamics()
+        # A twin's transitions are its parameters' too: a changed default must not reuse them.
+        twin = None if world == "sim" else dataclasses.asdict(dyn.twin.params)
+        key = hashlib.sha256(json.dumps([library.key, world, per_node, seed, twin]).encode())
         store = (None if world == "sim"
                  else default_cache_dir() / f"friction_graph_{key.hexdigest()[:16]}")
-        moved, still = _run(dynamics(), l_idx[run], xy[run], store, progress, world)
+        moved, still = _run(dyn, l_idx[run], xy[run], store, progress, world)
         out[run], held[run] = moved, still
         record.update(start=xy[run], landing=moved, held=still)
         return out, held

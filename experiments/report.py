@@ -68,7 +68,9 @@ class ReportConfig:
     """Tasks searched for the Fig. 5 example."""
     twin_worlds: tuple[str, ...] = ("mujoco-frictionless", "mujoco")
     """MuJoCo twin worlds (:data:`WORLDS`) every agent also runs in, on the first radius's
-    reachable tasks: no friction, and the sourced rubber-like friction (μ = 1.16)."""
+    reachable tasks: no friction, and the default twin (its contact parameters identified by
+    replay, ``docs/twin_identification.json``; the report in ``docs/results/`` was run with
+    the sourced μ = 1.16 / 0.3 and 20 g, now the ``mujoco-sourced`` world)."""
     twin_episodes: int = 25
     """Tasks of the twin tables: the first of the reachable set. A twin step costs ≈ 8 ms and
     the RL agents mostly time out there (100 steps): 50 tasks add ≈ 5 min to the quick report."""

@@ -7,6 +7,7 @@ from dataclasses import replace
 from typing import Any
 
 from t42_env.dynamics import DEFAULT_OBSERVATION_NOISE, DEFAULT_PROCESS_NOISE, start_actions
+from t42_env.twin.model import SOURCED_TWIN
 
 ROBUSTNESS_WORLDS: dict[str, dict[str, object]] = {
     "noise-x2": {"process_noise": 2 * DEFAULT_PROCESS_NOISE,
@@ -22,6 +23,9 @@ object; the agents keep theirs)."""
 WORLDS: dict[str, dict[str, object]] = {
     "sim": {},
     "mujoco": {"backend": "mujoco"},
+    "mujoco-sourced": {"backend": "mujoco", "finger_friction": SOURCED_TWIN.finger_friction,
+                       "table_friction": SOURCED_TWIN.table_friction,
+                       "object_mass": SOURCED_TWIN.object_mass},
     "mujoco-frictionless": {"backend": "mujoco", "frictionless": True},
     "mujoco-no-finger-contact": {"backend": "mujoco", "finger_contacts": False},
     "mujoco-frictionless-no-finger-contact": {"backend": "mujoco", "frictionless": True,
@@ -29,8 +33,10 @@ WORLDS: dict[str, dict[str, object]] = {
     **ROBUSTNESS_WORLDS,
 }
 """``t42 compare --backend`` worlds → env keyword arguments: the energy-flow simulator, the
-MuJoCo twin with its sourced friction (finger μ = 1.16, table and palm 0.3), the twin with no
-friction at all, and both without finger–finger contact (as the energy model with
+MuJoCo twin with its contact parameters identified by replay (pad μ = 2, table μ 0.3, a 50 g
+object: ``docs/twin_identification.json``), the twin as it was sourced before that (pad μ =
+1.16, table 0.3, 20 g: :data:`t42_env.twin.model.SOURCED_TWIN`), the twin with no friction at
+all, and both without finger–finger contact (as the energy model with
 ``finger_contact=False``): the frictionless twin with its finger contacts is the one closest to
 the default energy model's assumptions; and the robustness worlds above."""
 

@@ -52,12 +52,22 @@ def _writable(path: str | None, flag: str, *, image: bool = False) -> Path | Non
     return output_file(path, flag, image=image)
 
 
+IDENTIFY_OUTPUT = "out/identification.json"
+"""``t42 identify``'s default report."""
+TWIN_OUTPUT = "out/twin_identification.json"
+"""``t42 identify --twin``'s default report."""
+
+
 def _cmd_identify(args: argparse.Namespace) -> int:
+    if args.twin:
+        return _cmd_identify_twin(args)
+    if args.every is not None:
+        raise ValueError("--every sets the twin fit's windows: it applies with --twin only")
     from tqdm.auto import tqdm
 
     from t42_env.identification import identify
 
-    out = _writable(args.output, "-o/--output")
+    out = _writable(args.output or IDENTIFY_OUTPUT, "-o/--output")
     train, _ = _recordings(args)
     progress = None if args.no_progress else (
         lambda it: tqdm(it, desc="compliance candidates", unit="hand"))
@@ -92,6 +102,55 @@ def _cmd_identify(args: argparse.Namespace) -> int:
                   f"{best['backdrive_rad_per_count']:.3g} rad per load count (regressed "
                   f"{fit['regressed_backdrive_rad_per_count']:.3g}); replay objective "
                   f"{best['objective']:.3f}")
+    return 0
+
+
+def _cmd_identify_twin(args: argparse.Namespace) -> int:
+    """``t42 identify --twin``: the twin's contact parameters by open-loop replay of the
+    training runs (:func:`t42_env.twin.identification.fit_twin_by_replay`), compared on the
+    held-out ones."""
+    for flag, used in (("--no-compliance", args.no_compliance), ("--no-replay", args.no_replay)):
+        if used:
+            raise ValueError(f"{flag} skips a part of the hand's fit; with --twin the hand is "
+                             "HandParams.t42() as identified, and only the twin is fitted")
+    from t42_env import HandParams
+    from t42_env.twin.identification import TWIN_FIT_EVERY, fit_twin_by_replay
+    from t42_env.twin.model import servo_actuator
+
+    out = _writable(args.output or TWIN_OUTPUT, "-o/--output")
+    hand = HandParams.t42()
+    servo_actuator(hand)
+    train, held = _recordings(args)
+    report = fit_twin_by_replay(
+        hand, train, every=args.every if args.every is not None else TWIN_FIT_EVERY,
+        held_out=held or None,
+        progress=None if args.no_progress else (lambda m: print(m, file=sys.stderr,
+                                                                flush=True)))
+    text = json.dumps(report, indent=1)
+    if out is not None:
+        out.write_text(text + "\n")
+    if args.json:
+        print(text)
+        return 0
+    best = report["best"]
+    print(f"twin identified by replay on {len(train)} recordings ({report['every_rows']}-row "
+          f"windows, {len(report['evaluations'])} evaluations, {report['seconds'] / 60:.1f} "
+          f"min) → {out}")
+    print(f"  best: pad μ {best['finger_friction']:g}, table μ {best['table_friction']:g}, "
+          f"object mass {best['object_mass'] * 1e3:g} g, servo stiffness "
+          f"{best['servo_stiffness']:.3f} N·m/rad: replay objective {best['objective']:.3f}"
+          + (f" (sourced twin {report['base']['objective']:.3f})" if report["base"] else ""))
+    free = report["best_not_at_rest"]
+    if free is not None:
+        print(f"  lower, but not at rest (refused): pad μ {free['finger_friction']:g}, table μ "
+              f"{free['table_friction']:g}, object mass {free['object_mass'] * 1e3:g} g, servo "
+              f"stiffness {free['servo_stiffness']:.3f} N·m/rad: replay objective "
+              f"{free['objective']:.3f}; {free['at_rest']['moving_share']:.0%} of held starts "
+              "still moving")
+    if "held_out" in report:
+        print_replay(report["held_out"]["scores"], ("persistence", "action_drift", "knn",
+                                                    "world", "twin", "twin_base",
+                                                    "twin_not_at_rest"))
     return 0
 
 
@@ -267,14 +326,15 @@ def _cmd_fidelity(args: argparse.Namespace) -> int:
     return 0
 
 
-def print_replay(scores: dict[str, object]) -> None:
-    """The replay table: per horizon, each predictor's median / p90 error (mm), its ratio to
-    persistence, the share of windows it beats persistence in, false drops, directions."""
+def print_replay(scores: dict[str, object], names: Sequence[str] = REPLAY_PREDICTORS) -> None:
+    """The replay table: per horizon, each predictor's (of ``names``, those present) median /
+    p90 error (mm), its ratio to persistence, the share of windows it beats persistence in,
+    false drops, directions."""
     for h, row in scores["horizons"].items():
         rules = row["trivial_rules"]
         print(f"   open-loop replay, {h} s ({row['n_windows']} windows; trivial rules' "
               f"direction x / y {rules['x']:.2f} / {rules['y']:.2f}):")
-        for name in REPLAY_PREDICTORS:
+        for name in names:
             if name not in row:
                 continue
             p = row[name]
@@ -319,8 +379,16 @@ def _data_options(p: argparse.ArgumentParser) -> None:
 def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("identify", help="fit the hand model to the real recordings (JSON)")
     _data_options(p)
-    p.add_argument("-o", "--output", default="out/identification.json",
-                   help="where to write the report (JSON)")
+    p.add_argument("-o", "--output", default=None,
+                   help=f"where to write the report (JSON; default {IDENTIFY_OUTPUT}, with "
+                        f"--twin {TWIN_OUTPUT})")
+    p.add_argument("--twin", action="store_true",
+                   help="fit the MuJoCo twin's pad and table friction, object mass and servo "
+                        "stiffness by open-loop replay instead (≈ 30 min), and compare it on "
+                        "the held-out runs")
+    p.add_argument("--every", type=int_range(1), default=None, metavar="ROWS",
+                   help="with --twin: recorder rows between the training windows' starts "
+                        "(default 150, 15 s)")
     p.add_argument("--no-compliance", action="store_true",
                    help="skip the (minutes-long) spring search")
     p.add_argument("--no-replay", action="store_true",

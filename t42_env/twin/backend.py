@@ -54,6 +54,7 @@ from t42_env.twin.model import (
     OBJECT_JOINTS,
     SERVOS,
     TwinParams,
+    twin_hand,
     twin_mjcf,
 )
 
@@ -80,7 +81,8 @@ class TwinHand:
         *,
         pinned_at: tuple[float, float] | None = None,
     ) -> None:
-        self.hand = hand
+        self.hand = twin_hand(hand, params)
+        """The hand the twin is built from (its servo stiffness the twin's: :func:`twin_hand`)."""
         self.object_radius = float(object_radius)
         self.params = params
         self.pinned = pinned_at is not None
@@ -123,6 +125,13 @@ class TwinHand:
         if self.pinned:
             return self.data.xpos[self.model.geom_bodyid[self._object_geom], :2].copy()
         return self.data.qpos[self._object_q[:2]].copy()
+
+    @property
+    def object_yaw(self) -> float:
+        """Object rotation about z since :meth:`set_state`, rad (0 when pinned)."""
+        if self.pinned:
+            return 0.0
+        return float(self.data.qpos[self._object_q[3]])
 
     @property
     def actuation(self) -> NDArray[np.float64]:
@@ -265,7 +274,8 @@ class MujocoDynamics:
             raise ValueError(f"position must be a finite (2,) array in m, got {position!r}")
         self.action = start_action(self.library, p)
         a = self.library.actuations[self.action]
-        eq = hand_equilibrium(self.library.hand, self.library.object_radius, p[None], a)
+        # At rest for the twin's own servo (its stiffness may differ from the maps').
+        eq = hand_equilibrium(self.twin.hand, self.library.object_radius, p[None], a)
         if not eq.feasible[0]:
             raise ValueError(f"the object cannot be placed at {p.tolist()} m")
         self.twin.set_state(eq.q_left[0], eq.q_right[0], a, p)
@@ -333,9 +343,9 @@ def make_mujoco_dynamics(
 
     ``params``: the env's :class:`FlowParams`; its control period (s) and observation noise (m
     per axis) apply, any other field set away from its default is refused
-    (:data:`TWIN_FLOW_FIELDS`). ``twin``: the :class:`TwinParams` (default the sourced
-    defaults); ``overrides``: fields of it to change (``finger_friction=0.5``, …);
-    ``frictionless``: all friction off.
+    (:data:`TWIN_FLOW_FIELDS`). ``twin``: the :class:`TwinParams` (default its defaults,
+    the contact parameters identified by replay); ``overrides``: fields of it to change
+    (``finger_friction=0.5``, …); ``frictionless``: all friction off.
     """
     flow = params if params is not None else FlowParams()
     refuse_unused_fields(flow, "mujoco", TWIN_FLOW_FIELDS,

@@ -27,7 +27,7 @@ from t42_env.hand import HandParams
 from t42_env.recordings import ACTUATION_PER_STEP, RECORDER_RATE_HZ, Recording
 from t42_env.replay import Prediction, ReplayWindows
 from t42_env.twin.backend import TwinHand
-from t42_env.twin.model import DEFAULT_TWIN, TwinParams
+from t42_env.twin.model import DEFAULT_TWIN, TwinParams, twin_hand
 
 
 def twin_motion_scores(
@@ -41,6 +41,7 @@ def twin_motion_scores(
     ``n_windows``, ``displacement_error_median_mm`` (|predicted − real| over the windows the
     twin could start), ``caged_at_end_share`` and ``unplaceable`` (windows whose start the
     model cannot hold: a miss in the table). ``max_windows``: stop after that many (tests)."""
+    hand = twin_hand(hand, params)  # the twin's servo stiffness, where it sets one
     scale = command_scale(hand)
     acts, real, pred = [], [], []
     errors: list[float] = []
@@ -92,7 +93,7 @@ class TwinReplay:
     """
 
     def __init__(self, hand: HandParams, params: TwinParams = DEFAULT_TWIN) -> None:
-        self.hand = hand
+        self.hand = twin_hand(hand, params)  # the twin's servo stiffness, where it sets one
         self.params = params
         self._twins: dict[float, TwinHand] = {}
 

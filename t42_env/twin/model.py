@@ -71,19 +71,28 @@ class TwinParams:
     timestep: float = 0.0005
     """s. Integration step; must be ≤ ½ ``contact_timeconst`` (MuJoCo's stability rule for
     soft constraints). The static cross-checks give the same forces at 0.25 ms."""
-    finger_friction: float = 1.16
-    """Finger–object (and finger–finger) sliding friction coefficient. Gazebo T42 model
+    finger_friction: float = 2.0
+    """Finger–object (and finger–finger) sliding friction coefficient. *Identified by replay*,
+    ``docs/twin_identification.json`` (``t42 identify --twin``,
+    :func:`t42_env.twin.identification.fit_twin_by_replay`): the best of 0.5 / 1.16 / 2.0, the
+    largest tried, its objective still falling there (7.27 / 6.15 / 5.87 with the sourced table
+    friction and mass). Sourced value (:data:`SOURCED_TWIN`): 1.16, the Gazebo T42 model's
     (avishais/gazebo_adaptive_hand_simulator, ``rubber_friction_coefficient`` of the distal
-    pads); applied to the proximal links too (*assumption*: the T42's links carry urethane
+    pads). Applied to the proximal links too (*assumption*: the T42's links carry urethane
     pads)."""
     palm_friction: float = 0.3
     """Palm–object friction coefficient. *Estimate*: PLA on PLA (3-D printed palm and
     object)."""
     table_friction: float = 0.3
     """Table–object friction coefficient. *Estimate*: PLA on acrylic, the μ_c behind
-    :data:`t42_env.dynamics.DEFAULT_FRICTION_FORCE` (μ_c·m·g = 0.06 N with ``object_mass``)."""
-    object_mass: float = 0.020
-    """kg. *Estimate*: a 3-D printed cylinder, as in ``DEFAULT_FRICTION_FORCE``."""
+    :data:`t42_env.dynamics.DEFAULT_FRICTION_FORCE` (μ_c·m·g = 0.06 N with 20 g); kept by the
+    replay identification (``docs/twin_identification.json``): of 0.1 / 0.3 / 0.6 / 1.0, the
+    larger two replay better but leave a held object sliding on the table (the pads press it
+    down; :func:`t42_env.twin.identification.at_rest`), which the real hand's does not."""
+    object_mass: float = 0.050
+    """kg. *Identified by replay*, ``docs/twin_identification.json``: the best of 10 / 20 /
+    50 g, the largest tried (a solid PLA cylinder of 35 mm × 40 mm is ≈ 48 g). Sourced value:
+    the 20 g estimate behind ``DEFAULT_FRICTION_FORCE``, a 3-D printed cylinder."""
     object_half_height: float = 0.020
     """m. *Estimate*: half the cylinder's height; the fingers lie in its mid-plane."""
     proximal_mass: float = 0.015
@@ -114,6 +123,12 @@ class TwinParams:
     caged object at rest), which static friction does not. The post-pass stops the creep; the
     price is that the split of a statically indeterminate load (the object's weight between the
     table and the fingers' friction) is arbitrary within the friction cones."""
+    servo_stiffness: float | None = None
+    """K, N·m/rad of spool: the twin's servo stiffness. ``None``: the energy model's
+    (:attr:`HandParams.servo_stiffness`), so that the twin and the model it is built from share
+    one servo (the cross-checks compare them like that). *Identified by replay*,
+    ``docs/twin_identification.json``: of the energy model's 2.767 and the load-based 6.159,
+    the energy model's replays better at every pad friction (5.87 against 8.03 at μ 2)."""
     finger_contacts: bool = True
     """Fingers collide with each other (the real ones do when they close past each other)."""
     gravity: bool = True
@@ -131,6 +146,11 @@ class TwinParams:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"TwinParams.{name} must be a finite number ≥ 0, got {v!r}")
+        k = self.servo_stiffness
+        if k is not None and not (isinstance(k, int | float) and not isinstance(k, bool)
+                                  and math.isfinite(k) and k > 0):
+            raise ValueError(f"TwinParams.servo_stiffness must be None or a positive finite "
+                             f"number (N·m/rad), got {k!r}")
         if not (isinstance(self.noslip_iterations, int) and self.noslip_iterations >= 0):
             raise ValueError(f"TwinParams.noslip_iterations must be an integer ≥ 0, "
                              f"got {self.noslip_iterations!r}")
@@ -148,7 +168,22 @@ class TwinParams:
 
 
 DEFAULT_TWIN = TwinParams()
-"""The twin with its sourced defaults."""
+"""The twin with its defaults: contact parameters identified by replay
+(``docs/twin_identification.json``), the rest sourced or estimated."""
+SOURCED_TWIN = TwinParams(finger_friction=1.16, table_friction=0.3, object_mass=0.020,
+                          servo_stiffness=None)
+"""The twin before its identification by replay: pad friction from the Gazebo T42 model,
+table friction and object mass the estimates behind the flow's friction force, the energy
+model's servo (what :func:`t42_env.twin.identification.fit_twin_by_replay` starts from, so
+nothing identified leaks into the fit)."""
+
+
+def twin_hand(hand: HandParams, params: TwinParams = DEFAULT_TWIN) -> HandParams:
+    """The hand the twin builds: ``hand`` with the twin's servo stiffness where
+    ``params.servo_stiffness`` sets one (the energy model's otherwise)."""
+    if params.servo_stiffness is None or params.servo_stiffness == hand.servo_stiffness:
+        return hand
+    return hand.replace(servo_stiffness=float(params.servo_stiffness))
 
 
 def servo_actuator(hand: HandParams) -> ServoSpring:
@@ -231,6 +266,7 @@ def twin_mjcf(
     """The MJCF (XML text) of the twin: hand, palm, table and a cylinder of ``object_radius``
     (m). ``pinned_at`` = (x, y), m: the object is welded there (no joints) — for measuring the
     fingers' force on it; else it is free in the plane (position set through its joints)."""
+    hand = twin_hand(hand, params)
     disk = Disk.fitting(hand, object_radius)
     servo_actuator(hand)  # fail early on a model the twin cannot build
     r, hz = disk.radius, params.object_half_height
@@ -302,9 +338,11 @@ __all__ = [
     "OBJECT_GEOM",
     "OBJECT_JOINTS",
     "SERVOS",
+    "SOURCED_TWIN",
     "TwinParams",
     "finger_qpos",
     "servo_actuator",
     "tendon_offset",
+    "twin_hand",
     "twin_mjcf",
 ]
