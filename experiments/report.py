@@ -69,8 +69,8 @@ class ReportConfig:
     twin_worlds: tuple[str, ...] = ("mujoco-frictionless", "mujoco")
     """MuJoCo twin worlds (:data:`WORLDS`) every agent also runs in, on the first radius's
     reachable tasks: no friction, and the default twin (its contact parameters identified by
-    replay, ``docs/twin_identification.json``; the report in ``docs/results/`` was run with
-    the sourced μ = 1.16 / 0.3 and 20 g, now the ``mujoco-sourced`` world)."""
+    replay, ``docs/twin_identification.json``; the twin as sourced before that is the
+    ``mujoco-sourced`` world)."""
     twin_episodes: int = 25
     """Tasks of the twin tables: the first of the reachable set. A twin step costs ≈ 8 ms and
     the RL agents mostly time out there (100 steps): 50 tasks add ≈ 5 min to the quick report."""
@@ -380,9 +380,23 @@ def evaluation_runs(config: ReportConfig, models_root: str | Path) -> dict[str, 
                     if WORLD_TASK_SETS[kind] != task_set:
                         continue
                     for agent in agents:
-                        run = {**base, **agent, "world": world, "episodes_used": episodes}
+                        run = {**base, **agent, "world": world, "episodes_used": episodes,
+                               **_world_parameters(world)}
                         runs[parameter_key(run)] = run
     return runs
+
+
+def _world_parameters(world: str) -> dict[str, Any]:
+    """What a world's rows depend on beyond its name (part of their keys, so a stored row is
+    not reused once the world's defaults change): a twin world's default :class:`TwinParams`."""
+    from dataclasses import asdict
+
+    from experiments.worlds import WORLDS
+    from t42_env.twin.model import TwinParams
+
+    if WORLDS[world].get("backend") != "mujoco":
+        return {}
+    return {"twin_defaults": asdict(TwinParams())}
 
 
 def task_set_of(setup: RadiusSetup, name: str, *, seed: int = 0) -> TaskSet:

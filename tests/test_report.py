@@ -16,6 +16,8 @@ from experiments.report import (
     RESULTS_BEGIN,
     RESULTS_END,
     TINY,
+    ReportConfig,
+    evaluation_runs,
     publish,
     readme_block,
     results_tables,
@@ -24,6 +26,28 @@ from experiments.report import (
     update_readme,
     write_report,
 )
+
+
+def test_twin_rows_are_keyed_by_the_twins_defaults(tmp_path, monkeypatch):
+    """A stored twin row is not reused once the twin's defaults change (e.g. re-identified);
+    the energy world's rows keep their keys."""
+    import dataclasses
+
+    import t42_env.twin.model as model
+
+    config = ReportConfig(radii_mm=(18.0,), rl_radii_mm=())
+    before = evaluation_runs(config, tmp_path)
+    twin_keys = {k for k, run in before.items() if run.get("world") == "mujoco"}
+    assert twin_keys
+
+    @dataclasses.dataclass(frozen=True)
+    class Retuned(model.TwinParams):
+        finger_friction: float = 0.5
+
+    monkeypatch.setattr(model, "TwinParams", Retuned)
+    after = evaluation_runs(config, tmp_path)
+    assert twin_keys.isdisjoint(after)
+    assert {k for k, run in before.items() if "world" not in run} <= set(after)
 
 
 @pytest.mark.slow
