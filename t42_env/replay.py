@@ -343,17 +343,14 @@ def replay_scores(
     out: dict[str, object] = {"n_recordings": len(windows), "trivial_rules": TRIVIAL_RULES,
                               "horizons": {}}
     for h in horizons:
-        ends = [w.length >= h for w in windows]
-        real = np.concatenate([w.real[e, h] for w, e in zip(windows, ends, strict=True)])
-        start = np.concatenate([w.origin[e] for w, e in zip(windows, ends, strict=True)])
+        ends, real, start = _at_horizon(windows, h)
         moved = real - start
         stay = np.linalg.norm(moved, axis=1)
         rules = np.concatenate([trivial_direction(w.actions[e, :h])
                                 for w, e in zip(windows, ends, strict=True)])
         row: dict[str, object] = {"n_windows": int(real.shape[0])}
         for name, preds in predictions.items():
-            pos = np.concatenate([p[0][e, h] for p, e in zip(preds, ends, strict=True)])
-            held = np.concatenate([p[1][e, h] for p, e in zip(preds, ends, strict=True)])
+            pos, held = _predicted(preds, ends, h)
             err = np.linalg.norm(pos - real, axis=1)
             row[name] = {
                 "median_mm": 1e3 * float(np.median(err)) if err.size else None,
@@ -366,6 +363,62 @@ def replay_scores(
             }
         row["trivial_rules"] = _directions(rules, moved, clear)
         out["horizons"][f"{h / RECORDER_RATE_HZ:g}"] = row
+    return out
+
+
+def _at_horizon(windows: Sequence[ReplayWindows], h: int
+                ) -> tuple[list[NDArray[np.bool_]], Array, Array]:
+    """The windows whose clean rows reach ``h`` (a mask per recording), and their recorded
+    positions after ``h`` rows and at the start, (n, 2) m each, concatenated."""
+    ends = [w.length >= h for w in windows]
+    real = np.concatenate([w.real[e, h] for w, e in zip(windows, ends, strict=True)])
+    start = np.concatenate([w.origin[e] for w, e in zip(windows, ends, strict=True)])
+    return ends, real, start
+
+
+def _predicted(preds: Sequence[Prediction], ends: Sequence[NDArray[np.bool_]], h: int
+               ) -> tuple[Array, NDArray[np.bool_]]:
+    """A predictor's positions (n, 2) m and held flags (n,) after ``h`` rows on the windows
+    ``ends`` selects (:func:`_at_horizon`)."""
+    pos = np.concatenate([p[0][e, h] for p, e in zip(preds, ends, strict=True)])
+    held = np.concatenate([p[1][e, h] for p, e in zip(preds, ends, strict=True)])
+    return pos, held
+
+
+def scores_by_start_load(
+    windows: Sequence[ReplayWindows], predictions: Mapping[str, Sequence[Prediction]],
+    *, horizon: int = max(REPLAY_HORIZONS), bins: int = 4,
+) -> dict[str, object]:
+    """Where a predictor wins and loses, split by how hard the hand grips at a window's start:
+    ``horizon_s`` and ``bins``, the windows reaching ``horizon`` rows in ``bins`` quantile
+    bins of the start's summed servo load magnitude (counts), each with its load range, the
+    real displacement's median (mm) and per predictor the median error (mm) and the share of
+    windows it beats persistence in.
+    The bins partition the windows (ties at an edge go to the lower bin)."""
+    ends, real, start = _at_horizon(windows, horizon)
+    load = np.concatenate([np.abs(w.loads[e]).sum(axis=1)
+                           for w, e in zip(windows, ends, strict=True)])
+    stay = np.linalg.norm(real - start, axis=1)
+    rows: list[dict[str, object]] = []
+    out: dict[str, object] = {"horizon_s": horizon / RECORDER_RATE_HZ, "bins": rows}
+    if load.size == 0:
+        return out
+    edges = np.quantile(load, np.linspace(0.0, 1.0, bins + 1))
+    which = np.clip(np.searchsorted(edges, load, side="left") - 1, 0, bins - 1)
+    errors = {name: np.linalg.norm(_predicted(preds, ends, horizon)[0] - real, axis=1)
+              for name, preds in predictions.items()}
+    for b in range(bins):
+        sel = which == b
+        if not sel.any():
+            continue
+        rows.append({
+            "load_counts": [float(load[sel].min()), float(load[sel].max())],
+            "n_windows": int(sel.sum()),
+            "real_displacement_median_mm": 1e3 * float(np.median(stay[sel])),
+            **{name: {"median_mm": 1e3 * float(np.median(err[sel])),
+                      "beats_persistence": float(np.mean(err[sel] < stay[sel]))}
+               for name, err in errors.items()},
+        })
     return out
 
 

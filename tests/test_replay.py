@@ -4,6 +4,7 @@ replay, and the scores — on recordings whose truth is known."""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import numpy as np
 import pytest
@@ -23,6 +24,7 @@ from t42_env.replay import (
     replay,
     replay_scores,
     replay_windows,
+    scores_by_start_load,
     trivial_direction,
 )
 
@@ -34,7 +36,7 @@ CLASSES = {(1.0, -1.0): (6e-5, -1e-5), (-1.0, 1.0): (-7e-5, 0.0), (1.0, 1.0): (0
 """m per row each action class moves the synthetic object (as it reaches the servos)."""
 
 
-def _drifting(n: int = 600, *, latency: int = 0, seed: int = 0, rows=None):
+def _drifting(n: int = 600, *, latency: int = 0, seed: int = 0, rows=None, loads=None):
     """A recording whose object moves by :data:`CLASSES`' drift of the command that reached the
     servos ``latency`` rows before, in blocks of 40 rows of one command; fingers still. With
     ``rows`` (the kept file rows) it has one row per kept one."""
@@ -48,8 +50,9 @@ def _drifting(n: int = 600, *, latency: int = 0, seed: int = 0, rows=None):
     step = np.array([CLASSES[tuple(a)] for a in arrived])
     xy = np.array([0.0, 0.075]) + np.vstack([np.zeros((1, 2)), np.cumsum(step[:-1], axis=0)])
     zeros = np.zeros((n, 2))
-    return synthetic_recording(f"drift{seed}", xy, zeros + 0.3, zeros + 0.3, zeros + 100.0,
-                               acts, row_index=rows)
+    loads = zeros + 100.0 if loads is None else loads
+    return synthetic_recording(f"drift{seed}", xy, zeros + 0.3, zeros + 0.3, loads, acts,
+                               row_index=rows)
 
 
 def test_windows_start_every_2_s_and_follow_the_commands_late():
@@ -119,6 +122,34 @@ def test_knn_reference_learns_a_deterministic_world():
     model = NearestNeighbours(HAND, train, k=5, latency=5)
     _, _, scores = replay(HAND, [_drifting(seed=8, latency=5)], {"knn": model}, latency=5)
     assert scores["horizons"]["10"]["knn"]["ratio_to_persistence"] < 0.2
+
+
+def test_scores_by_start_load_partition_the_windows():
+    """The load bins hold every window that reaches the horizon once, in increasing load; per
+    bin persistence errs by the real displacement, an exact predictor by nothing, and the
+    bins' shares of windows beaten add up to the overall share."""
+    train = [_drifting(seed=s, latency=5) for s in (1, 2)]
+    rule = ActionDrift(train, latency=5)
+    rng = np.random.default_rng(3)
+    held = [_drifting(seed=s, latency=5, loads=rng.uniform(20, 300, (600, 2)) * [1, -1])
+            for s in (5, 6)]
+    windows, predictions, _ = replay(HAND, held, {"action_drift": rule}, latency=5)
+    noisy = [(pos + 1e-3 * (k % 2), held) for k, (pos, held) in
+             enumerate(predictions["action_drift"])]  # exact on one run, 1 mm off on the other
+    predictions = {**predictions, "noisy": noisy}
+    split = scores_by_start_load(windows, predictions, bins=3)
+    assert split["horizon_s"] == 10
+    bins = split["bins"]
+    reaching = sum(int((w.length >= 100).sum()) for w in windows)
+    assert sum(b["n_windows"] for b in bins) == reaching and len(bins) == 3
+    for lower, upper in itertools.pairwise(bins):
+        assert lower["load_counts"][1] < upper["load_counts"][0]
+    for b in bins:
+        assert b["persistence"]["median_mm"] == pytest.approx(b["real_displacement_median_mm"])
+        assert b["action_drift"]["median_mm"] == pytest.approx(0.0, abs=1e-9)
+    overall = replay_scores(windows, predictions)["horizons"]["10"]["noisy"]["beats_persistence"]
+    weighted = sum(b["n_windows"] * b["noisy"]["beats_persistence"] for b in bins) / reaching
+    assert weighted == pytest.approx(overall) and 0.0 < overall < 1.0
 
 
 def test_the_world_replay_is_the_worlds_own_track():

@@ -172,6 +172,7 @@ def replay_report(hand: HandParams, train: Sequence[Recording], held: Sequence[R
         WorldReplay,
         constant_velocity,
         replay,
+        scores_by_start_load,
     )
 
     drift = ActionDrift(train)
@@ -188,6 +189,7 @@ def replay_report(hand: HandParams, train: Sequence[Recording], held: Sequence[R
         except ValueError:
             pass  # this hand has no twin (a rigid servo): the table says so by its absence
     windows, predictions, scores = replay(hand, held, predictors)
+    scores["by_start_load"] = scores_by_start_load(windows, predictions)
     scores["action_drift_rule_m_per_row"] = drift.as_dict()
     scores["world_params"] = dataclasses.asdict(FlowParams())
     return scores, windows, predictions
@@ -343,6 +345,16 @@ def print_replay(scores: dict[str, object], names: Sequence[str] = REPLAY_PREDIC
                   f"×{p['ratio_to_persistence']:.2f}  beats persistence "
                   f"{p['beats_persistence']:.2f}  false drops {p['false_drops']:.3f}  "
                   f"direction {d['x']:.2f} / {d['y']:.2f}")
+    split = scores.get("by_start_load", {"bins": []})
+    bins = split["bins"]
+    if bins and "world" in bins[0]:
+        print(f"   the world at {split['horizon_s']:g} s by the start's summed servo load:")
+        for b in bins:
+            lo, hi = b["load_counts"]
+            print(f"     {lo:5.0f}–{hi:5.0f} counts ({b['n_windows']} windows): real moved "
+                  f"{b['real_displacement_median_mm']:.2f} mm, world error "
+                  f"{b['world']['median_mm']:.2f} mm, beats persistence "
+                  f"{b['world']['beats_persistence']:.2f}")
 
 
 def _cmd_plot_fidelity(args: argparse.Namespace) -> int:
