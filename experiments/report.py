@@ -330,12 +330,19 @@ ones."""
 
 def radius_parameters(config: ReportConfig, r: float) -> dict[str, Any]:
     """What every task of radius ``r`` mm starts from (:func:`task_setup`): the library, graph
-    and task sets' parameters, with the report's and the energy model's versions."""
+    and task sets' parameters, with the report's and the energy model's versions and the
+    world's defaults (the identified hand and the env's dynamics), so that a stored task is
+    not reused once any of them changes."""
+    from dataclasses import asdict
+
+    from t42_env.dynamics import FlowParams
+    from t42_env.hand import HandParams
     from t42_env.maps import MODEL_VERSION
 
     return {"version": REPORT_TASK_VERSION, "model_version": MODEL_VERSION, "radius_mm": r,
             "grid_mm": config.grid_mm, "episodes": config.episodes,
-            "task_seed": config.task_seed}
+            "task_seed": config.task_seed,
+            "world_defaults": {"hand": asdict(HandParams.t42()), "flow": asdict(FlowParams())}}
 
 
 def task_setup(run: dict[str, Any]) -> RadiusSetup:

@@ -50,6 +50,30 @@ def test_twin_rows_are_keyed_by_the_twins_defaults(tmp_path, monkeypatch):
     assert {k for k, run in before.items() if "world" not in run} <= set(after)
 
 
+def test_every_row_is_keyed_by_the_worlds_defaults(tmp_path, monkeypatch):
+    """Re-identifying the hand (a default of HandParams.t42) or changing the env's dynamics
+    defaults gives every report task a new key: no stored row of the old world is reused."""
+    import dataclasses
+
+    import t42_env.dynamics as dynamics
+    import t42_env.hand as hand
+
+    config = ReportConfig(radii_mm=(18.0,), rl_radii_mm=())
+    before = set(evaluation_runs(config, tmp_path))
+    t42 = hand.HandParams.t42()
+    monkeypatch.setattr(hand.HandParams, "t42", classmethod(
+        lambda cls: dataclasses.replace(t42, actuator_torque=1.2)))
+    assert before.isdisjoint(evaluation_runs(config, tmp_path))
+    monkeypatch.undo()
+
+    @dataclasses.dataclass(frozen=True)
+    class Slower(dynamics.FlowParams):
+        control_period: float = 0.4
+
+    monkeypatch.setattr(dynamics, "FlowParams", Slower)
+    assert before.isdisjoint(evaluation_runs(config, tmp_path))
+
+
 @pytest.mark.slow
 @pytest.mark.rl
 @pytest.mark.twin
