@@ -105,7 +105,8 @@ def plot_replay(
         ax.legend(fontsize=7, loc="lower right")
     for ax in axes.ravel()[n:]:
         ax.axis("off")
-    fig.suptitle("Open-loop replay of the held-out runs: 10 s windows from the recorded start "
+    # Two lines: one panel (a single held-out run) is narrower than the title in one.
+    fig.suptitle("Open-loop replay of the held-out runs\n10 s windows from the recorded start "
                  "(o: still held, x: dropped)", fontsize=10)
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     return save_laid_out(fig, out)
