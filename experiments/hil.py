@@ -23,7 +23,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from agents.episode import Agent, Episode, EpisodeTask, Planner, Status
 from agents.episode import run_episode as run_agent_episode
-from agents.planner import GraphPlanner
 from agents.policies import GraphPlannerPolicy, GreedyGradientPolicy
 from agents.registry import BASELINES, make_agent
 from hardware.backend import HardwareDynamics
@@ -38,19 +37,20 @@ Policy = Callable[[NDArray[np.float64], NDArray[np.float64]], int | None]
 """(observed object xy, goal xy) in m → action index, or None to give up."""
 
 
-def hil_agent(library: EnergyMapLibrary, policy: str | Policy
-              ) -> tuple[Agent, str, GraphPlanner | None]:
-    """The agent of ``t42 hil --policy``: a name of :data:`agents.registry.BASELINES` (built
-    strict: an agent with no action gives up, as a real rig should stop rather than guess) or
-    a callable ``(xy, goal) → action | None``. Returns it, its name and the planner whose graph
-    the tasks must be connected in (the graph planner's; ``None`` for the others)."""
+def hil_agent(library: EnergyMapLibrary, policy: str | Policy) -> tuple[Agent, str]:
+    """The agent of ``t42 hil --policy`` and its name: a name of
+    :data:`agents.registry.BASELINES` (built strict: an agent with no action gives up, as a
+    real rig should stop rather than guess) or a callable ``(xy, goal) → action | None``."""
     if callable(policy):
-        return _as_agent(policy), getattr(policy, "__name__", "custom"), None
-    if policy not in BASELINES:
+        return _as_agent(policy), getattr(policy, "__name__", "custom")
+    _check_policy(policy)
+    agent = make_agent(policy, GraphPlannerPolicy.from_library(library), strict=True)
+    return agent, policy
+
+
+def _check_policy(policy: object) -> None:
+    if not callable(policy) and policy not in BASELINES:
         raise ValueError(f"policy must be one of {list(BASELINES)} or a callable, got {policy!r}")
-    graph_policy = GraphPlannerPolicy.from_library(library)
-    agent = make_agent(policy, graph_policy, strict=True)
-    return agent, policy, graph_policy.planner if policy == "graph" else None
 
 
 def greedy_policy(library: EnergyMapLibrary) -> Agent:
@@ -143,35 +143,21 @@ def run_episode(
                       final_error=float(np.linalg.norm(hand.true_position - g)))
 
 
-def sample_tasks(
-    library: EnergyMapLibrary,
-    n: int,
-    rng: np.random.Generator,
-    *,
-    planner: object | None = None,
-    min_distance: float = 0.008,
-) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
-    """``n`` (start, goal) pairs, m: starts caged, goals ≥ ``min_distance`` away and, with a
-    planner, connected to the start in its graph."""
-    from agents.evaluation import TASK_BYTES
+def hil_tasks(library: EnergyMapLibrary, episodes: int, *, seed: int = 0,
+              unrestricted: bool = False) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """``episodes`` (start, goal) pairs, m, the same for every agent, drawn as ``t42 compare``
+    draws: the seeded world-reachable task set (goals the energy world itself reaches from the
+    start: :func:`experiments.report.world_reachable_task_set`, cached), or with
+    ``unrestricted`` any caged goal farther than η (:func:`agents.evaluation.make_task_set`)."""
+    from agents.evaluation import TASK_BYTES, make_task_set
+    from experiments.report import world_reachable_task_set
     from t42_env.memory import check_memory
-    from t42_env.task import sample_caged_position
 
-    check_memory(n * TASK_BYTES, f"a run of {n} episodes", advice="run fewer episodes")
-    tasks = []
-    for _ in range(1000 * max(n, 1)):
-        if len(tasks) == n:
-            break
-        s = sample_caged_position(library, rng)
-        g = sample_caged_position(library, rng)
-        if math.dist(s, g) < min_distance:
-            continue
-        if planner is not None and planner.plan(s, g) is None:  # type: ignore[attr-defined]
-            continue
-        tasks.append((s, g))
-    if len(tasks) < n:
-        raise ValueError(f"found only {len(tasks)} of {n} tasks with connected goals")
-    return tasks
+    check_memory(episodes * TASK_BYTES, f"a run of {episodes} episodes",
+                 advice="run fewer episodes")
+    task_set = (make_task_set(library, episodes, seed=seed, reachable=False) if unrestricted
+                else world_reachable_task_set(library, episodes, seed=seed))
+    return [(task_set.starts[k].copy(), task_set.goals[k].copy()) for k in range(len(task_set))]
 
 
 def run_hil(
@@ -179,7 +165,7 @@ def run_hil(
     *,
     episodes: int = 3,
     seed: int = 0,
-    policy: str | Policy = "graph",
+    policy: str | Policy = "mdp-servo",
     goal_tolerance: float = DEFAULT_GOAL_TOLERANCE,
     max_steps: int = 80,
     drop_rate: float = 0.0,
@@ -191,11 +177,15 @@ def run_hil(
     tasks: list[tuple[ArrayLike, ArrayLike]] | None = None,
     object_mode: str = "marker",
     plant: str = "flow",
+    unrestricted: bool = False,
 ) -> dict[str, object]:
     """Episodes on the emulated hand; returns the report (JSON-ready).
 
-    ``policy``: ``"graph"`` (the paper's planner), ``"greedy"`` or a callable. The same tasks
-    are also run in pure simulation (same physics, no bus, no camera) for comparison.
+    ``policy``: a name of :data:`agents.registry.BASELINES` (default the servo MDP, the best
+    planner of the report; ``"graph"`` is the paper's) or a callable. Drawn tasks are
+    :func:`hil_tasks` (reachable in the energy world; with the twin plant, not confirmed in
+    it; ``unrestricted``: any caged goals). The same tasks are also run in pure simulation
+    (same physics, no bus, no camera) for comparison.
     ``fault_at=(episode, step)`` raises a servo hardware error (overload) at that step (both
     counted from 0). The report's ``statuses`` are :data:`STATUSES` (``status_counts``: how
     many of each); ``faults`` lists the hardware-fault messages.
@@ -215,10 +205,10 @@ def run_hil(
     if fault_at is not None and not (0 <= fault_at[0] < episodes and 0 <= fault_at[1] < max_steps):
         raise ValueError(f"fault_at (episode, step) must lie in [0, {episodes}) × "
                          f"[0, {max_steps}), got {tuple(fault_at)}")
-    rng = np.random.default_rng(seed)
-    agent, name, planner = hil_agent(library, policy)
+    _check_policy(policy)  # before the tasks, which take minutes to draw the first time
     if tasks is None:
-        tasks = sample_tasks(library, episodes, rng, planner=planner)
+        tasks = hil_tasks(library, episodes, seed=seed, unrestricted=unrestricted)
+    agent, name = hil_agent(library, policy)
     tasks = [(np.asarray(s, dtype=float), np.asarray(g, dtype=float)) for s, g in tasks]
     sim_success = _simulate(library, agent, tasks, goal_tolerance, max_steps, seed)
     results: list[Episode] = []

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.evaluation import TaskSet, evaluate, format_table, make_task_set
-from agents.graph import DEFAULT_EPSILON
+from agents.graph import DEFAULT_EPSILON, DEFAULT_NODE_STEP
 from agents.planner import DEFAULT_ETA, DEFAULT_M, GraphPlanner
 from agents.policies import GraphPlannerPolicy
 from agents.registry import BASELINES, make_agent
@@ -121,7 +121,8 @@ def setup_radius(radius_mm: float, episodes: int, *, grid_mm: float = DEFAULT_GR
     status(f"R = {radius_mm:g} mm: energy maps (built once, then cached)")
     lib = load_library(radius_mm, grid_mm, progress=status.enabled)
     status(f"R = {radius_mm:g} mm: graph, planner and {episodes} + {episodes} tasks")
-    policy = GraphPlannerPolicy.from_library(lib, node_step=max(0.002, lib.grid_spacing))
+    policy = GraphPlannerPolicy.from_library(
+        lib, node_step=max(DEFAULT_NODE_STEP, lib.grid_spacing))
     reach = make_task_set(lib, episodes, seed=task_seed, planner=policy.planner)
     free = make_task_set(lib, episodes, seed=task_seed, reachable=False)
     return RadiusSetup(radius_mm, lib, policy, reach, free)
@@ -138,11 +139,21 @@ draws — and with them the candidates and the whole seeded set — differ from 
 
 def world_reachable_tasks(setup: RadiusSetup, episodes: int, *, seed: int = 0,
                           confirm: bool = True, cache: bool = True) -> TaskSet:
+    """:func:`world_reachable_task_set` of a radius's library, on its graph's node step."""
+    return world_reachable_task_set(setup.library, episodes,
+                                    node_step=setup.graph_policy.planner.graph.node_step,
+                                    seed=seed, confirm=confirm, cache=cache)
+
+
+def world_reachable_task_set(library: EnergyMapLibrary, episodes: int, *,
+                             node_step: float | None = None, seed: int = 0,
+                             confirm: bool = True, cache: bool = True) -> TaskSet:
     """``episodes`` seeded tasks whose goals are reachable *in the world the agents act in*:
     a goal the (node, servo pair) MDP of the env's own dynamics reaches from the state the env
-    resets to with probability > 0 (the graph's node step; the same build the mdp-servo agent
-    plans on), confirmed by a search of the noise-free world itself from the true start (the
-    MDP's snapped chains alone promise goals no command sequence reaches:
+    resets to with probability > 0 (on ``node_step`` m, default the paper graph's: 2 mm or the
+    grid's spacing if coarser; the same build the mdp-servo agent plans on), confirmed by a
+    search of the noise-free world itself from the true start (the MDP's snapped chains alone
+    promise goals no command sequence reaches:
     :class:`agents.flow_search.FlowSearch`). ``confirm=False``: the MDP's candidates alone (the
     set the earlier variants in ``docs/log.md`` were measured on).
 
@@ -158,8 +169,9 @@ def world_reachable_tasks(setup: RadiusSetup, episodes: int, *, seed: int = 0,
     from experiments.parallel import ResultStore, parameter_key
     from t42_env.maps import default_cache_dir
 
-    node_step = setup.graph_policy.planner.graph.node_step
-    params = {"version": WORLD_TASKS_VERSION, "maps": setup.library.key,
+    if node_step is None:
+        node_step = max(DEFAULT_NODE_STEP, library.grid_spacing)
+    params = {"version": WORLD_TASKS_VERSION, "maps": library.key,
               "dynamics": dataclasses.asdict(FlowParams()), "node_step": node_step,
               "episodes": int(episodes), "seed": int(seed), "confirm": bool(confirm)}
     key = f"world-reachable-{parameter_key(params)}"
@@ -172,9 +184,9 @@ def world_reachable_tasks(setup: RadiusSetup, episodes: int, *, seed: int = 0,
         except (KeyError, TypeError, ValueError) as exc:
             warnings.warn(f"redrawing world-reachable tasks: cached {store.path(key)} "
                           f"unusable ({exc})", stacklevel=2)
-    mdp = ServoMDP.cached(setup.library, node_step=node_step, samples=WORLD_TASKS_SAMPLES)
-    sampler = WorldGoalSampler(mdp, search=FlowSearch(setup.library) if confirm else None)
-    tasks = make_task_set(setup.library, episodes, seed=seed, goal_sampler=sampler)
+    mdp = ServoMDP.cached(library, node_step=node_step, samples=WORLD_TASKS_SAMPLES)
+    sampler = WorldGoalSampler(mdp, search=FlowSearch(library) if confirm else None)
+    tasks = make_task_set(library, episodes, seed=seed, goal_sampler=sampler)
     if store is not None:
         try:
             store.put(key, {"parameters": params, "rejected": sampler.rejected,

@@ -101,6 +101,7 @@ def test_fault_leaves_torque_off_and_everything_closed(library):
 
 def test_cli_hil_json(capsys):
     code = main(["hil", "--emulated", "--synthetic", "--episodes", "2", "--policy", "greedy",
+                 "--unrestricted",
                  "--max-steps", "15", "--drop-rate", "0.02", "--object", "circle", "--json"])
     assert code == 0
     report = json.loads(capsys.readouterr().out)
@@ -108,6 +109,31 @@ def test_cli_hil_json(capsys):
     assert report["object_mode"] == "circle" and report["frames_lost"] == 0
     assert report["tracking_error_mm"] < 1.0
     assert {"retries", "timeouts", "corrupt", "hardware_faults"} <= set(report["bus"])
+
+
+def test_hil_draws_the_tasks_compare_draws(tmp_path, monkeypatch):
+    """The episodes' tasks are the seeded world-reachable set of t42 compare (read back from
+    its cache: the same file), or with ``unrestricted`` its unrestricted set."""
+    import env_fixtures as fx
+
+    from agents.evaluation import make_task_set
+    from experiments.hil import hil_tasks
+    from experiments.report import world_reachable_task_set
+    from t42_env.testing import bowl_library
+
+    monkeypatch.setenv("T42_CACHE_DIR", str(tmp_path))
+    # The fixtures' bowl on a 4 mm grid: its servo MDP (4 mm nodes) builds in seconds.
+    bowl = bowl_library(fx.bowl_centres(), xs=fx.XS[::4], ys=fx.YS[::4],
+                        actuations=fx.actuation_pairs(), stiffness=fx.STIFFNESS,
+                        cage=(tuple(fx.CENTRE), fx.CAGE_RADIUS), object_radius=fx.RADIUS)
+    drawn = hil_tasks(bowl, 3, seed=4)
+    assert len(list((tmp_path / "tasks").glob("world-reachable-*.json"))) == 1
+    same = world_reachable_task_set(bowl, 3, seed=4)
+    np.testing.assert_array_equal([s for s, _ in drawn], same.starts)
+    np.testing.assert_array_equal([g for _, g in drawn], same.goals)
+    free = hil_tasks(bowl, 3, seed=4, unrestricted=True)
+    np.testing.assert_array_equal([g for _, g in free],
+                                  make_task_set(bowl, 3, seed=4, reachable=False).goals)
 
 
 def test_cli_hil_needs_emulated(capsys):

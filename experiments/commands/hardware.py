@@ -142,6 +142,7 @@ def _hil(args: argparse.Namespace) -> int:
             # The twin is the default world: a world the planner was not built from. A synthetic
             # library has no physical hand for it, so it keeps the energy flow.
             plant=args.plant or ("flow" if args.synthetic else "mujoco"),
+            unrestricted=args.unrestricted,
         )
     except HardwareError as exc:
         raise ValueError(str(exc)) from exc
@@ -226,8 +227,12 @@ def register(sub: argparse._SubParsersAction, plot_sub: argparse._SubParsersActi
     h.add_argument("--seed", type=random_seed, default=0)
     from agents.registry import BASELINES  # the agents t42 compare knows, by the same names
 
-    h.add_argument("--policy", choices=BASELINES, default="graph",
-                   help="agent (graph); one without an action of its own gives up")
+    h.add_argument("--policy", choices=BASELINES, default="mdp-servo",
+                   help="agent (mdp-servo, the best planner; graph is the paper's); one "
+                        "without an action of its own gives up")
+    h.add_argument("--unrestricted", action="store_true",
+                   help="any caged goal instead of goals reachable in the energy world (as "
+                        "t42 compare --world-reachable draws them)")
     h.add_argument("--radius-mm", type=radius_mm, default=18.0, help="object radius (mm)")
     h.add_argument("--tolerance-mm", type=float_range(0.0, 100.0, unit="mm", high_open=True),
                    default=3.0, help="success radius (mm)")
