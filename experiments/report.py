@@ -191,20 +191,19 @@ def baseline_agents(setup: RadiusSetup, *, seed: int = 0,
     return {n: make_agent(n, setup.graph_policy, seed=seed) for n in names}
 
 
-def rl_agents(
-    setup: RadiusSetup, models_root: str | Path, *, timesteps: int, seed: int = 0,
-    train_missing: bool = True, eval_points: int = 10, eval_episodes: int = 20,
-    progress_bar: bool = False,
+def stored_rl_agents(
+    models_root: str | Path, radius_mm: float, *, timesteps: int, seed: int = 0,
 ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
-    """DQN, DQN+HER and PPO for this radius: loaded from ``models_root`` when a model trained
-    with this budget and seed exists, else trained (``train_missing``). Returns the models and
-    their learning curves."""
-    from agents.rl import ALGOS, load_model, model_dir, train
+    """The DQN, DQN+HER and PPO models under ``models_root`` trained for this radius with this
+    budget and seed, and their learning curves (the others are missing: not trained, or with
+    another budget). Needs no library, so a damaged ``curve.json`` or ``model.zip`` is refused
+    (``ValueError`` naming the file) before any work."""
+    from agents.rl import ALGOS, load_model, model_dir
 
     models: dict[str, Any] = {}
     curves: dict[str, dict[str, Any]] = {}
     for algo in ALGOS:
-        d = model_dir(models_root, algo, setup.radius_mm, seed)
+        d = model_dir(models_root, algo, radius_mm, seed)
         curve_file = d / "curve.json"
         try:
             curve = json.loads(curve_file.read_text()) if curve_file.exists() else None
@@ -214,14 +213,36 @@ def rl_agents(
         if curve is not None and not isinstance(curve, dict):
             raise ValueError(f"{curve_file}: not a learning curve; delete it to train {algo} "
                              "again")
-        if curve is None or curve.get("timesteps_budget") != timesteps:
-            if not train_missing:
-                continue
-            curve = train(algo, setup.library, setup.graph_policy.planner, d,
-                          timesteps=timesteps, seed=seed, eval_points=eval_points,
-                          eval_episodes=eval_episodes, progress_bar=progress_bar).curve
-        models[algo] = load_model(algo, d / "model.zip")
-        curves[algo] = curve
+        if curve is not None and curve.get("timesteps_budget") == timesteps:
+            models[algo] = load_model(algo, d / "model.zip")
+            curves[algo] = curve
+    return models, curves
+
+
+def rl_agents(
+    setup: RadiusSetup, models_root: str | Path, *, timesteps: int, seed: int = 0,
+    train_missing: bool = True, eval_points: int = 10, eval_episodes: int = 20,
+    progress_bar: bool = False,
+    stored: tuple[dict[str, Any], dict[str, dict[str, Any]]] | None = None,
+) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """DQN, DQN+HER and PPO for this radius: loaded from ``models_root`` when a model trained
+    with this budget and seed exists (``stored``: what :func:`stored_rl_agents` already read
+    there), else trained (``train_missing``). Returns the models and their learning curves."""
+    from agents.rl import ALGOS, load_model, model_dir, train
+
+    found, found_curves = stored if stored is not None else stored_rl_agents(
+        models_root, setup.radius_mm, timesteps=timesteps, seed=seed)
+    models: dict[str, Any] = {}
+    curves: dict[str, dict[str, Any]] = {}
+    for algo in ALGOS:
+        if algo in found:
+            models[algo], curves[algo] = found[algo], found_curves[algo]
+        elif train_missing:
+            d = model_dir(models_root, algo, setup.radius_mm, seed)
+            curves[algo] = train(algo, setup.library, setup.graph_policy.planner, d,
+                                 timesteps=timesteps, seed=seed, eval_points=eval_points,
+                                 eval_episodes=eval_episodes, progress_bar=progress_bar).curve
+            models[algo] = load_model(algo, d / "model.zip")
     return models, curves
 
 

@@ -90,6 +90,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         rl_agents,
         seed_rows,
         setup_radius,
+        stored_rl_agents,
         train_seeds,
         world_reachable_tasks,
     )
@@ -103,6 +104,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     check_memory(args.episodes * TASK_BYTES * 2,
                  f"--episodes {args.episodes} (two task sets and their episodes)",
                  advice="use fewer episodes")
+    # The stored models are read before the library: a damaged file is refused before any work.
+    stored = (stored_rl_agents(args.models, args.radius_mm, timesteps=_budget(args),
+                               seed=args.seed) if not args.no_rl and not parallel else None)
     show = not (args.no_progress or args.json)
     setup = setup_radius(args.radius_mm, args.episodes, grid_mm=args.grid_mm,
                          task_seed=args.seed, progress=show)
@@ -119,7 +123,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             agents.update({f"{algo}-s{s}": m for algo, m in models.items()})
     elif not args.no_rl:
         models, _ = rl_agents(setup, args.models, timesteps=_budget(args), seed=args.seed,
-                              progress_bar=show)
+                              progress_bar=show, stored=stored)
         agents.update(models)
     task_set = ("unrestricted" if args.unrestricted
                 else "world-reachable" if args.world_reachable else "reachable")
