@@ -111,22 +111,29 @@ def _hyperparams(old: str, new: str) -> tuple[tuple[str, str], ...]:
     return (("hp.yml", text.replace(old, new)),)
 
 
-ATTRACTOR = ("from t42_env.testing import attractor_library\n"
-             "lib = attractor_library(spacing=0.004)\n")
-"""A snippet's prelude: the synthetic library (no energy model: milliseconds)."""
+def _attractor(spacing: float) -> str:
+    """A snippet's prelude: the synthetic library on a ``spacing`` m grid (no energy model:
+    milliseconds)."""
+    return ("from t42_env.testing import attractor_library\n"
+            f"lib = attractor_library(spacing={spacing})\n")
+
+
+ATTRACTOR = _attractor(0.004)
 ENV = ("import gymnasium as gym, t42_env\n" + ATTRACTOR
        + "env = gym.make('T42Caging-v0', library=lib)\n")
 WORLD_TASKS = """import glob, json, os, numpy as np
 import experiments.report as report
 from agents.evaluation import make_task_set
 from agents.policies import GraphPlannerPolicy
-""" + ATTRACTOR + """policy = GraphPlannerPolicy.from_library(lib, node_step=0.004)
+""" + _attractor(0.006) + """policy = GraphPlannerPolicy.from_library(lib, node_step=0.006)
 tasks = make_task_set(lib, 3, seed=0, planner=policy.planner)
 setup = report.RadiusSetup(18.0, lib, policy, tasks, tasks)
 first = report.world_reachable_tasks(setup, 2, seed=4)
 [f] = glob.glob(os.environ["T42_CACHE_DIR"] + "/tasks/world-reachable-*.json")
 """
-"""A snippet's prelude: a world-reachable task set drawn and cached (``f`` its file)."""
+"""A snippet's prelude: a world-reachable task set drawn and cached (``f`` its file); on a 6 mm
+grid, since these cases are about the cache file (the MDP and the searches: seconds, not half a
+minute as on 4 mm)."""
 WORLD_TASKS_AGAIN = """again = report.world_reachable_tasks(setup, 2, seed=4)
 assert np.array_equal(again.goals, first.goals), again.goals
 print("the same tasks, redrawn")"""
