@@ -3,8 +3,10 @@ defaults being what ``t42 identify`` finds."""
 
 from __future__ import annotations
 
+import functools
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -156,6 +158,19 @@ def real_split():
     return usable(train), usable(held)
 
 
+@pytest.fixture(scope="module")
+def held_out_field() -> Callable[[float], FingerField]:
+    """``held_out_field(radius)``: the identified hand's finger field for that object on the
+    2 mm grid :func:`score` builds it on, built once per module (and only when a test asks:
+    under xdist the tests below may run in different processes). A field is the separable
+    fingers' (its arrays are the same with ``finger_contact`` on or off), so it is built for
+    the separable hand the tests couple from."""
+    import dataclasses
+
+    separable = dataclasses.replace(HandParams.t42(), finger_contact=False)
+    return functools.cache(lambda r: FingerField.build(separable, r, grid_spacing=0.002))
+
+
 def test_real_geometry(real_split):
     """The recordings' hand: base joints 50–54 mm apart, the distal joint 62.5 mm along the
     proximal link (the URDF's L1), fingers leaning outward past −50°."""
@@ -202,18 +217,21 @@ def test_defaults_are_what_identify_finds(real_split):
 
 
 @pytest.mark.slow
-def test_identified_hand_beats_the_parallel_estimate_on_held_out_runs(real_split):
+def test_identified_hand_beats_the_parallel_estimate_on_held_out_runs(real_split,
+                                                                     held_out_field):
     """On the held-out recordings the identified hand cages far more real positions and
     predicts the finger angles far better than the pre-data parallel-finger estimate."""
     _, held = real_split
-    t42 = score(HandParams.t42(), held, every=10)
+    fields = {rec.object_radius: held_out_field(rec.object_radius) for rec in held}
+    t42 = score(HandParams.t42(), held, fields=fields, every=10)
     parallel = score(HandParams.t42_parallel_estimate(), held, every=10)
     assert t42.caged_share > 0.9 > 0.6 > parallel.caged_share
     assert t42.finger_angle_median_all_deg < 0.5 * parallel.finger_angle_median_all_deg
 
 
 @pytest.mark.slow
-def test_coupled_fingers_cage_where_the_separable_ones_pass_through(real_split):
+def test_coupled_fingers_cage_where_the_separable_ones_pass_through(real_split,
+                                                                   held_out_field):
     """In the held-out run where the model's separable fingers interpenetrate (the 20 mm test
     path), the coupled equilibrium (``HandParams.finger_contact``) keeps them apart there,
     changes nothing elsewhere, and cages more of the real positions: an arch of touching
@@ -226,7 +244,7 @@ def test_coupled_fingers_cage_where_the_separable_ones_pass_through(real_split):
     contact_hand = HandParams.t42()
     hand = dataclasses.replace(contact_hand, finger_contact=False)
     rec = next(r for r in held if "cyl20" in r.name)
-    ff = FingerField.build(hand, rec.object_radius, grid_spacing=0.002)
+    ff = held_out_field(rec.object_radius)  # the separable hand's
     rows = np.arange(0, rec.n_steps, 20)
     p, a = rec.object_xy[rows], anchored_actuation(hand, rec)[rows]  # as score calibrates
     q = ff.hand_configuration(p, a)
@@ -246,7 +264,8 @@ def test_coupled_fingers_cage_where_the_separable_ones_pass_through(real_split):
 
 
 @pytest.mark.slow
-def test_motion_forces_come_from_the_coupled_fingers_where_they_touch(real_split):
+def test_motion_forces_come_from_the_coupled_fingers_where_they_touch(real_split,
+                                                                      held_out_field):
     """The direction-of-motion scores of a contact hand use the coupled equilibrium's γ in the
     windows where the separable fingers interpenetrate (start or end actuation), and the
     separable fields' elsewhere; the coupled γ there is a central difference of the coupled
@@ -259,7 +278,7 @@ def test_motion_forces_come_from_the_coupled_fingers_where_they_touch(real_split
     hand = HandParams.t42()
     separable = dataclasses.replace(hand, finger_contact=False)
     rec = next(r for r in held if "cyl20" in r.name)
-    ff = FingerField.build(separable, rec.object_radius, grid_spacing=0.002)
+    ff = held_out_field(rec.object_radius)  # the separable hand's
     win = motion_windows(rec, actuation_estimate(hand, rec), scale=command_scale(hand))
     g_start = ff.hand_force(win.position, win.actuation_start)
     g_end = ff.hand_force(win.position, win.actuation_end)
