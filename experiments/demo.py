@@ -84,7 +84,7 @@ def run_demo(out: str | Path, config: DemoConfig = DEMO, *, progress: bool = Tru
     figures["components"] = str(plot_components(graph, lib, out / "fig4_components.png"))
     rows, episodes = [], {}
     for name in config.agents:
-        status(f"{name}: building the planner" + (" (its sampled MDP: seconds)"
+        status(f"{name}: building the planner" + (" (its sampled MDP: about half a minute)"
                                                   if "mdp" in name else ""))
         agent = make_agent(name, setup.graph_policy, seed=config.task_seed)
         status(f"{name}: {len(setup.reachable)} tasks")
