@@ -157,7 +157,7 @@ def hil_tasks(library: EnergyMapLibrary, episodes: int, *, seed: int = 0,
                  advice="run fewer episodes")
     task_set = (make_task_set(library, episodes, seed=seed, reachable=False) if unrestricted
                 else world_reachable_task_set(library, episodes, seed=seed))
-    return [(task_set.starts[k].copy(), task_set.goals[k].copy()) for k in range(len(task_set))]
+    return list(zip(task_set.starts, task_set.goals, strict=True))
 
 
 def run_hil(

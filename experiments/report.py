@@ -32,7 +32,7 @@ from agents.registry import BASELINES, make_agent
 from experiments.inputs import load_library
 from experiments.stamp import stamp, stamp_text
 from experiments.status import Status
-from experiments.worlds import world_case
+from experiments.worlds import WORLDS, world_case
 from t42_env.dynamics import DEFAULT_OBSERVATION_NOISE, DEFAULT_PROCESS_NOISE, FlowParams
 from t42_env.env import DEFAULT_GOAL_TOLERANCE
 from t42_env.maps import DEFAULT_GRID_SPACING, EnergyMapLibrary
@@ -366,16 +366,14 @@ def radius_parameters(config: ReportConfig, r: float) -> dict[str, Any]:
     and task sets' parameters, with the report's and the energy model's versions and the
     world's defaults (the identified hand and the env's dynamics), so that a stored task is
     not reused once any of them changes."""
-    from dataclasses import asdict
-
-    from t42_env.dynamics import FlowParams
     from t42_env.hand import HandParams
     from t42_env.maps import MODEL_VERSION
 
     return {"version": REPORT_TASK_VERSION, "model_version": MODEL_VERSION, "radius_mm": r,
             "grid_mm": config.grid_mm, "episodes": config.episodes,
             "task_seed": config.task_seed,
-            "world_defaults": {"hand": asdict(HandParams.t42()), "flow": asdict(FlowParams())}}
+            "world_defaults": {"hand": dataclasses.asdict(HandParams.t42()),
+                               "flow": dataclasses.asdict(FlowParams())}}
 
 
 def task_setup(run: dict[str, Any]) -> RadiusSetup:
@@ -429,14 +427,11 @@ def evaluation_runs(config: ReportConfig, models_root: str | Path) -> dict[str, 
 def _world_parameters(world: str) -> dict[str, Any]:
     """What a world's rows depend on beyond its name (part of their keys, so a stored row is
     not reused once the world's defaults change): a twin world's default :class:`TwinParams`."""
-    from dataclasses import asdict
-
-    from experiments.worlds import WORLDS
     from t42_env.twin.model import TwinParams
 
     if WORLDS[world].get("backend") != "mujoco":
         return {}
-    return {"twin_defaults": asdict(TwinParams())}
+    return {"twin_defaults": dataclasses.asdict(TwinParams())}
 
 
 def task_set_of(setup: RadiusSetup, name: str, *, seed: int = 0) -> TaskSet:

@@ -55,6 +55,7 @@ def test_every_row_is_keyed_by_the_worlds_defaults(tmp_path, monkeypatch):
     defaults gives every report task a new key: no stored row of the old world is reused."""
     import dataclasses
 
+    import experiments.report as report
     import t42_env.dynamics as dynamics
     import t42_env.hand as hand
 
@@ -70,7 +71,7 @@ def test_every_row_is_keyed_by_the_worlds_defaults(tmp_path, monkeypatch):
     class Slower(dynamics.FlowParams):
         control_period: float = 0.4
 
-    monkeypatch.setattr(dynamics, "FlowParams", Slower)
+    monkeypatch.setattr(report, "FlowParams", Slower)  # the name the report's keys use
     assert before.isdisjoint(evaluation_runs(config, tmp_path))
 
 
